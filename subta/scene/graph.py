@@ -1,0 +1,153 @@
+"""The rule-based scene-graph heuristic ``h`` (paper, Task Planning and Table I).
+
+``h`` turns a set of block poses into a directed scene graph:
+
+* one node per block, carrying its SE(3) pose, its orientation class (stand / lie /
+  side-lie, from which block axis is closest to vertical) and its support
+  (``table``, ``block`` or ``air``);
+* an edge ``a -> b`` only where ``b`` rests on ``a`` (a *parent* edge) or where the two
+  stand on the same height close to each other (a *neighbour* edge, both directions);
+* edge attribute ``attr = (ori, front, pos_parent, pos_neighbor)`` with Table I labels
+  (0 = not applicable):
+  ``ori`` 1 stand, 2 lie, 3 side-lie (of ``b``); ``front`` 1 parallel, 2 perpendicular
+  (``b``'s long horizontal axis against ``a``'s); ``pos_parent`` 1 center, 2 left,
+  3 right; ``pos_neighbor`` 1 left, 2 right.
+
+Left and right are measured along ``a``'s own long horizontal axis (left is its negative
+side), so ``h`` does not change when the whole scene is translated or rotated about the
+vertical axis. The same function runs on goal poses and on tracked poses.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import networkx as nx
+import numpy as np
+
+from subta.geometry import Pose
+
+__all__ = ["SceneGraphParams", "BlockGeometry", "scene_graph", "orientation_class", "EDGE_ATTR_NAMES"]
+
+EDGE_ATTR_NAMES = ("ori_parent", "ori_front", "pos_parent", "pos_neighbor")
+_COS45 = math.cos(math.radians(45))
+
+
+@dataclass(frozen=True)
+class SceneGraphParams:
+    """Tolerances of ``h``. Units in the names; all documented in docs/tasks.md."""
+
+    contact_tol_m: float = 0.012  # vertical slack for "resting on" (tracker noise, block tilt)
+    same_height_tol_m: float = 0.012  # bottom faces this close count as the same height
+    neighbor_gap_m: float = 0.10  # neighbours: footprints at most this far apart
+    center_tol_m: float = 0.015  # |offset| along the long axis below this is "center"
+    table_z_m: float | None = None  # table top; None: anything not on a block is on the table
+
+
+class BlockGeometry:
+    """Derived geometry of one block pose: axes, extents, footprint."""
+
+    def __init__(self, pose: Pose, size_m: tuple[float, float, float]):
+        self.pose = pose
+        self.size = np.asarray(size_m, dtype=float)
+        self.r = pose.rotation
+        self.c = pose.p
+        # |R| @ half-size: half-extent of the oriented box along each world axis.
+        half = 0.5 * self.size
+        self.half_world = np.abs(self.r) @ half
+        self.bottom = self.c[2] - self.half_world[2]
+        self.top = self.c[2] + self.half_world[2]
+        vertical = int(np.argmax(np.abs(self.r[2, :])))
+        self.vertical_axis = vertical
+        # Long horizontal axis: the longest block axis that is not the vertical one.
+        horiz = [k for k in range(3) if k != vertical]
+        self.u_axis = horiz[0]
+        self.v_axis = horiz[1]
+        u = self.r[:, self.u_axis].copy()
+        u[2] = 0.0
+        n = np.linalg.norm(u)
+        self.u = u / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
+        self.v = np.array([-self.u[1], self.u[0], 0.0])
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
+        self.corners_xy = (self.c + corners @ self.r.T)[:, :2]
+
+    @property
+    def orientation(self) -> int:
+        # Table I: 1 stand (x vertical), 2 lie (z vertical), 3 side-lie (y vertical).
+        return {0: 1, 2: 2, 1: 3}[self.vertical_axis]
+
+    def extent_along(self, direction: np.ndarray) -> float:
+        """Full length of the block's footprint projected on a horizontal direction."""
+        proj = self.corners_xy @ direction[:2]
+        return float(proj.max() - proj.min())
+
+
+def orientation_class(pose: Pose, size_m: tuple[float, float, float]) -> int:
+    return BlockGeometry(pose, size_m).orientation
+
+
+def _footprint_separation(a: BlockGeometry, b: BlockGeometry) -> float:
+    """Largest separation of the two footprints over the boxes' own axes (<0: overlap depth)."""
+    best = -math.inf
+    for axis in (a.u, a.v, b.u, b.v):
+        pa = a.corners_xy @ axis[:2]
+        pb = b.corners_xy @ axis[:2]
+        sep = max(pb.min() - pa.max(), pa.min() - pb.max())
+        best = max(best, sep)
+    return best
+
+
+def _front(a: BlockGeometry, b: BlockGeometry) -> int:
+    return 1 if abs(float(a.u @ b.u)) >= _COS45 else 2
+
+
+def scene_graph(
+    poses: Mapping[str, Pose],
+    size_m: tuple[float, float, float],
+    params: SceneGraphParams | None = None,
+) -> nx.DiGraph:
+    """The heuristic ``h``: block poses -> directed scene graph with Table I edge attributes."""
+    params = params or SceneGraphParams()
+    geo = {k: BlockGeometry(p, size_m) for k, p in poses.items()}
+    g = nx.DiGraph()
+    names = list(geo)
+    for name in names:
+        g.add_node(name, pose=poses[name], orientation=geo[name].orientation, support="table")
+    for a in names:
+        for b in names:
+            if a == b:
+                continue
+            ga, gb = geo[a], geo[b]
+            sep = _footprint_separation(ga, gb)
+            if abs(gb.bottom - ga.top) <= params.contact_tol_m and sep < -1e-4:
+                offset = float((gb.c - ga.c) @ ga.u)
+                if abs(offset) < params.center_tol_m:
+                    pos = 1
+                else:
+                    pos = 3 if offset > 0 else 2
+                g.add_edge(a, b, attr=(gb.orientation, _front(ga, gb), pos, 0), kind="parent")
+                g.nodes[b]["support"] = "block"
+    parent_pairs = {frozenset(e) for e in g.edges}
+    for a in names:
+        for b in names:
+            if a == b or frozenset((a, b)) in parent_pairs:
+                continue
+            ga, gb = geo[a], geo[b]
+            if abs(ga.bottom - gb.bottom) > params.same_height_tol_m:
+                continue
+            sep = _footprint_separation(ga, gb)
+            if sep > params.neighbor_gap_m:
+                continue
+            d = gb.c - ga.c
+            along = float(d @ ga.u)
+            if abs(along) < params.center_tol_m:
+                along = float(d @ ga.v)
+            side = 2 if along > 0 else 1
+            g.add_edge(a, b, attr=(gb.orientation, _front(ga, gb), 0, side), kind="neighbor")
+    if params.table_z_m is not None:
+        for name in names:
+            if g.nodes[name]["support"] == "table" and abs(geo[name].bottom - params.table_z_m) > params.contact_tol_m:
+                g.nodes[name]["support"] = "air"
+    return g
