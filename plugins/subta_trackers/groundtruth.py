@@ -1,0 +1,49 @@
+"""Tracker ``groundtruth``: simulator block poses with tracker-like noise, latency and dropout."""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from subta.contracts import SessionContext, TrackedBlock, Tracker, WorldState
+from subta.geometry import Pose, quat_from_rpy, quat_multiply
+
+
+class GroundTruthParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    pos_noise_m: float = Field(0.001, ge=0, description="Std of Gaussian position noise per axis.")
+    ori_noise_deg: float = Field(0.3, ge=0, description="Std of Gaussian rotation noise per axis.")
+    latency_ticks: int = Field(1, ge=0, description="Poses are this many ticks old when reported.")
+    dropout: float = Field(0.0, ge=0, lt=1, description="Chance per block per tick that it is not seen "
+                           "(its last pose is kept and marked stale).")
+
+
+class GroundTruthTracker(Tracker):
+    def __init__(self, params: GroundTruthParams):
+        self.params = params
+
+    def reset(self, ctx: SessionContext) -> None:
+        self.rng = np.random.default_rng([ctx.seed, 7001])
+        self.queue: deque = deque(maxlen=self.params.latency_ticks + 1)
+        self.last: dict[str, TrackedBlock] = {}
+
+    def update(self, world: WorldState) -> dict[str, TrackedBlock]:
+        truth = world.robot.blocks if world.robot is not None else {}
+        self.queue.append(dict(truth))
+        seen = self.queue[0]
+        out: dict[str, TrackedBlock] = {}
+        p = self.params
+        for name in sorted(seen):
+            if p.dropout and self.rng.random() < p.dropout and name in self.last:
+                prev = self.last[name]
+                out[name] = TrackedBlock(prev.pose, prev.confidence * 0.9, stale=True)
+                continue
+            pose = seen[name]
+            pos = pose.p + self.rng.normal(0.0, p.pos_noise_m, 3)
+            rpy = np.radians(self.rng.normal(0.0, p.ori_noise_deg, 3))
+            q = quat_multiply(quat_from_rpy(*rpy), pose.q)
+            out[name] = TrackedBlock(Pose(tuple(pos), tuple(q / np.linalg.norm(q))), 1.0)
+        self.last = out
+        return out

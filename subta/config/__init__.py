@@ -1,0 +1,1 @@
+"""Session configs: pydantic models, YAML layering and overrides."""

@@ -1,0 +1,226 @@
+"""The session loop: a fixed-rate loop on a simulated clock.
+
+Order within a tick (the kernel owns it, components never call each other):
+operator -> retarget -> tracker -> intention -> planner -> behaviors -> robot -> observers.
+The operator sees the blocks tracked at the end of the previous tick, as a person
+sees the digital twin a frame late.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from subta.config.loader import ResolvedConfig, resolve_components
+from subta.contracts import HANDS, RobotCommand, SessionContext, WorldState
+from subta.geometry import Pose
+from subta.metrics import box_angle_deg, placement_metrics
+from subta.session.recorder import Recorder
+from subta.session.retarget import Retarget
+from subta.tasks.library import TaskLibrary
+
+__all__ = ["Session", "SessionResult", "run_session"]
+
+SETTLE_S = 1.0  # after the operator says done, let blocks come to rest before scoring
+MOVED_M = 0.02  # a released block counts as placed once it is this far from where it started
+
+
+@dataclass
+class SessionResult:
+    output_dir: Path
+    metrics: dict
+    reason: str
+    ticks: int
+    wall_s: float
+    events: int
+    safety: dict = field(default_factory=dict)
+
+
+class Session:
+    def __init__(self, rc: ResolvedConfig, manager: Any, output_dir: Path | None = None,
+                 operator_override: Any = None):
+        self.rc = rc
+        self.cfg = rc.config
+        self.manager = manager
+        self.comps = resolve_components(rc, manager)
+        lib = TaskLibrary(dirs=[Path(d) for d in self.cfg.tasks_dirs] + manager.task_dirs())
+        self.task = lib.get(self.cfg.task)
+        out = output_dir or Path(self.cfg.output.format(task=self.cfg.task, mode=self.cfg.mode, seed=self.cfg.seed))
+        self.out = Path(out)
+        self.retarget = Retarget(self.cfg.retarget)
+        self.ctx = SessionContext(task=self.task, mode=self.cfg.mode, seed=self.cfg.seed, rate_hz=self.cfg.rate_hz,
+                                  retarget=self.retarget, output_dir=self.out, config=self.cfg)
+        self.built = {k: comp.build(params) for k, (comp, params) in self.comps.items()}
+        if operator_override is not None:
+            self.built["operator"] = operator_override
+
+    def run(self, progress: Callable[[float, float, dict], None] | None = None) -> SessionResult:
+        cfg, ctx = self.cfg, self.ctx
+        self.out.mkdir(parents=True, exist_ok=True)
+        (self.out / "config.json").write_text(json.dumps(self.cfg.model_dump(mode="json"), indent=2))
+        robot = self.built["robot"]
+        operator = self.built["operator"]
+        tracker = self.built["tracker"]
+        intention = self.built.get("intention")
+        planner = self.built.get("planner")
+        behaviors = self.built.get("behaviors")
+        observers = [v for k, v in self.built.items() if k.startswith("observers.")]
+        hook = self.manager.hook
+        dt = 1.0 / cfg.rate_hz
+        obs = robot.connect(ctx)
+        block_names = sorted(obs.blocks)
+        initial = dict(obs.blocks)
+        rec = Recorder(self.out, block_names, rows_per_part=max(1, int(round(cfg.rate_hz))))
+        video = _VideoWriter(self.out / "session.mp4", cfg.rate_hz) if cfg.video else None
+        world = WorldState(tick=0, t_s=0.0, robot=obs)
+        tracker.reset(ctx)
+        world.blocks = tracker.update(world)
+        operator.reset(ctx, world)
+        for o in observers:
+            o.on_start(ctx, world)
+        hook.subta_session_start(ctx=ctx, world=world)
+
+        def emit(event: dict) -> None:
+            event = {"tick": world.tick, "t_s": round(world.t_s, 4), **event}
+            rec.event(event)
+            for o in observers:
+                o.on_event(world, event)
+            hook.subta_session_event(world=world, event=event)
+
+        emit({"type": "session_start", "task": self.task.name, "mode": cfg.mode, "seed": cfg.seed})
+        first_release: dict[str, float] = {}
+        held = {h: None for h in HANDS}
+        reason = "timeout"
+        done_at: float | None = None
+        n_ticks = int(math.ceil(cfg.timeout_s * cfg.rate_hz))
+        wall0 = time.perf_counter()
+        tick = 0
+        try:
+            for tick in range(1, n_ticks + 1):
+                t = tick * dt
+                prev = world
+                world = WorldState(tick=tick, t_s=t, robot=prev.robot, blocks=prev.blocks)
+                op = operator.act(world)
+                world.operator = op
+                cmd = RobotCommand(
+                    ee_target={h: self.retarget.hand_to_ee(op.hands[h].pose) for h in HANDS},
+                    gripper_closed={h: op.hands[h].grip >= 0.5 for h in HANDS},
+                )
+                world.blocks = tracker.update(world)
+                if intention is not None:
+                    world.intention = intention.estimate(world)
+                if planner is not None:
+                    world.plan = planner.plan(world)
+                if behaviors is not None:
+                    cmd = behaviors.adjust(world, cmd)
+                world.command = cmd
+                robot.command(cmd)
+                robot.step(dt)
+                world.robot = robot.observe()
+                for h in HANDS:
+                    now = world.robot.grasped.get(h)
+                    if now != held[h]:
+                        if held[h] is not None:
+                            emit({"type": "release" if not cmd.gripper_closed[h] else "slip", "hand": h,
+                                  "block": held[h]})
+                            first_release.setdefault(held[h], t)
+                        if now is not None:
+                            emit({"type": "grasp", "hand": h, "block": now})
+                        held[h] = now
+                rec.tick(world)
+                for o in observers:
+                    o.on_tick(world)
+                hook.subta_session_tick(world=world)
+                if video is not None and tick % max(1, int(round(cfg.rate_hz / video.fps))) == 0:
+                    video.add(robot.render())
+                if op.done and done_at is None:
+                    done_at = t
+                    emit({"type": "operator_done"})
+                if done_at is not None and t - done_at >= SETTLE_S:
+                    reason = "operator_done"
+                    break
+                if progress is not None:
+                    progress(t, cfg.timeout_s, {"placed": len(first_release)})
+                if cfg.realtime:
+                    lag = wall0 + t - time.perf_counter()
+                    if lag > 0:
+                        time.sleep(lag)
+        except KeyboardInterrupt:
+            reason = "interrupted"
+        finally:
+            final = world.robot.blocks if world.robot else {}
+            placed = _placed_blocks(final, initial, first_release, world.robot)
+            goals = [(g.name, g.poses) for g in self.task.goals]
+            m = placement_metrics(placed, goals, cfg.metrics.pos_tol_m, cfg.metrics.ori_tol_deg)
+            metrics = {"task": self.task.name, "mode": cfg.mode, "seed": cfg.seed, "end_reason": reason,
+                       "time_s": round(world.t_s, 4), **m.as_dict()}
+            if reason != "operator_done":
+                metrics["success"] = False
+            metrics["knocked"] = _knocked(final, initial, first_release)
+            safety = dict(getattr(robot, "safety_counts", {}) or {})
+            metrics["safety_clips"] = safety
+            emit({"type": "session_end", "reason": reason, "success": metrics["success"]})
+            rec.close()
+            (self.out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+            for o in observers:
+                o.on_end(world, metrics)
+            hook.subta_session_end(world=world, summary=metrics)
+            if video is not None:
+                video.close()
+            robot.close()
+        return SessionResult(self.out, metrics, reason, tick, time.perf_counter() - wall0, rec.n_events, safety)
+
+
+def _placed_blocks(final: dict[str, Pose], initial: dict[str, Pose], first_release: dict[str, float],
+                   robot_obs: Any) -> list[tuple[str, Pose]]:
+    held = set((robot_obs.grasped or {}).values()) if robot_obs is not None else set()
+    out = []
+    for name, t in sorted(first_release.items(), key=lambda kv: kv[1]):
+        if name in held or name not in final:
+            continue
+        moved = np.linalg.norm(final[name].p - initial[name].p) > MOVED_M or \
+            box_angle_deg(final[name], initial[name]) > 10.0
+        if moved:
+            out.append((name, final[name]))
+    return out
+
+
+def _knocked(final: dict[str, Pose], initial: dict[str, Pose], first_release: dict[str, float]) -> list[str]:
+    """Blocks that moved without ever being released by a hand: pushed or knocked over."""
+    return [n for n in final if n not in first_release and n in initial
+            and (np.linalg.norm(final[n].p - initial[n].p) > MOVED_M or box_angle_deg(final[n], initial[n]) > 10.0)]
+
+
+class _VideoWriter:
+    fps = 10.0
+
+    def __init__(self, path: Path, rate_hz: float):
+        self.path = path
+        self.fps = min(10.0, rate_hz)
+        self._w = None
+
+    def add(self, frame: Any) -> None:
+        if frame is None:
+            return
+        import cv2
+
+        if self._w is None:
+            h, w = frame.shape[:2]
+            self._w = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h))
+        self._w.write(cv2.cvtColor(np.asarray(frame, dtype=np.uint8), cv2.COLOR_RGB2BGR))
+
+    def close(self) -> None:
+        if self._w is not None:
+            self._w.release()
+
+
+def run_session(rc: ResolvedConfig, manager: Any, output_dir: Path | None = None, progress=None,
+                operator_override: Any = None) -> SessionResult:
+    return Session(rc, manager, output_dir, operator_override).run(progress)

@@ -1,0 +1,3 @@
+"""Pytest fixtures for plugin authors (registered as the ``subta`` pytest plugin)."""
+
+from __future__ import annotations
