@@ -41,7 +41,7 @@ class SceneGraphParams:
 
     contact_tol_m: float = 0.012  # vertical slack for "resting on" (tracker noise, block tilt)
     same_height_tol_m: float = 0.012  # bottom faces this close count as the same height
-    neighbor_gap_m: float = 0.10  # neighbours: footprints at most this far apart
+    neighbor_gap_m: float = 0.085  # neighbours: footprints at most this far apart (off the 5 cm grid on purpose)
     center_tol_m: float = 0.015  # |offset| along the long axis below this is "center"
     table_z_m: float | None = None  # table top; None: anything not on a block is on the table
 

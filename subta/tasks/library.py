@@ -84,6 +84,8 @@ def load_task(path: str | Path, text: str | None = None) -> Task:
         poses, found = solve_goal(goal, spec.block.size_m)
         if not found:
             found = relation_problems(goal, poses, spec.block.size_m, GOAL_GRAPH_PARAMS)
+        if not found:
+            found = _ambiguity(poses, spec.block.size_m)
         for p in found:
             p.field = f"goals.{i}." + (p.field or "")
             problems.append(p)
@@ -93,6 +95,27 @@ def load_task(path: str | Path, text: str | None = None) -> Task:
         _locate(problems, doc)
         raise UserError(problems)
     return task
+
+
+def _ambiguity(poses: dict[str, Pose], size_m: tuple[float, float, float]) -> list[Problem]:
+    """A goal whose graph changes when h's tolerances change by 10% sits on a tolerance edge:
+    tracker noise would flip its relations, so it is rejected."""
+    import dataclasses
+
+    def labels(g: nx.DiGraph) -> tuple:
+        return (sorted((n, d["orientation"], d["support"]) for n, d in g.nodes(data=True)),
+                sorted((a, b, d["attr"]) for a, b, d in g.edges(data=True)))
+
+    ref = labels(scene_graph(poses, size_m, GOAL_GRAPH_PARAMS))
+    for f in (0.9, 1.1):
+        p = dataclasses.replace(GOAL_GRAPH_PARAMS, **{k: getattr(GOAL_GRAPH_PARAMS, k) * f for k in
+                                                      ("contact_tol_m", "same_height_tol_m", "neighbor_gap_m",
+                                                       "center_tol_m")})
+        if labels(scene_graph(poses, size_m, p)) != ref:
+            return [Problem("the goal sits on the edge of a scene-graph tolerance: its relations change when "
+                            "the tolerances change by 20%", field="blocks",
+                            hint="move blocks clearly apart (gap_m) or clearly together")]
+    return []
 
 
 def _locate(problems: list[Problem], doc: YamlDoc) -> None:

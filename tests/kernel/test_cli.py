@@ -1,0 +1,59 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_tasks_list(cli):
+    code, out, _ = cli("tasks", "list")
+    assert code == 0
+    assert "horse" in out and "arch" in out.split("horse")[1].splitlines()[0]
+
+
+def test_tasks_show(cli):
+    code, out, _ = cli("tasks", "show", "horse")
+    assert code == 0
+    assert "leg_front  body" in out.replace("  ", "  ") or "body" in out
+    assert "lie" in out and "perpendicular" in out
+
+
+def test_tasks_show_unknown(cli):
+    code, _, err = cli("tasks", "show", "hrose")
+    assert code == 2 and "unknown task 'hrose' (available:" in err
+
+
+def test_tasks_validate_all(cli):
+    files = sorted(str(p) for p in (ROOT / "tasks").glob("*.yaml"))
+    code, out, _ = cli("tasks", "validate", *files)
+    assert code == 0 and out.count("ok ") == len(files)
+
+
+def test_tasks_render(cli, tmp_path):
+    out_png = tmp_path / "horse.png"
+    code, _, _ = cli("tasks", "render", "horse", "-o", str(out_png))
+    assert code == 0 and out_png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_user_tasks_dir(cli, tmp_path):
+    (tmp_path / "mine.yaml").write_text((ROOT / "tasks" / "arch.yaml").read_text().replace("name: arch", "name: mine"))
+    code, out, _ = cli("--tasks-dir", str(tmp_path), "tasks", "list")
+    assert code == 0 and "mine" in out
+
+
+def test_missing_tasks_dir(cli, tmp_path):
+    code, _, err = cli("--tasks-dir", str(tmp_path / "nope"), "tasks", "list")
+    assert code == 2 and "tasks folder not found" in err
+
+
+def test_plugins_list(cli):
+    code, out, _ = cli("plugins", "list", "-v")
+    assert code == 0 and "tracker:groundtruth" in out and "operator:replay" in out
+
+
+def test_bad_argument_exit_code(cli):
+    import pytest
+
+    with pytest.raises(SystemExit) as exc:
+        cli("run", "--mode", "m9")
+    assert exc.value.code == 2

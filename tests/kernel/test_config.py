@@ -1,0 +1,76 @@
+"""Configs: layering, overrides, located errors, component params validated by the component."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from subta.config.loader import load_config, resolve_components
+from subta.errors import UserError
+from subta.plugins.manager import PluginManager
+
+
+def test_default_config_resolves():
+    rc = load_config(None)
+    assert rc.config.task == "horse" and rc.config.robot.type == "pybullet"
+
+
+def test_extends_and_set(tmp_path):
+    (tmp_path / "base.yaml").write_text("task: arch\nseed: 3\ntracker: {type: groundtruth, pos_noise_m: 0.002}\n")
+    (tmp_path / "top.yaml").write_text("extends: base.yaml\nseed: 4\ntracker: {latency_ticks: 2}\n")
+    rc = load_config(tmp_path / "top.yaml", ["tracker.dropout=0.1", "mode=m2"])
+    c = rc.config
+    assert (c.task, c.seed, c.mode) == ("arch", 4, "m2")
+    assert c.tracker.params() == {"pos_noise_m": 0.002, "latency_ticks": 2, "dropout": 0.1}
+
+
+def test_unknown_key_located(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("task: arch\nsede: 3\n")
+    with pytest.raises(UserError) as exc:
+        load_config(f)
+    assert f"{f}:2: field 'sede': unknown field" in str(exc.value)
+
+
+def test_wrong_type_from_parent_file_located_there(tmp_path):
+    (tmp_path / "base.yaml").write_text("task: arch\nrate_hz: fast\n")
+    (tmp_path / "top.yaml").write_text("extends: base.yaml\n")
+    with pytest.raises(UserError) as exc:
+        load_config(tmp_path / "top.yaml")
+    assert "base.yaml:2: field 'rate_hz'" in str(exc.value)
+
+
+def test_unknown_component_in_config(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("task: arch\ntracker:\n  type: groundtruht\n")
+    rc = load_config(f)
+    with pytest.raises(UserError) as exc:
+        resolve_components(rc, PluginManager())
+    msg = str(exc.value)
+    assert "unknown tracker 'groundtruht' (available: groundtruth" in msg and f"{f}:3" in msg
+
+
+def test_component_params_checked_by_its_model(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("task: arch\ntracker:\n  type: groundtruth\n  pos_noise: 0.1\n")
+    rc = load_config(f)
+    with pytest.raises(UserError) as exc:
+        resolve_components(rc, PluginManager())
+    assert f"{f}:4: field 'tracker.pos_noise': unknown field" in str(exc.value)
+
+
+def test_bad_set(cli):
+    code, out, err = cli("config", "show", "--set", "seed")
+    assert code == 2 and "--set expects path.to.key=value" in err
+
+
+def test_config_show_and_schema(cli, tmp_path):
+    code, out, err = cli("config", "show", "--set", "seed=7")
+    assert code == 0 and "seed: 7" in out
+    code, out, err = cli("config", "schema", "-o", str(tmp_path))
+    assert code == 0
+    schema = json.loads((tmp_path / "subta-config.schema.json").read_text())
+    assert "task" in schema["properties"] and schema["properties"]["mode"]["enum"] == ["m1", "m2", "m3"]
+    task_schema = json.loads((tmp_path / "subta-task.schema.json").read_text())
+    assert "goals" in task_schema["required"]
