@@ -1,0 +1,75 @@
+"""Metrics on hand-made placements with known errors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from subta.geometry import Pose, quat_from_matrix, rotation_z
+from subta.metrics import box_angle_deg, placement_metrics
+from subta.tasks.library import TaskLibrary
+
+ARCH = TaskLibrary().get("arch")
+GOALS = [(g.name, g.poses) for g in ARCH.goals]
+
+
+def _world(poses, yaw=0.4, t=(0.1, 0.5, 0.0)):
+    r = rotation_z(yaw)
+    return {n: Pose(tuple(r @ p.p + np.array(t)), tuple(quat_from_matrix(r @ p.rotation))) for n, p in poses.items()}
+
+
+def test_perfect_placement_anywhere_on_the_table():
+    w = _world(ARCH.goals[0].poses)
+    placed = [(f"b{i}", w[n]) for i, n in enumerate(["leg_left", "leg_right", "lintel"])]
+    m = placement_metrics(placed, GOALS, 0.04, 15)
+    assert m.success and m.progress == 1.0
+    assert m.pos_err_m == pytest.approx(0.0, abs=1e-9) and m.ori_err_deg == pytest.approx(0.0, abs=1e-4)
+
+
+def test_known_position_and_orientation_errors():
+    w = _world(ARCH.goals[0].poses, yaw=0.0, t=(0, 0, 0))
+    lintel = w["lintel"]
+    moved = Pose(tuple(lintel.p + np.array([0.0, 0.02, 0.0])),
+                 tuple(quat_from_matrix(rotation_z(math.radians(6)) @ lintel.rotation)))
+    leg = w["leg_right"]
+    leg_moved = Pose(tuple(leg.p + np.array([0.01, 0.0, 0.0])), leg.quaternion)
+    # The anchor is the first placed block; the order of the others does not matter.
+    placed = [("a", w["leg_left"]), ("c", moved), ("b", leg_moved)]
+    m = placement_metrics(placed, GOALS, 0.04, 15)
+    assert m.pos_err_m == pytest.approx((0.02 + 0.01) / 2, abs=1e-9)
+    assert m.ori_err_deg == pytest.approx(6.0 / 2, abs=1e-6)
+    assert m.success
+
+
+def test_out_of_tolerance_counts_against_progress():
+    w = _world(ARCH.goals[0].poses)
+    far = Pose(tuple(w["lintel"].p + np.array([0.1, 0, 0])), w["lintel"].quaternion)
+    m = placement_metrics([("a", w["leg_left"]), ("b", w["leg_right"]), ("c", far)], GOALS, 0.04, 15)
+    assert not m.success and m.progress == pytest.approx(2 / 3)
+    assert m.pos_err_m == pytest.approx(0.05, abs=1e-9)
+
+
+def test_partial_and_empty():
+    w = _world(ARCH.goals[0].poses)
+    m = placement_metrics([("a", w["leg_left"]), ("b", w["leg_right"])], GOALS, 0.04, 15)
+    assert m.progress == pytest.approx(2 / 3) and not m.success
+    empty = placement_metrics([], GOALS, 0.04, 15)
+    assert empty.progress == 0.0 and empty.pos_err_m is None
+
+
+def test_box_symmetry_is_not_an_error():
+    p = Pose((0, 0, 0))
+    flipped = Pose((0, 0, 0), tuple(quat_from_matrix(np.diag([-1.0, -1.0, 1.0]))))
+    assert box_angle_deg(p, flipped) == pytest.approx(0.0, abs=1e-6)
+    turned = Pose((0, 0, 0), tuple(quat_from_matrix(rotation_z(math.radians(90)))))
+    assert box_angle_deg(p, turned) == pytest.approx(90.0, abs=1e-6)
+
+
+def test_anchor_starting_with_another_block():
+    # The operator starts with the right leg; it becomes the anchor and matches goal node leg_right.
+    w = _world(ARCH.goals[0].poses)
+    placed = [("x", w["leg_right"]), ("y", w["leg_left"]), ("z", w["lintel"])]
+    m = placement_metrics(placed, GOALS, 0.04, 15)
+    assert m.success and m.pos_err_m == pytest.approx(0.0, abs=1e-9)
