@@ -1,0 +1,108 @@
+"""Configuration of the pybullet robot backend (pydantic only, no pybullet import)."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+__all__ = ["PybulletParams", "PANDA_HOME"]
+
+# Panda home posture: elbow up, hand pointing down, fingers across the robot's x axis.
+PANDA_HOME = (0.0, -0.6, 0.0, -2.4, 0.0, 1.8, 0.785)
+
+Vec3 = tuple[float, float, float]
+
+
+class PybulletParams(BaseModel):
+    """Parameters of the simulated two-Panda cell."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    # --- physics -----------------------------------------------------------------------
+    physics_hz: float = Field(
+        240.0, gt=0, description="Physics rate; each step(dt) runs round(dt * physics_hz) sub-steps.")
+    gravity_m_s2: float = Field(-9.81, description="Gravity along world z.")
+    solver_iterations: int = Field(
+        20, ge=1, le=500, description="Bullet constraint-solver iterations per sub-step (speed vs. contact stiffness).")
+
+    # --- cell layout ---------------------------------------------------------------------
+    left_base_m: Vec3 = Field((-0.40, 0.0, 0.0), description="World position of the left Panda's base.")
+    right_base_m: Vec3 = Field((0.40, 0.0, 0.0), description="World position of the right Panda's base.")
+    base_yaw_deg: float = Field(
+        90.0, description="Yaw of both bases; 90 makes the arms face +y, away from the operator.")
+    table_min_m: tuple[float, float] = Field((-0.80, -0.30), description="Table top x, y lower corner (top at z = 0).")
+    table_max_m: tuple[float, float] = Field((0.80, 0.90), description="Table top x, y upper corner.")
+    table_thickness_m: float = Field(0.05, gt=0, description="Thickness of the table box under z = 0.")
+    table_friction: float = Field(0.6, ge=0, description="Lateral friction of the table top.")
+    home_joints: tuple[float, float, float, float, float, float, float] = Field(
+        PANDA_HOME, description="Initial arm joints (rad) and the null-space rest posture of the IK.")
+
+    # --- block placement -----------------------------------------------------------------
+    block_x_range_m: tuple[float, float] = Field(
+        (-0.40, 0.40), description="x range of block centres at start (the pick-up band).")
+    block_y_range_m: tuple[float, float] = Field(
+        (0.28, 0.45), description="y range of block centres at start (the pick-up band, nearer the robots).")
+    block_clearance_m: float = Field(
+        0.04, ge=0, description="Minimum free gap between the footprints of two blocks at start.")
+    block_min_center_distance_m: float = Field(
+        0.12, ge=0, description="Minimum distance between two block centres at start.")
+    assembly_center_m: tuple[float, float] = Field(
+        (0.0, 0.58), description="Centre of the assembly area kept free of blocks at start.")
+    assembly_radius_m: float = Field(
+        0.12, ge=0, description="Radius of the assembly area; no block footprint may enter it at start.")
+    placement_attempts: int = Field(
+        2000, ge=1, description="Rejection-sampling attempts per block before the placement is restarted.")
+
+    # --- safety ---------------------------------------------------------------------------
+    workspace_min_m: Vec3 = Field(
+        (-0.70, 0.05, 0.01), description="Lower corner of the box the end-effector target is clamped into.")
+    workspace_max_m: Vec3 = Field(
+        (0.70, 0.90, 0.70), description="Upper corner of the box the end-effector target is clamped into.")
+    max_ee_speed_m_s: float = Field(
+        0.5, gt=0, description="End-effector linear speed limit (applied to the target each control period).")
+    max_ee_angular_speed_deg_s: float = Field(
+        360.0, gt=0, description="End-effector angular speed limit of the target orientation.")
+    max_joint_speed_rad_s: float = Field(
+        2.0, gt=0, description="Arm joint speed limit (per-period change of joint targets and motor max velocity).")
+    joint_limit_margin_rad: float = Field(
+        0.02, ge=0, description="Joint targets are kept this far inside the URDF joint limits.")
+    arm_min_distance_m: float = Field(
+        0.03, ge=0, description="The two arms are kept at least this far apart (checked on the commanded joints); "
+        "a joint move that would bring them closer is shortened, or held when they are already too close.")
+    table_clearance_m: float = Field(
+        0.01, ge=0, description="Arm links 2 to the hand are kept at least this far above the table top "
+        "(checked on the commanded joints).")
+    arm_force_n: float = Field(
+        240.0, gt=0, description="Maximum motor force/torque of the arm joints (clipped to the URDF effort).")
+
+    # --- IK -------------------------------------------------------------------------------
+    ik_iterations: int = Field(20, ge=1, description="maxNumIterations of pybullet's IK per command.")
+    ik_residual_m: float = Field(1e-4, gt=0, description="residualThreshold of pybullet's IK.")
+
+    # --- gripper ----------------------------------------------------------------------------
+    gripper_force_n: float = Field(40.0, gt=0, description="Finger force when closing (per finger).")
+    gripper_open_width_m: float = Field(
+        0.08, gt=0, le=0.08, description="Finger opening when the gripper is commanded open (sum of both fingers).")
+    gripper_speed_m_s: float = Field(0.1, gt=0, description="Maximum finger joint speed.")
+    finger_friction: float = Field(1.0, ge=0, description="Lateral friction of the finger pads.")
+    attach_on_grasp: bool = Field(
+        True, description="While closing with both fingers on the same block, hold it with a force-limited fixed "
+        "constraint (removed as soon as the gripper opens or the contacts are lost).")
+    attach_max_force_n: float = Field(60.0, gt=0, description="Force limit of the grasp constraint.")
+
+    # --- camera -----------------------------------------------------------------------------
+    camera_eye_m: Vec3 = Field((0.0, -0.55, 1.35), description="Render camera position (behind/above the operator).")
+    camera_target_m: Vec3 = Field((0.0, 0.42, 0.0), description="Point the render camera looks at.")
+    camera_fov_deg: float = Field(50.0, gt=0, lt=180, description="Vertical field of view of the render camera.")
+
+    @model_validator(mode="after")
+    def _check(self) -> PybulletParams:
+        for lo, hi, name in (
+            (self.workspace_min_m, self.workspace_max_m, "workspace"),
+            (self.table_min_m, self.table_max_m, "table"),
+        ):
+            if any(a >= b for a, b in zip(lo, hi, strict=True)):
+                raise ValueError(f"{name} lower corner must be below its upper corner on every axis")
+        for rng, name in ((self.block_x_range_m, "block_x_range_m"), (self.block_y_range_m, "block_y_range_m")):
+            if rng[0] > rng[1]:
+                raise ValueError(f"{name}: the lower bound is above the upper bound")
+        return self

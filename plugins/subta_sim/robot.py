@@ -1,0 +1,486 @@
+"""Two Franka Pandas on a table in headless pybullet, with the task's blocks.
+
+pybullet is imported in :meth:`PybulletRobot.connect`, never at module import, so that
+``import subta_sim`` (done by ``subta plugins list``) stays light. Each robot owns its
+own physics client (``p.DIRECT``), so several can live in one process.
+
+End-effector frame: the Panda's ``panda_grasptarget`` link (index 11), between the
+fingertips. Its z axis points out of the hand toward the fingertips (the approach
+direction), its y axis is the finger opening/closing direction. A top-down grasp has
+EE z = world -z.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+from typing import Any
+
+import numpy as np
+
+from subta.contracts import HANDS, DeviceNotConnectedError, Robot, RobotCommand, RobotObservation, SessionContext
+from subta.geometry import Pose, quat_angle_deg, quat_from_rpy
+from subta_sim.layout import place_blocks
+from subta_sim.params import PybulletParams
+
+__all__ = ["PybulletRobot", "PybulletParams", "EE_LINK", "ARM_JOINTS", "FINGER_JOINTS"]
+
+ARM_JOINTS = (0, 1, 2, 3, 4, 5, 6)
+FINGER_JOINTS = (9, 10)
+EE_LINK = 11  # panda_grasptarget
+HAND_LINK = 8  # panda_hand
+SAFETY_KEYS = ("invalid_target", "workspace", "ee_speed", "ee_angular_speed", "joint_limit", "joint_speed",
+               "ee_speed_joint", "clearance")
+
+
+def _slerp(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
+    d = float(np.dot(a, b))
+    if d < 0:
+        b, d = -b, -d
+    if d > 0.9995:
+        q = a + t * (b - a)
+        return q / np.linalg.norm(q)
+    th = math.acos(min(1.0, d))
+    q = (math.sin((1 - t) * th) * a + math.sin(t * th) * b) / math.sin(th)
+    return q / np.linalg.norm(q)
+
+
+class _Arm:
+    """Per-arm state: body id, limits, last commanded target and joint targets."""
+
+    def __init__(self, body: int):
+        self.body = body
+        self.lower = np.zeros(7)
+        self.upper = np.zeros(7)
+        self.max_force = np.zeros(7)
+        self.ik_lower: list[float] = []
+        self.ik_upper: list[float] = []
+        self.ik_range: list[float] = []
+        self.ik_rest: list[float] = []
+        self.target_p = np.zeros(3)
+        self.target_q = np.array([0.0, 0.0, 0.0, 1.0])
+        self.q_cmd = np.zeros(7)
+        self.ik_seed: list[float] = []
+        self.closed = False
+        self.finger_target = 0.04
+        self.constraint: int | None = None
+        self.attached: str | None = None
+        self.lost_contact_steps = 0
+        self.grasped: str | None = None
+        self.twin = -1
+        self.base_inv_p: Any = (0.0, 0.0, 0.0)
+        self.base_inv_q: Any = (0.0, 0.0, 0.0, 1.0)
+
+
+class PybulletRobot(Robot):
+    """Simulated bimanual Panda cell (component ``robot:pybullet``)."""
+
+    def __init__(self, params: PybulletParams | dict | None = None):
+        if params is None:
+            params = PybulletParams()
+        elif isinstance(params, dict):
+            params = PybulletParams.model_validate(params)
+        self.params: PybulletParams = params
+        self.safety_counts: dict[str, int] = {k: 0 for k in SAFETY_KEYS}
+        self._p: Any = None
+        self._cid: int | None = None
+        self._kin_cid: int | None = None
+        self._arms: dict[str, _Arm] = {}
+        self._blocks: dict[str, int] = {}
+        self._block_names: dict[int, str] = {}
+        self._period = 0.05
+        self.sim_time_s = 0.0
+        self.initial_block_poses: dict[str, Pose] = {}
+
+    # ------------------------------------------------------------------ lifecycle
+    def _require(self) -> Any:
+        if self._cid is None:
+            raise DeviceNotConnectedError("PybulletRobot: call connect() first (or the robot was closed)")
+        return self._p
+
+    def connect(self, ctx: SessionContext) -> RobotObservation:
+        import pybullet as p
+        import pybullet_data
+
+        if self._cid is not None:
+            self.close()
+        prm = self.params
+        self._p = p
+        cid = p.connect(p.DIRECT)
+        if cid < 0:
+            raise RuntimeError("pybullet: could not start a DIRECT physics client")
+        self._cid = cid
+        self._kin_cid = p.connect(p.DIRECT)  # kinematics-only twin for the EE speed guard; never stepped
+        self._period = 1.0 / float(ctx.rate_hz) if ctx.rate_hz else 0.05
+        self.safety_counts = {k: 0 for k in SAFETY_KEYS}
+        self.sim_time_s = 0.0
+        kw = {"physicsClientId": cid}
+        p.resetSimulation(**kw)
+        p.setGravity(0.0, 0.0, prm.gravity_m_s2, **kw)
+        p.setTimeStep(1.0 / prm.physics_hz, **kw)
+        p.setPhysicsEngineParameter(numSolverIterations=prm.solver_iterations, numSubSteps=0,
+                                    deterministicOverlappingPairs=1, **kw)
+
+        # Table: a static box whose top face is z = 0.
+        (x0, y0), (x1, y1) = prm.table_min_m, prm.table_max_m
+        half = [(x1 - x0) / 2, (y1 - y0) / 2, prm.table_thickness_m / 2]
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, **kw)
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[0.55, 0.45, 0.35, 1.0], **kw)
+        self._table = p.createMultiBody(0.0, col, vis, [(x0 + x1) / 2, (y0 + y1) / 2, -half[2]], **kw)
+        p.changeDynamics(self._table, -1, lateralFriction=prm.table_friction, **kw)
+
+        # The kinematics twin gets the same table, for the arm-table clearance check.
+        kcol = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=self._kin_cid)
+        self._kin_table = p.createMultiBody(0.0, kcol, -1, [(x0 + x1) / 2, (y0 + y1) / 2, -half[2]],
+                                            physicsClientId=self._kin_cid)
+        urdf = os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")
+        base_q = quat_from_rpy(0.0, 0.0, math.radians(prm.base_yaw_deg))
+        home = np.asarray(prm.home_joints, dtype=float)
+        self._arms = {}
+        for hand, base in (("left", prm.left_base_m), ("right", prm.right_base_m)):
+            body = p.loadURDF(urdf, list(base), list(base_q), useFixedBase=True,
+                              flags=p.URDF_ENABLE_CACHED_GRAPHICS_SHAPES, **kw)
+            arm = _Arm(body)
+            arm.twin = p.loadURDF(urdf, list(base), list(base_q), useFixedBase=True, physicsClientId=self._kin_cid)
+            # The IK works in the base link's inertial (COM) frame, which pybullet reports as the base pose.
+            com_p, com_q = p.getBasePositionAndOrientation(body, **kw)
+            arm.base_inv_p, arm.base_inv_q = p.invertTransform(com_p, com_q)
+            for i, j in enumerate(ARM_JOINTS):
+                info = p.getJointInfo(body, j, **kw)
+                arm.lower[i], arm.upper[i] = info[8], info[9]
+                arm.max_force[i] = min(prm.arm_force_n, info[10]) if info[10] > 0 else prm.arm_force_n
+            f_lo, f_hi = [], []
+            for j in FINGER_JOINTS:
+                info = p.getJointInfo(body, j, **kw)
+                f_lo.append(info[8])
+                f_hi.append(info[9])
+                p.changeDynamics(body, j, lateralFriction=prm.finger_friction, **kw)
+            home_c = np.clip(home, arm.lower + prm.joint_limit_margin_rad, arm.upper - prm.joint_limit_margin_rad)
+            arm.ik_lower = [*arm.lower.tolist(), *f_lo]
+            arm.ik_upper = [*arm.upper.tolist(), *f_hi]
+            arm.ik_range = [hi - lo for lo, hi in zip(arm.ik_lower, arm.ik_upper, strict=True)]
+            open_half = prm.gripper_open_width_m / 2
+            arm.ik_rest = [*home_c.tolist(), open_half, open_half]
+            for i, j in enumerate(ARM_JOINTS):
+                p.resetJointState(body, j, float(home_c[i]), **kw)
+            for j in FINGER_JOINTS:
+                p.resetJointState(body, j, open_half, **kw)
+            arm.q_cmd = home_c.copy()
+            arm.ik_seed = list(arm.ik_rest)
+            arm.finger_target = open_half
+            st = p.getLinkState(body, EE_LINK, computeForwardKinematics=True, **kw)
+            arm.target_p = np.asarray(st[4], dtype=float)
+            arm.target_q = np.asarray(st[5], dtype=float)
+            self._arms[hand] = arm
+            self._apply_arm(arm)
+            self._apply_gripper(arm)
+
+        # Blocks, lying flat in the pick-up band.
+        task = ctx.task
+        size = tuple(float(v) for v in task.size_m)
+        prof = task.spec.block
+        poses = place_blocks(
+            int(task.n_blocks), size, int(ctx.seed), x_range=prm.block_x_range_m, y_range=prm.block_y_range_m,
+            clearance=prm.block_clearance_m, min_center_distance=prm.block_min_center_distance_m,
+            keep_free_center=prm.assembly_center_m, keep_free_radius=prm.assembly_radius_m,
+            attempts=prm.placement_attempts)
+        self.initial_block_poses = dict(poses)
+        bhalf = [size[0] / 2, size[1] / 2, size[2] / 2]
+        bcol = p.createCollisionShape(p.GEOM_BOX, halfExtents=bhalf, **kw)
+        bvis = p.createVisualShape(p.GEOM_BOX, halfExtents=bhalf, rgbaColor=list(prof.color_rgba), **kw)
+        self._blocks, self._block_names = {}, {}
+        for name, pose in poses.items():
+            bid = p.createMultiBody(float(prof.mass_kg), bcol, bvis, list(pose.position), list(pose.quaternion), **kw)
+            p.changeDynamics(bid, -1, lateralFriction=float(prof.friction), spinningFriction=0.001,
+                             rollingFriction=0.0, **kw)
+            self._blocks[name] = bid
+            self._block_names[bid] = name
+        return self.observe()
+
+    def close(self) -> None:
+        for cid in (self._cid, self._kin_cid):
+            if cid is not None:
+                with contextlib.suppress(Exception):  # already gone
+                    self._p.disconnect(physicsClientId=cid)
+        self._cid = None
+        self._kin_cid = None
+        self._arms = {}
+        self._blocks = {}
+        self._block_names = {}
+
+    def __del__(self) -> None:  # best effort; never raise from a finalizer
+        with contextlib.suppress(Exception):
+            self.close()
+
+    # ------------------------------------------------------------------ control
+    def _apply_arm(self, arm: _Arm) -> None:
+        p, cid = self._p, self._cid
+        vmax = self.params.max_joint_speed_rad_s
+        for i, j in enumerate(ARM_JOINTS):
+            p.setJointMotorControl2(arm.body, j, p.POSITION_CONTROL, targetPosition=float(arm.q_cmd[i]),
+                                    force=float(arm.max_force[i]), maxVelocity=vmax, physicsClientId=cid)
+
+    def _apply_gripper(self, arm: _Arm) -> None:
+        p, cid, prm = self._p, self._cid, self.params
+        target = 0.0 if arm.closed else prm.gripper_open_width_m / 2
+        arm.finger_target = target
+        for j in FINGER_JOINTS:
+            p.setJointMotorControl2(arm.body, j, p.POSITION_CONTROL, targetPosition=target,
+                                    force=prm.gripper_force_n, maxVelocity=prm.gripper_speed_m_s,
+                                    physicsClientId=cid)
+
+    def _limit_target(self, arm: _Arm, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
+        prm, c = self.params, self.safety_counts
+        pos = np.asarray(pose.position, dtype=float)
+        q = np.asarray(pose.quaternion, dtype=float)
+        if pos.shape != (3,) or not np.all(np.isfinite(pos)):
+            c["invalid_target"] += 1
+            pos = arm.target_p.copy()
+        qn = float(np.linalg.norm(q)) if q.shape == (4,) and np.all(np.isfinite(q)) else 0.0
+        if qn < 1e-9:
+            c["invalid_target"] += 1
+            q = arm.target_q.copy()
+        else:
+            q = q / qn
+        # Workspace box.
+        lo, hi = np.asarray(prm.workspace_min_m), np.asarray(prm.workspace_max_m)
+        clamped = np.clip(pos, lo, hi)
+        if np.any(clamped != pos):
+            c["workspace"] += 1
+        pos = clamped
+        # Linear speed: the target moves at most v * period from the last commanded target.
+        step = pos - arm.target_p
+        dmax = prm.max_ee_speed_m_s * self._period
+        n = float(np.linalg.norm(step))
+        if n > dmax:
+            c["ee_speed"] += 1
+            pos = arm.target_p + step * (dmax / n)
+        # Angular speed.
+        amax = prm.max_ee_angular_speed_deg_s * self._period
+        ang = quat_angle_deg(arm.target_q, q)
+        if ang > amax:
+            c["ee_angular_speed"] += 1
+            q = _slerp(arm.target_q, q, amax / ang)
+        return pos, q
+
+    def command(self, cmd: RobotCommand) -> None:
+        p = self._require()
+        cid, prm = self._cid, self.params
+        moved: list[str] = []
+        previous = {h: a.q_cmd.copy() for h, a in self._arms.items()}
+        for hand in HANDS:
+            arm = self._arms[hand]
+            pose = cmd.ee_target.get(hand) if cmd.ee_target else None
+            if pose is not None:
+                pos, q = self._limit_target(arm, pose)
+                arm.target_p, arm.target_q = pos, q
+                # With currentPositions, pybullet reads the IK target in the base's COM frame.
+                lp, lq = p.multiplyTransforms(arm.base_inv_p, arm.base_inv_q, pos.tolist(), q.tolist())
+                sol = p.calculateInverseKinematics(
+                    arm.body, EE_LINK, lp, lq,
+                    lowerLimits=arm.ik_lower, upperLimits=arm.ik_upper, jointRanges=arm.ik_range,
+                    restPoses=arm.ik_rest, currentPositions=arm.ik_seed,
+                    maxNumIterations=prm.ik_iterations, residualThreshold=prm.ik_residual_m,
+                    physicsClientId=cid)
+                q_ik = np.asarray(sol[:7], dtype=float)
+                if not np.all(np.isfinite(q_ik)):
+                    self.safety_counts["invalid_target"] += 1
+                    q_ik = arm.q_cmd.copy()
+                m = prm.joint_limit_margin_rad
+                q_lim = np.clip(q_ik, arm.lower + m, arm.upper - m)
+                if np.any(np.abs(q_lim - q_ik) > 1e-9):
+                    self.safety_counts["joint_limit"] += 1
+                dq = q_lim - arm.q_cmd
+                dq_max = prm.max_joint_speed_rad_s * self._period
+                if np.any(np.abs(dq) > dq_max):
+                    self.safety_counts["joint_speed"] += 1
+                    dq = dq * (dq_max / float(np.max(np.abs(dq))))  # keep the direction of the joint motion
+                arm.q_cmd = self._limit_joint_step_by_ee_speed(arm, arm.q_cmd + dq)
+                moved.append(hand)
+            closed = bool(cmd.gripper_closed.get(hand, arm.closed)) if cmd.gripper_closed else arm.closed
+            if closed != arm.closed:
+                arm.closed = closed
+                if not closed:
+                    self._detach(arm)
+                self._apply_gripper(arm)
+        if moved:
+            self._keep_clear(previous)
+            for hand in moved:
+                arm = self._arms[hand]
+                arm.ik_seed = [*arm.q_cmd.tolist(), *arm.ik_seed[7:]]
+                self._apply_arm(arm)
+
+    def _violation(self, qs: dict[str, np.ndarray]) -> float:
+        """How far (m) joint configurations ``qs`` break the arm-arm and arm-table clearances; 0 = clear."""
+        p, kc, prm = self._p, self._kin_cid, self.params
+        for hand, q in qs.items():
+            twin = self._arms[hand].twin
+            for i, j in enumerate(ARM_JOINTS):
+                p.resetJointState(twin, j, float(q[i]), physicsClientId=kc)
+        bad = 0.0
+        need = prm.arm_min_distance_m
+        if need > 0:
+            pts = p.getClosestPoints(self._arms["left"].twin, self._arms["right"].twin, need, physicsClientId=kc)
+            bad += max((need - c[8] for c in pts), default=0.0)
+        need_t = prm.table_clearance_m
+        for hand in qs:
+            pts = p.getClosestPoints(self._arms[hand].twin, self._kin_table, need_t, physicsClientId=kc)
+            # Links 0-1 sit on the table by design; fingers may touch it (the EE box keeps them above).
+            bad += max((need_t - c[8] for c in pts if 2 <= c[3] <= HAND_LINK), default=0.0)
+        return max(bad, 0.0)
+
+    def _keep_clear(self, previous: dict[str, np.ndarray]) -> None:
+        """Shorten the joint moves so the arms keep clear of each other and of the table."""
+        new = {h: a.q_cmd.copy() for h, a in self._arms.items()}
+        if self._violation(new) <= 1e-9:
+            return
+        self.safety_counts["clearance"] += 1
+        old = previous
+        v_old = self._violation(old)
+        if v_old > 1e-9:
+            # Already too close: accept the move only if it does not make things worse.
+            if self._violation(new) <= v_old:
+                return
+            for h, a in self._arms.items():
+                a.q_cmd = old[h].copy()
+            return
+        lo, hi = 0.0, 1.0
+        for _ in range(8):
+            mid = 0.5 * (lo + hi)
+            if self._violation({h: old[h] + mid * (new[h] - old[h]) for h in new}) <= 1e-9:
+                lo = mid
+            else:
+                hi = mid
+        for h, a in self._arms.items():
+            a.q_cmd = old[h] + lo * (new[h] - old[h])
+
+    def _fk(self, arm: _Arm, q: np.ndarray) -> np.ndarray:
+        """EE position for arm joints ``q``, from the kinematics-only twin (the physics is untouched)."""
+        p, kc = self._p, self._kin_cid
+        for i, j in enumerate(ARM_JOINTS):
+            p.resetJointState(arm.twin, j, float(q[i]), physicsClientId=kc)
+        return np.asarray(p.getLinkState(arm.twin, EE_LINK, computeForwardKinematics=True,
+                                         physicsClientId=kc)[4], dtype=float)
+
+    def _limit_joint_step_by_ee_speed(self, arm: _Arm, q_new: np.ndarray) -> np.ndarray:
+        """Shorten the joint move so that the EE, from where it is now, moves at most v * period.
+
+        The Cartesian target is already rate limited, but when the target cannot be reached
+        (joint limits, out of reach, a wrist turn about a distant point) the joint motion could
+        still sweep the hand fast; this exact forward-kinematics check bounds that too.
+        """
+        js = self._p.getJointStates(arm.body, list(ARM_JOINTS), physicsClientId=self._cid)
+        q_act = np.array([s[0] for s in js], dtype=float)
+        dmax = self.params.max_ee_speed_m_s * self._period
+        x0 = self._fk(arm, q_act)
+        if float(np.linalg.norm(self._fk(arm, q_new) - x0)) <= dmax:
+            return q_new
+        self.safety_counts["ee_speed_joint"] += 1
+        lo, hi = 0.0, 1.0
+        for _ in range(10):
+            mid = 0.5 * (lo + hi)
+            if float(np.linalg.norm(self._fk(arm, q_act + mid * (q_new - q_act)) - x0)) <= dmax:
+                lo = mid
+            else:
+                hi = mid
+        return q_act + lo * (q_new - q_act)
+
+    # ------------------------------------------------------------------ grasping
+    def _finger_blocks(self, arm: _Arm, link: int) -> set[int]:
+        pts = self._p.getContactPoints(bodyA=arm.body, linkIndexA=link, physicsClientId=self._cid)
+        return {c[2] for c in pts if c[2] in self._block_names}
+
+    def _detach(self, arm: _Arm) -> None:
+        if arm.constraint is not None:
+            with contextlib.suppress(Exception):
+                self._p.removeConstraint(arm.constraint, physicsClientId=self._cid)
+        arm.constraint = None
+        arm.attached = None
+        arm.lost_contact_steps = 0
+
+    def _update_grasp(self, arm: _Arm) -> None:
+        p, cid, prm = self._p, self._cid, self.params
+        a = self._finger_blocks(arm, FINGER_JOINTS[0])
+        b = self._finger_blocks(arm, FINGER_JOINTS[1])
+        both = a & b
+        touching = None
+        if both:
+            if arm.attached is not None and self._blocks[arm.attached] in both:
+                touching = arm.attached
+            else:
+                touching = self._block_names[min(both)]
+        if arm.attached is not None:
+            bid = self._blocks[arm.attached]
+            if bid in a or bid in b:
+                arm.lost_contact_steps = 0
+            else:
+                arm.lost_contact_steps += 1
+                if arm.lost_contact_steps >= 3:  # the block slipped out of the fingers
+                    self._detach(arm)
+        if arm.closed and prm.attach_on_grasp and arm.attached is None and touching is not None:
+            bid = self._blocks[touching]
+            hs = p.getLinkState(arm.body, HAND_LINK, computeForwardKinematics=True, physicsClientId=cid)
+            bp, bq = p.getBasePositionAndOrientation(bid, physicsClientId=cid)
+            inv_p, inv_q = p.invertTransform(hs[4], hs[5])
+            rel_p, rel_q = p.multiplyTransforms(inv_p, inv_q, bp, bq)
+            # JOINT_FIXED: child frame (block centre) pinned at rel pose in the hand link frame.
+            hand_inertial = p.getDynamicsInfo(arm.body, HAND_LINK, physicsClientId=cid)
+            # Constraint frames are given relative to the link's centre of mass (inertial frame).
+            ip, iq = hand_inertial[3], hand_inertial[4]
+            inv_ip, inv_iq = p.invertTransform(ip, iq)
+            parent_p, parent_q = p.multiplyTransforms(inv_ip, inv_iq, rel_p, rel_q)
+            cons = p.createConstraint(arm.body, HAND_LINK, bid, -1, p.JOINT_FIXED, [0, 0, 0],
+                                      parent_p, [0, 0, 0], parent_q, [0, 0, 0, 1], physicsClientId=cid)
+            p.changeConstraint(cons, maxForce=prm.attach_max_force_n, physicsClientId=cid)
+            arm.constraint = cons
+            arm.attached = touching
+            arm.lost_contact_steps = 0
+        if arm.attached is not None:
+            arm.grasped = arm.attached
+        else:
+            arm.grasped = touching
+
+    def step(self, dt_s: float) -> None:
+        p = self._require()
+        n = int(round(float(dt_s) * self.params.physics_hz))
+        for _ in range(n):
+            p.stepSimulation(physicsClientId=self._cid)
+        self.sim_time_s += n / self.params.physics_hz
+        for arm in self._arms.values():
+            self._update_grasp(arm)
+
+    # ------------------------------------------------------------------ sensing
+    def observe(self) -> RobotObservation:
+        p = self._require()
+        cid = self._cid
+        ee, width, joints, grasped = {}, {}, {}, {}
+        for hand, arm in self._arms.items():
+            st = p.getLinkState(arm.body, EE_LINK, computeForwardKinematics=True, physicsClientId=cid)
+            ee[hand] = Pose(tuple(float(v) for v in st[4]), tuple(float(v) for v in st[5]))  # type: ignore[arg-type]
+            js = p.getJointStates(arm.body, [*ARM_JOINTS, *FINGER_JOINTS], physicsClientId=cid)
+            joints[hand] = [float(s[0]) for s in js[:7]]
+            width[hand] = float(js[7][0] + js[8][0])
+            grasped[hand] = arm.grasped
+        blocks = {}
+        for name, bid in self._blocks.items():
+            bp, bq = p.getBasePositionAndOrientation(bid, physicsClientId=cid)
+            blocks[name] = Pose(tuple(float(v) for v in bp), tuple(float(v) for v in bq))  # type: ignore[arg-type]
+        return RobotObservation(ee=ee, gripper_width_m=width, joints=joints, grasped=grasped, blocks=blocks)
+
+    def joint_limits(self, hand: str) -> tuple[np.ndarray, np.ndarray]:
+        """URDF position limits of the seven arm joints of ``hand``."""
+        self._require()
+        arm = self._arms[hand]
+        return arm.lower.copy(), arm.upper.copy()
+
+    def render(self, width: int = 640, height: int = 480) -> Any:
+        p = self._require()
+        prm = self.params
+        view = p.computeViewMatrix(list(prm.camera_eye_m), list(prm.camera_target_m), [0, 0, 1],
+                                   physicsClientId=self._cid)
+        proj = p.computeProjectionMatrixFOV(prm.camera_fov_deg, width / height, 0.05, 5.0, physicsClientId=self._cid)
+        img = p.getCameraImage(int(width), int(height), view, proj, renderer=p.ER_TINY_RENDERER,
+                               physicsClientId=self._cid)
+        rgba = np.asarray(img[2], dtype=np.uint8).reshape(int(height), int(width), 4)
+        return np.ascontiguousarray(rgba[:, :, :3])

@@ -1,0 +1,273 @@
+"""The pybullet robot backend: reaching, safety limits, real-contact grasping, determinism."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pybullet")
+
+from subta_sim.params import PybulletParams  # noqa: E402
+from subta_sim.robot import PybulletRobot  # noqa: E402
+
+from subta.contracts import DeviceNotConnectedError, RobotCommand, SessionContext  # noqa: E402
+from subta.geometry import Pose, quat_angle_deg, quat_from_matrix  # noqa: E402
+from subta.tasks.library import TaskLibrary  # noqa: E402
+
+RATE_HZ = 20.0
+DT = 1.0 / RATE_HZ
+TOP_DOWN = (1.0, 0.0, 0.0, 0.0)  # 180 deg about x: EE z = world -z
+
+
+@pytest.fixture(scope="module")
+def task():
+    return TaskLibrary().get("arch")
+
+
+def _ctx(task, seed=0):
+    return SessionContext(task=task, mode="m1", seed=seed, rate_hz=RATE_HZ, retarget=None)
+
+
+@pytest.fixture
+def robot(task):
+    r = PybulletRobot(PybulletParams())
+    r.connect(_ctx(task))
+    yield r
+    r.close()
+
+
+def _hold(robot, targets, closed, seconds):
+    obs = None
+    for _ in range(int(round(seconds * RATE_HZ))):
+        robot.command(RobotCommand(ee_target=targets, gripper_closed=closed))
+        robot.step(DT)
+    obs = robot.observe()
+    return obs
+
+
+def _top_down_across(block: Pose, ee: Pose) -> tuple[float, float, float, float]:
+    """Top-down EE orientation with its y (finger) axis across the block's width, nearest ``ee``."""
+    by = block.rotation[:, 1]
+    y = np.array([by[0], by[1], 0.0])
+    y /= np.linalg.norm(y)
+    if float(np.dot(y, ee.rotation[:, 1])) < 0:
+        y = -y
+    z = np.array([0.0, 0.0, -1.0])
+    x = np.cross(y, z)
+    return tuple(float(v) for v in quat_from_matrix(np.column_stack([x, y, z])))  # type: ignore[return-value]
+
+
+def test_import_is_light():
+    code = "import sys, subta_sim; import subta_sim.params; print('pybullet' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_params_forbid_extra_and_describe_fields():
+    with pytest.raises(ValueError):
+        PybulletParams(not_a_field=1)
+    assert all(f.description for f in PybulletParams.model_fields.values())
+
+
+def test_not_connected_raises(task):
+    r = PybulletRobot(PybulletParams())
+    with pytest.raises(DeviceNotConnectedError):
+        r.observe()
+    with pytest.raises(DeviceNotConnectedError):
+        r.step(DT)
+    r.connect(_ctx(task))
+    r.close()
+    with pytest.raises(DeviceNotConnectedError):
+        r.command(RobotCommand(ee_target={}, gripper_closed={}))
+
+
+def test_ee_frame_convention(robot):
+    """EE y is the finger axis, z points from the hand toward the fingertips."""
+    import pybullet as p
+
+    obs = robot.observe()
+    for hand in ("left", "right"):
+        arm = robot._arms[hand]
+        ee = obs.ee[hand]
+        lf = np.array(p.getLinkState(arm.body, 9, physicsClientId=robot._cid)[4])
+        rf = np.array(p.getLinkState(arm.body, 10, physicsClientId=robot._cid)[4])
+        hand_p = np.array(p.getLinkState(arm.body, 8, physicsClientId=robot._cid)[4])
+        axis = (lf - rf) / np.linalg.norm(lf - rf)
+        assert abs(float(np.dot(axis, ee.rotation[:, 1]))) > 0.99
+        approach = (ee.p - hand_p) / np.linalg.norm(ee.p - hand_p)
+        assert float(np.dot(approach, ee.rotation[:, 2])) > 0.99
+        # The home posture is top-down.
+        assert float(ee.rotation[2, 2]) < -0.99
+
+
+def test_reaching_both_arms(robot):
+    targets = {
+        "left": Pose((-0.20, 0.45, 0.15), TOP_DOWN),
+        "right": Pose((0.25, 0.40, 0.10), (0.9238795, 0.3826834, 0.0, 0.0)),  # top-down, rotated 45 deg
+    }
+    obs = _hold(robot, targets, {"left": False, "right": False}, 2.0)
+    for hand, tgt in targets.items():
+        err = float(np.linalg.norm(obs.ee[hand].p - tgt.p))
+        ang = quat_angle_deg(obs.ee[hand].q, tgt.q)
+        assert err < 0.01, (hand, err)
+        assert ang < 5.0, (hand, ang)
+        assert obs.gripper_width_m[hand] == pytest.approx(0.08, abs=0.003)
+        assert len(obs.joints[hand]) == 7
+
+
+def test_safety_limits_hold_under_wild_targets(task):
+    prm = PybulletParams()
+    robot = PybulletRobot(prm)
+    robot.connect(_ctx(task, seed=3))
+    rng = np.random.default_rng(12345)
+    lo_ws, hi_ws = np.array(prm.workspace_min_m), np.array(prm.workspace_max_m)
+    limits = {h: robot.joint_limits(h) for h in ("left", "right")}
+    prev = robot.observe()
+    max_speed = 0.0
+    try:
+        for tick in range(300):
+            targets = {}
+            for hand in ("left", "right"):
+                kind = rng.integers(4)
+                if kind == 0:  # far outside the workspace
+                    pos = rng.uniform(-5.0, 5.0, 3)
+                elif kind == 1:  # a jump of metres from the current EE
+                    pos = prev.ee[hand].p + rng.normal(0.0, 2.0, 3)
+                else:  # somewhere in or near the workspace
+                    pos = rng.uniform(lo_ws - 0.2, hi_ws + 0.2)
+                q = rng.normal(size=4)
+                targets[hand] = Pose(tuple(pos), tuple(q / np.linalg.norm(q)))
+            closed = {h: bool(rng.integers(2)) for h in ("left", "right")}
+            robot.command(RobotCommand(ee_target=targets, gripper_closed=closed))
+            robot.step(DT)
+            obs = robot.observe()
+            for hand in ("left", "right"):
+                speed = float(np.linalg.norm(obs.ee[hand].p - prev.ee[hand].p)) / DT
+                max_speed = max(max_speed, speed)
+                assert speed <= prm.max_ee_speed_m_s * 1.05 + 0.02, (tick, hand, speed)
+                lo, hi = limits[hand]
+                q = np.array(obs.joints[hand])
+                assert np.all(q >= lo - 1e-3) and np.all(q <= hi + 1e-3), (tick, hand, q)
+                p = obs.ee[hand].p
+                assert np.all(p >= lo_ws - 0.02) and np.all(p <= hi_ws + 0.02), (tick, hand, p)
+            prev = obs
+        counts = robot.safety_counts
+        assert counts["workspace"] > 0 and counts["ee_speed"] > 0
+        assert max_speed > 0.2  # the arms really moved
+    finally:
+        robot.close()
+
+
+def test_grasp_lift_and_release(task):
+    robot = PybulletRobot(PybulletParams())
+    obs = robot.connect(_ctx(task, seed=0))
+    try:
+        # The block nearest the right arm's base.
+        base = np.array(robot.params.right_base_m)
+        name = min(obs.blocks, key=lambda n: float(np.linalg.norm(obs.blocks[n].p[:2] - base[:2])))
+        block = obs.blocks[name]
+        q = _top_down_across(block, obs.ee["right"])
+        bx, by, bz = block.position
+        left = {"left": obs.ee["left"]}
+        def tgt(z):
+            return {**left, "right": Pose((bx, by, z), q)}
+
+        open_ = {"left": False, "right": False}
+        shut = {"left": False, "right": True}
+        obs = _hold(robot, tgt(0.12), open_, 2.0)
+        assert float(np.linalg.norm(obs.ee["right"].p - np.array([bx, by, 0.12]))) < 0.01
+        obs = _hold(robot, tgt(bz + 0.002), open_, 1.5)
+        assert obs.grasped["right"] is None
+        obs = _hold(robot, tgt(bz + 0.002), shut, 1.0)
+        assert obs.grasped["right"] == name
+        assert 0.04 < obs.gripper_width_m["right"] < 0.06  # fingers stopped on the 5 cm width
+        obs = _hold(robot, tgt(bz + 0.10), shut, 1.5)
+        assert obs.grasped["right"] == name
+        assert obs.blocks[name].p[2] > bz + 0.08
+        assert float(np.linalg.norm(obs.blocks[name].p[:2] - np.array([bx, by]))) < 0.02
+        obs = _hold(robot, tgt(bz + 0.10), open_, 1.0)
+        assert obs.grasped["right"] is None
+        assert obs.blocks[name].p[2] < bz + 0.01  # fell back to the table
+    finally:
+        robot.close()
+
+
+def test_closing_in_air_attaches_nothing(robot):
+    obs = robot.observe()
+    targets = {h: obs.ee[h] for h in ("left", "right")}
+    obs = _hold(robot, targets, {"left": True, "right": True}, 1.5)
+    assert obs.grasped == {"left": None, "right": None}
+    assert all(a.constraint is None for a in robot._arms.values())
+    assert obs.gripper_width_m["left"] < 0.005
+
+
+def test_initial_blocks_deterministic_and_valid(task):
+    def blocks(seed):
+        r = PybulletRobot(PybulletParams())
+        try:
+            return r.connect(_ctx(task, seed)).blocks
+        finally:
+            r.close()
+
+    a, b, c = blocks(7), blocks(7), blocks(8)
+    assert sorted(a) == [f"b{i}" for i in range(task.n_blocks)]
+    for n in a:
+        assert a[n].position == b[n].position and a[n].quaternion == b[n].quaternion
+    assert any(float(np.linalg.norm(a[n].p - c[n].p)) > 1e-3 for n in a)
+    prm = PybulletParams()
+    names = list(a)
+    for i, n in enumerate(names):
+        pose = a[n]
+        assert pose.p[2] == pytest.approx(task.size_m[2] / 2, abs=1e-6)
+        assert abs(float(pose.rotation[2, 2])) > 0.9999  # lying flat
+        assert prm.block_x_range_m[0] <= pose.p[0] <= prm.block_x_range_m[1]
+        assert prm.block_y_range_m[0] <= pose.p[1] <= prm.block_y_range_m[1]
+        for m in names[i + 1:]:
+            assert float(np.linalg.norm(pose.p - a[m].p)) >= prm.block_min_center_distance_m
+        assert math.hypot(pose.p[0] - prm.assembly_center_m[0], pose.p[1] - prm.assembly_center_m[1]) > 0.12
+
+
+def test_two_robots_coexist_and_render(task):
+    r1, r2 = PybulletRobot(PybulletParams()), PybulletRobot(PybulletParams())
+    try:
+        o1 = r1.connect(_ctx(task, 1))
+        o2 = r2.connect(_ctx(task, 2))
+        r1.step(0.1)
+        assert r1._cid != r2._cid
+        assert r2.observe().blocks["b0"].position == o2.blocks["b0"].position
+        assert set(o1.blocks) == set(o2.blocks)
+        img = r1.render(96, 64)
+        assert img.shape == (64, 96, 3) and img.dtype == np.uint8
+        assert img.std() > 1.0
+    finally:
+        r1.close()
+        r2.close()
+
+
+def test_speed(task, capsys):
+    """A 20 Hz session runs well above 10x real time (2 arms IK + 12 sub-steps per tick)."""
+    import time
+
+    robot = PybulletRobot(PybulletParams())
+    obs = robot.connect(_ctx(task))
+    try:
+        ticks = 100
+        t0 = time.perf_counter()
+        for k in range(ticks):
+            s = math.sin(k * 0.1)
+            targets = {h: Pose((obs.ee[h].p[0] + 0.1 * s, obs.ee[h].p[1], obs.ee[h].p[2] - 0.1 * abs(s)), TOP_DOWN)
+                       for h in ("left", "right")}
+            robot.command(RobotCommand(ee_target=targets, gripper_closed={"left": k % 40 > 20, "right": False}))
+            robot.step(DT)
+            robot.observe()
+        wall = time.perf_counter() - t0
+    finally:
+        robot.close()
+    ratio = ticks * DT / wall
+    with capsys.disabled():
+        print(f"\npybullet robot: {ratio:.1f} sim s per wall s ({wall / ticks * 1e3:.2f} ms per tick)")
+    assert ratio > 10.0
