@@ -45,7 +45,8 @@ def tick_row(world: WorldState, block_names: list[str]) -> dict[str, Any]:
         row[f"{h}.grasped"] = (rob.grasped.get(h) or "") if rob else ""
         row[f"{h}.label"] = (op.labels.get(h) or "") if op else ""
         beh = world.behaviors.get(h)
-        row[f"{h}.behavior"] = str(beh) if beh is not None else ""
+        row[f"{h}.behavior"] = beh.get("state", "") if isinstance(beh, dict) else ""
+        row[f"{h}.feedback"] = json.dumps(beh, default=str) if isinstance(beh, dict) else ""
     row["task_label"] = (op.task_label or "") if op else ""
     for b in block_names:
         _put_pose(row, f"block.{b}", rob.blocks.get(b) if rob else None)

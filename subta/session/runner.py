@@ -80,6 +80,9 @@ class Session:
         rec = Recorder(self.out, block_names, rows_per_part=max(1, int(round(cfg.rate_hz))))
         video = _VideoWriter(self.out / "session.mp4", cfg.rate_hz) if cfg.video else None
         world = WorldState(tick=0, t_s=0.0, robot=obs)
+        for comp in (intention, planner, behaviors):
+            if comp is not None and hasattr(comp, "reset"):
+                comp.reset(ctx)
         tracker.reset(ctx)
         world.blocks = tracker.update(world)
         operator.reset(ctx, world)
@@ -120,6 +123,8 @@ class Session:
                     world.plan = planner.plan(world)
                 if behaviors is not None:
                     cmd = behaviors.adjust(world, cmd)
+                    for ev in world.behaviors.pop("events", []):
+                        emit(ev)
                 world.command = cmd
                 robot.command(cmd)
                 robot.step(dt)

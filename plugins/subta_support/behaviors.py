@@ -1,0 +1,365 @@
+"""Behaviors ``snap``: the paper's nine motion-support behaviors (Table II), per hand.
+
+A state machine per hand sits between the retargeted operator command and the robot.
+It changes *what* is commanded (auto-drive to a grasp pose, hold the end effector,
+keep a held block on its plane, snap it onto a surface or the planner's target), never
+*how fast*: the robot's safety limits still apply to whatever comes out of here.
+
+| # | behavior | trigger | user control | autonomy | feedback |
+|---|---|---|---|---|---|
+| 1 | approach_object | pick intention & block near | 6-DoF free | (robot limits) | - |
+| 2 | snap_to_object | hand-block dist < delta1 | frozen | drive EE to grasp pose | object highlight |
+| 3 | align_with_object | snap done | null space (EE held) | hold grasp pose | - |
+| 4 | grasp_object | grip pressed | EE locked | close gripper | haptic click |
+| 5 | align_with_surface | grasped, block on its plane | on-plane (x, y, yaw) | keep contact, no lift/tilt | plane highlight |
+| 6 | unsnap_surface | controller lifted > delta2 | - | safe lift | - |
+| 7 | approach_surface | unsnap done | 6-DoF free | (robot limits) | - |
+| 8 | snap_to_surface | block-plane dist < delta3 | frozen | drive to plane / target, keep contact | plane highlight |
+| 9 | release_object | grip opened | EE locked | open fingers | - |
+
+The operator can always override: lifting the controller more than delta2 above where a
+snap engaged leaves it, and opening the grip disengages. Every transition is reported
+as an event with its cause.
+
+M2 uses no task knowledge: any loose block can be snapped to, any plane (the table or a
+block's top face) snaps the held block level onto it. M3 adds the task: the pick
+intention gates behavior 1, the planner's next target is highlighted and placement snaps
+to the planner's target pose when the held block comes near it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from subta.contracts import HANDS, RobotCommand, SessionContext, WorldState
+from subta.geometry import Pose, quat_from_matrix, rotation_z
+from subta.metrics import BOX_SYMMETRIES
+from subta.scene.graph import BlockGeometry
+
+STATES = (
+    "free",
+    "approach_object",
+    "snap_to_object",
+    "align_with_object",
+    "grasp_object",
+    "align_with_surface",
+    "unsnap_surface",
+    "approach_surface",
+    "snap_to_surface",
+    "release_object",
+)
+
+# Actions of the intention model that mean "about to pick" (gate of behavior 1 in M3).
+PICK_ACTIONS = ("pick-up",)
+
+
+class SnapParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    delta1_m: float = Field(0.05, gt=0, description="delta1: hand-to-object distance that engages Snap to Object.")
+    delta2_m: float = Field(0.05, gt=0, description="delta2: lifting the controller this far above a snap leaves it "
+                            "(Unsnap Surface, and the operator's override).")
+    delta3_m: float = Field(0.04, gt=0, description="delta3: held block to plane distance that engages Snap to Surface.")
+    target_snap_m: float = Field(0.06, gt=0, description="M3: the held block snaps to the planner's target pose "
+                                 "when its centre comes this close.")
+    target_snap_deg: float = Field(35.0, gt=0, description="M3: ... and its orientation is this close (symmetry removed).")
+    approach_radius_m: float = Field(0.25, gt=0, description="Behavior 1 considers blocks this close to the hand.")
+    snap_done_m: float = Field(0.006, gt=0, description="Snap to Object is done when the EE is this close to the grasp pose.")
+    grasp_timeout_s: float = Field(1.5, gt=0, description="Grasp Object gives up if the fingers have no block by then.")
+    lift_m: float = Field(0.05, gt=0, description="Safe lift height of Unsnap Surface.")
+    contact_press_m: float = Field(0.002, ge=0, description="Snap to Surface aims this far into the plane to keep contact.")
+    grasp_depth_m: float = Field(0.012, description="Grasp point below the block's top face (fingertip depth).")
+    use_intention: bool = Field(True, description="M3: gate behavior 1 by the intention estimate when there is one.")
+    use_plan: bool = Field(True, description="M3: snap placement to the planner's target pose when there is one.")
+
+
+@dataclass
+class HandState:
+    state: str = "free"
+    block: str | None = None  # block this hand is working on
+    grasp_pose: Pose | None = None
+    hold_pose: Pose | None = None  # EE pose held by frozen / locked behaviors
+    snap_hand_z: float = 0.0  # controller (EE-mapped) height when the current snap engaged
+    grasp_offset: Pose | None = None  # the held block's pose in the EE frame
+    plane_z: float | None = None
+    since_s: float = 0.0
+    feedback: dict = field(default_factory=dict)
+
+    def public(self) -> dict:
+        return {"state": self.state, "block": self.block, **self.feedback}
+
+    def __str__(self) -> str:
+        return self.state
+
+
+def _pose(p: np.ndarray, r: np.ndarray) -> Pose:
+    return Pose(tuple(float(v) for v in p), tuple(float(v) for v in quat_from_matrix(r)))  # type: ignore[arg-type]
+
+
+def _level_rotation(r: np.ndarray) -> np.ndarray:
+    """The axis-aligned resting orientation closest to ``r``, keeping its heading."""
+    k = int(np.argmax(np.abs(r[2, :])))  # block axis closest to vertical
+    out = np.zeros((3, 3))
+    up = np.sign(r[2, k]) or 1.0
+    out[:, k] = (0.0, 0.0, up)
+    others = [i for i in range(3) if i != k]
+    a = r[:, others[0]].copy()
+    a[2] = 0.0
+    n = np.linalg.norm(a)
+    a = a / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
+    out[:, others[0]] = a
+    out[:, others[1]] = np.cross(out[:, (others[1] + 1) % 3], out[:, (others[1] + 2) % 3])
+    return out
+
+
+class SnapBehaviors:
+    """Component ``behaviors:snap``."""
+
+    def __init__(self, params: SnapParams):
+        self.params = params
+
+    def reset(self, ctx: SessionContext) -> None:
+        self.ctx = ctx
+        self.mode = ctx.mode
+        self.size = np.asarray(ctx.task.size_m, dtype=float)
+        self.hands = {h: HandState() for h in HANDS}
+        self.events: list[dict] = []
+
+    # ------------------------------------------------------------------ helpers
+    def _go(self, hs: HandState, hand: str, new: str, cause: str, t: float) -> None:
+        self.events.append({"type": "behavior", "hand": hand, "from": hs.state, "to": new, "cause": cause,
+                            "block": hs.block})
+        hs.state = new
+        hs.since_s = t
+
+    def _grasp_pose(self, block: Pose, ee_now: Pose) -> Pose:
+        """Top-down grasp at the block's centre, closing across its narrowest horizontal side."""
+        r = block.rotation
+        vertical = int(np.argmax(np.abs(r[2, :])))
+        horiz = [k for k in range(3) if k != vertical]
+        close_axis = min(horiz, key=lambda k: self.size[k])
+        y = r[:, close_axis].copy()
+        y[2] = 0.0
+        y /= np.linalg.norm(y)
+        # Of the two equivalent finger directions, take the one nearer the current wrist.
+        if float(y @ ee_now.rotation[:, 1]) < 0:
+            y = -y
+        z = np.array([0.0, 0.0, -1.0])
+        x = np.cross(y, z)
+        top = block.p[2] + float(np.abs(r[2, :]) @ (self.size / 2))
+        pos = np.array([block.p[0], block.p[1], max(top - self.params.grasp_depth_m, 0.008)])
+        return _pose(pos, np.column_stack([x, y, z]))
+
+    def _intends_pick(self, world: WorldState, hand: str) -> bool:
+        if self.mode != "m3" or not self.params.use_intention or not world.intention:
+            return True  # M2 has no intention model: any open hand near a block may be helped
+        est = world.intention.get(hand) if isinstance(world.intention, dict) else None
+        if not est:
+            return True
+        return est.get("action") in PICK_ACTIONS
+
+    def _support_plane(self, world: WorldState, held: str, block_pose: Pose) -> tuple[float, str | None, Any]:
+        """Highest plane under the held block: the table (z = 0) or a block's top face."""
+        g = BlockGeometry(block_pose, tuple(self.size))
+        best_z, best_name, best_geo = 0.0, None, None
+        for name, tb in world.blocks.items():
+            if name == held:
+                continue
+            o = BlockGeometry(tb.pose, tuple(self.size))
+            if o.top > g.bottom + 0.01:
+                continue
+            d = np.abs(o.c[:2] - g.c[:2])
+            if np.linalg.norm(d) < 0.5 * (o.extent_along(o.u) + 0.02) and o.top > best_z:
+                best_z, best_name, best_geo = o.top, name, o
+        return best_z, best_name, best_geo
+
+    def _ee_for_block(self, hs: HandState, block_pose: Pose) -> Pose:
+        assert hs.grasp_offset is not None
+        return block_pose.compose(hs.grasp_offset.inverse())
+
+    # ------------------------------------------------------------------ the tick
+    def adjust(self, world: WorldState, cmd: RobotCommand) -> RobotCommand:
+        obs = world.robot
+        if obs is None:
+            return cmd
+        t = world.t_s
+        ee_out = dict(cmd.ee_target)
+        grip_out = dict(cmd.gripper_closed)
+        taken = {hs.block for hs in self.hands.values() if hs.block}
+        plan = world.plan if (self.mode == "m3" and self.params.use_plan and isinstance(world.plan, dict)) else None
+        for hand in HANDS:
+            hs = self.hands[hand]
+            user = cmd.ee_target[hand]
+            grip = cmd.gripper_closed[hand]
+            held = obs.grasped.get(hand)
+            ee_now = obs.ee[hand]
+            hs.feedback = {}
+            p = self.params
+            if plan and plan.get("next_target_block"):
+                hs.feedback["target_block"] = plan["next_target_block"]
+            # Held block and its relation to the EE, from the tracker.
+            if hs.state == "free":
+                if held is None and not grip and self._intends_pick(world, hand):
+                    cands = [(float(np.linalg.norm(tb.pose.p - user.p)), n) for n, tb in world.blocks.items()
+                             if n not in taken and tb.pose.p[2] < 0.25]
+                    cands = [c for c in cands if c[0] < p.approach_radius_m]
+                    if cands:
+                        hs.block = min(cands)[1]
+                        taken.add(hs.block)
+                        self._go(hs, hand, "approach_object", "pick intention and block detected", t)
+            if hs.state == "approach_object":
+                tb = world.blocks.get(hs.block or "")
+                if held is not None or grip or tb is None or not self._intends_pick(world, hand):
+                    self._go(hs, hand, "free", "intention to pick ended", t)
+                    hs.block = None
+                else:
+                    # Re-aim at the nearest loose block while approaching.
+                    cands = [(float(np.linalg.norm(b.pose.p - user.p)), n) for n, b in world.blocks.items()
+                             if (n not in taken or n == hs.block) and b.pose.p[2] < 0.25]
+                    if cands:
+                        hs.block = min(cands)[1]
+                        tb = world.blocks[hs.block]
+                    grasp = self._grasp_pose(tb.pose, ee_now)
+                    d = float(np.linalg.norm(user.p - grasp.p))
+                    if d > p.approach_radius_m * 1.2:
+                        self._go(hs, hand, "free", "hand moved away", t)
+                        hs.block = None
+                    elif d < p.delta1_m:
+                        hs.grasp_pose = grasp
+                        hs.hold_pose = grasp
+                        hs.snap_hand_z = float(user.p[2])
+                        self._go(hs, hand, "snap_to_object", f"hand {d * 100:.1f} cm from block < delta1", t)
+            if hs.state in ("snap_to_object", "align_with_object"):
+                assert hs.grasp_pose is not None
+                if float(user.p[2]) - hs.snap_hand_z > p.delta2_m:
+                    self._go(hs, hand, "free", "controller lifted past delta2 (override)", t)
+                    hs.block = None
+                elif grip and hs.state == "align_with_object":
+                    self._go(hs, hand, "grasp_object", "grip pressed", t)
+                    self.events.append({"type": "feedback", "hand": hand, "feedback": "haptic_click"})
+                else:
+                    ee_out[hand] = hs.grasp_pose
+                    grip_out[hand] = False
+                    if hs.state == "snap_to_object":
+                        hs.feedback["highlight_block"] = hs.block
+                        err = float(np.linalg.norm(ee_now.p - hs.grasp_pose.p))
+                        if err < p.snap_done_m:
+                            self._go(hs, hand, "align_with_object", "EE at grasp pose", t)
+            if hs.state == "grasp_object":
+                assert hs.grasp_pose is not None
+                ee_out[hand] = hs.grasp_pose
+                grip_out[hand] = True
+                if not grip:
+                    self._go(hs, hand, "free", "grip released before grasp", t)
+                    hs.block = None
+                elif held is not None:
+                    tb = world.blocks.get(held)
+                    bp = tb.pose if tb else obs.blocks.get(held)
+                    hs.block = held
+                    if bp is not None:
+                        hs.grasp_offset = ee_now.inverse().compose(bp)  # the block in the EE frame
+                    hs.hold_pose = hs.grasp_pose
+                    hs.snap_hand_z = float(user.p[2])
+                    self._go(hs, hand, "align_with_surface", "block grasped on its plane", t)
+                elif t - hs.since_s > p.grasp_timeout_s:
+                    self._go(hs, hand, "free", "fingers closed on nothing", t)
+                    hs.block = None
+            if hs.state in ("align_with_surface", "unsnap_surface", "approach_surface", "snap_to_surface") \
+                    and held is None and grip:
+                self._go(hs, hand, "free", "block lost from the fingers", t)
+                hs.block = None
+            if hs.state == "align_with_surface":
+                assert hs.hold_pose is not None
+                if not grip:
+                    self._go(hs, hand, "release_object", "grip opened", t)
+                elif float(user.p[2]) - hs.snap_hand_z > p.delta2_m:
+                    self._go(hs, hand, "unsnap_surface", "controller lifted past delta2", t)
+                else:
+                    # On-plane: x, y and yaw from the operator, height and tilt held.
+                    yaw_user = math.atan2(user.rotation[1, 0], user.rotation[0, 0])
+                    yaw_hold = math.atan2(hs.hold_pose.rotation[1, 0], hs.hold_pose.rotation[0, 0])
+                    r = rotation_z(yaw_user - yaw_hold) @ hs.hold_pose.rotation
+                    pos = np.array([user.p[0], user.p[1], hs.hold_pose.p[2]])
+                    ee_out[hand] = _pose(pos, r)
+                    hs.feedback["highlight_plane"] = {"z_m": 0.0}
+            if hs.state == "unsnap_surface":
+                assert hs.hold_pose is not None
+                lift_z = hs.hold_pose.p[2] + p.lift_m
+                ee_out[hand] = _pose(np.array([ee_now.p[0], ee_now.p[1], lift_z]), hs.hold_pose.rotation)
+                if not grip:
+                    self._go(hs, hand, "release_object", "grip opened", t)
+                elif ee_now.p[2] > lift_z - 0.01:
+                    self._go(hs, hand, "approach_surface", "safe lift done", t)
+            if hs.state == "approach_surface":
+                if not grip:
+                    self._go(hs, hand, "release_object", "grip opened", t)
+                elif hs.block is not None and hs.grasp_offset is not None:
+                    block_now = user.compose(hs.grasp_offset)  # where the block goes if the EE goes to `user`
+                    snap = self._surface_snap(world, hand, hs, block_now, plan)
+                    if snap is not None:
+                        target_block, why, feedback = snap
+                        hs.hold_pose = self._ee_for_block(hs, target_block)
+                        hs.snap_hand_z = float(user.p[2])
+                        hs.feedback.update(feedback)
+                        self._go(hs, hand, "snap_to_surface", why, t)
+            if hs.state == "snap_to_surface":
+                assert hs.hold_pose is not None
+                if not grip:
+                    self._go(hs, hand, "release_object", "grip opened", t)
+                elif float(user.p[2]) - hs.snap_hand_z > p.delta2_m:
+                    self._go(hs, hand, "approach_surface", "controller lifted past delta2 (override)", t)
+                else:
+                    ee_out[hand] = hs.hold_pose
+                    hs.feedback["highlight_plane"] = True
+            if hs.state == "release_object":
+                if hs.hold_pose is not None:
+                    ee_out[hand] = hs.hold_pose
+                grip_out[hand] = False
+                if grip:
+                    self._go(hs, hand, "free", "grip pressed again", t)
+                    hs.block = None
+                elif held is None and obs.gripper_width_m.get(hand, 0.0) > 0.07:
+                    self._go(hs, hand, "free", "block released", t)
+                    hs.block = None
+                    hs.grasp_offset = None
+            world.behaviors[hand] = hs.public()
+        events, self.events = self.events, []
+        world.behaviors["events"] = events
+        return RobotCommand(ee_target=ee_out, gripper_closed=grip_out)
+
+    def _surface_snap(self, world: WorldState, hand: str, hs: HandState, block_now: Pose,
+                      plan: dict | None) -> tuple[Pose, str, dict] | None:
+        p = self.params
+        if plan and plan.get("next_target_pose"):
+            v = plan["next_target_pose"]
+            target = Pose(tuple(v[:3]), tuple(v[3:]))  # type: ignore[arg-type]
+            d = float(np.linalg.norm(block_now.p - target.p))
+            from subta.metrics import box_angle_deg
+
+            if d < p.target_snap_m and box_angle_deg(block_now, target) < p.target_snap_deg:
+                # Of the box's symmetric equivalents, the one nearest the held block (least wrist turn).
+                best = max((target.compose(Pose.from_matrix(s, np.zeros(3))) for s in BOX_SYMMETRIES),
+                           key=lambda c: float(np.trace(c.rotation.T @ block_now.rotation)))
+                lowered = Pose(tuple(best.p - np.array([0, 0, p.contact_press_m])), best.quaternion)
+                return lowered, f"held block {d * 100:.1f} cm from the planned target", \
+                    {"highlight_target": v, "highlight_plane": True}
+        plane_z, support, geo = self._support_plane(world, hs.block or "", block_now)
+        g = BlockGeometry(block_now, tuple(self.size))
+        gap = g.bottom - plane_z
+        if gap < p.delta3_m:
+            r = _level_rotation(block_now.rotation)
+            if geo is not None:
+                # On a block: square the heading to the supporting block's axes.
+                yaw = math.atan2(r[1, 0], r[0, 0]) if abs(r[2, 0]) < 0.5 else math.atan2(r[1, 1], r[0, 1])
+                ref = math.atan2(geo.u[1], geo.u[0])
+                q = round((yaw - ref) / (math.pi / 2)) * (math.pi / 2)
+                r = rotation_z(ref + q - yaw) @ r
+            half = float(np.abs(r[2, :]) @ (self.size / 2))
+            pos = np.array([block_now.p[0], block_now.p[1], plane_z + half - p.contact_press_m])
+            return _pose(pos, r), f"held block {gap * 100:.1f} cm above {'block ' + support if support else 'the table'} " \
+                "< delta3", {"highlight_plane": {"z_m": plane_z, "block": support}}
+        return None
