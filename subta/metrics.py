@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from subta.geometry import Pose, quat_angle_deg, quat_from_matrix
+from subta.scene.graph import orientation_class
 
 __all__ = ["BOX_SYMMETRIES", "box_angle_deg", "PlacementMetrics", "placement_metrics"]
 
@@ -92,19 +93,25 @@ def placement_metrics(
     goals: list[tuple[str, dict[str, Pose]]],
     pos_tol_m: float,
     ori_tol_deg: float,
+    size_m: tuple[float, float, float] | None = None,
 ) -> PlacementMetrics:
     """Metrics for blocks placed in order (``placed[0]`` is the anchor) against goal variants.
 
-    ``goals`` holds ``(variant name, {node: pose in the task frame})``.
+    ``goals`` holds ``(variant name, {node: pose in the task frame})``. With ``size_m``
+    the anchor may only stand for goal nodes of its own orientation class (stand / lie /
+    side-lie); without it any node will do.
     """
     n_goal = max((len(g) for _, g in goals), default=0)
     if not placed:
         return PlacementMetrics(False, 0.0, None, None, 0, 0, n_goal)
     best: tuple | None = None
     anchor_name, anchor_pose = placed[0]
+    anchor_class = orientation_class(anchor_pose, size_m) if size_m else None
     for gname, gposes in goals:
         nodes = list(gposes)
-        for anchor_node in nodes:
+        same = [n for n in nodes if size_m is None or orientation_class(gposes[n], size_m) == anchor_class]
+        for anchor_node in same or nodes:
+            anchor_ok = bool(same)
             for s in BOX_SYMMETRIES:
                 # World <- task frame, given that the anchor block sits where goal node `anchor_node` is.
                 sym = Pose.from_matrix(s, np.zeros(3))
@@ -115,13 +122,16 @@ def placement_metrics(
                 cost = np.array([[float(np.linalg.norm(p.p - targets[n].p)) for n in others] for _, p in rest])
                 pairs = _assign(cost.reshape(len(rest), len(others)))
                 total = sum(cost[i, j] for i, j in pairs) + 1.0 * (len(rest) - len(pairs))
+                total += 0.0 if anchor_ok else 10.0
                 if best is None or total < best[0] - 1e-12:
-                    best = (total, gname, nodes, anchor_node, targets, others, pairs)
+                    best = (total, gname, nodes, anchor_node, targets, others, pairs, anchor_ok)
     assert best is not None
-    _, gname, nodes, anchor_node, targets, others, pairs = best
+    _, gname, nodes, anchor_node, targets, others, pairs, anchor_ok = best
+    # The anchor defines the frame, so its own error is zero; it is correct if its
+    # orientation class is that of the goal node it stands for.
     per_block = [{"block": anchor_name, "goal_node": anchor_node, "pos_err_m": 0.0, "ori_err_deg": 0.0,
-                  "anchor": True, "correct": True}]
-    pos, ori, correct = [], [], 1
+                  "anchor": True, "correct": anchor_ok}]
+    pos, ori, correct = [], [], int(anchor_ok)
     rest = placed[1:]
     for i, j in pairs:
         name, pose = rest[i]

@@ -163,7 +163,7 @@ class Session:
             final = world.robot.blocks if world.robot else {}
             placed = _placed_blocks(final, initial, first_release, world.robot)
             goals = [(g.name, g.poses) for g in self.task.goals]
-            m = placement_metrics(placed, goals, cfg.metrics.pos_tol_m, cfg.metrics.ori_tol_deg)
+            m = placement_metrics(placed, goals, cfg.metrics.pos_tol_m, cfg.metrics.ori_tol_deg, self.task.size_m)
             metrics = {"task": self.task.name, "mode": cfg.mode, "seed": cfg.seed, "end_reason": reason,
                        "time_s": round(world.t_s, 4), **m.as_dict()}
             if reason != "operator_done":

@@ -73,3 +73,15 @@ def test_anchor_starting_with_another_block():
     placed = [("x", w["leg_right"]), ("y", w["leg_left"]), ("z", w["lintel"])]
     m = placement_metrics(placed, GOALS, 0.04, 15)
     assert m.success and m.pos_err_m == pytest.approx(0.0, abs=1e-9)
+
+
+def test_anchor_of_the_wrong_orientation_class_is_not_correct():
+    w = _world(ARCH.goals[0].poses)
+    lying = Pose(tuple(w["leg_left"].p), (0.0, 0.0, 0.0, 1.0))  # a leg lying instead of standing
+    m = placement_metrics([("a", lying), ("b", w["leg_right"]), ("c", w["lintel"])], GOALS, 0.04, 15, ARCH.size_m)
+    # A lying block can only stand for the lying lintel, so the legs are far off.
+    assert not m.success and m.per_block[0]["goal_node"] == "lintel"
+    tower = TaskLibrary().get("arch")
+    standing = placement_metrics([("a", w["leg_left"])], [(g.name, {"lintel": g.poses["lintel"]}) for g in tower.goals],
+                                 0.04, 15, ARCH.size_m)
+    assert standing.per_block[0]["correct"] is False
