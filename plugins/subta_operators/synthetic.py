@@ -1,0 +1,917 @@
+"""The synthetic operator: a simulated person who builds the task with two hands.
+
+The person is a model, not a script: it sees the tracked block poses and the robot's
+report each tick, and drives the two hands through reach, grasp, transport, place and
+withdraw movements with minimum-jerk profiles. Failures are never decided by a coin:
+a block is dropped when the physics lets it slip, a placement is off because the
+person's hand is imprecise and their depth perception biased, a grasp times out when
+the fingers did not close on the block. The person notices such events (after a
+reaction delay) and reacts: they pick a dropped block up again, retry a failed grasp,
+and sometimes correct a misplaced block. See docs/operator.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from subta.contracts import ACTIONS, HANDS, HandInput, Operator, OperatorOutput, SessionContext, WorldState
+from subta.geometry import Pose, rotation_z
+
+from .population import PopulationParams, Subject, sample_subject
+
+__all__ = ["SyntheticParams", "SyntheticOperator", "support_order", "placement_label", "min_jerk"]
+
+_ORI_NAMES = {1: "stand", 2: "lie", 3: "side-lie"}
+# Orientation class (1 stand, 2 lie, 3 side-lie) -> block axis that is vertical.
+_VERTICAL_AXIS = {1: 0, 2: 2, 3: 1}
+# The four rotations that map a box onto itself.
+_SYMS = (
+    np.eye(3),
+    np.diag([1.0, -1.0, -1.0]),
+    np.diag([-1.0, 1.0, -1.0]),
+    np.diag([-1.0, -1.0, 1.0]),
+)
+_NEUTRAL_EE = np.diag([1.0, -1.0, -1.0])  # top-down gripper, fingers closing along world y
+_UP = np.array([0.0, 0.0, 1.0])
+
+
+class SyntheticParams(BaseModel):
+    """Configuration of the simulated person (operator ``synthetic``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    subject: int = Field(0, ge=0, description="Which subject of the population plays the operator.")
+    population_seed: int = Field(
+        0, ge=0, description="Seed of the population: the same (subject, population_seed) is the same person.")
+    population: PopulationParams = Field(
+        default_factory=PopulationParams, description="Means and spreads of the subjects' traits.")
+    noise_scale: float = Field(
+        1.0, ge=0, description="Multiplier on placement noise (position, yaw, tilt, depth bias and noise, "
+        "release height); calibrated against the paper's M1 errors.")
+    tremor_scale: float = Field(1.0, ge=0, description="Multiplier on the subject's hand tremor.")
+    tremor_rot_deg_per_mm: float = Field(
+        0.2, ge=0, description="Rotational tremor of the hand per mm of positional tremor, deg.")
+    tilt_sd_deg: float = Field(1.0, ge=0, description="Placement roll/pitch sd (before noise_scale), deg.")
+    release_clearance_m: float = Field(
+        0.002, ge=0, description="Height above the intended rest pose at which the block is released, m.")
+    release_height_sd_m: float = Field(
+        0.004, ge=0, description="Sd of the extra release height (half-normal, before noise_scale), m.")
+    fatigue_per_min: float = Field(
+        0.02, ge=0, description="Relative growth of the placement sds per minute of session time.")
+    movement_time_cv: float = Field(
+        0.10, ge=0, description="Coefficient of variation of movement durations between movements.")
+    fine_speed_factor: float = Field(
+        0.35, gt=0, le=1, description="Speed of the final approach to a grasp or place relative to the peak speed.")
+    min_move_s: float = Field(0.25, gt=0, description="Shortest duration of one movement, s.")
+    assembly_center_m: tuple[float, float] = Field(
+        (0.0, 0.58), description="World xy where the person centres the assembly.")
+    assembly_jitter_m: float = Field(0.02, ge=0, description="Sd of the chosen assembly centre around it, m.")
+    assembly_yaw_sd_deg: float = Field(4.0, ge=0, description="Sd of the yaw of the whole assembly, deg.")
+    middle_band_m: float = Field(
+        0.03, ge=0, description="Targets with |world x| below this count as 'in the middle' (handedness decides).")
+    dominant_hand_p: float = Field(
+        0.75, ge=0, le=1, description="Probability that a middle target is done with the dominant hand.")
+    home_left_m: tuple[float, float, float] = Field(
+        (-0.30, 0.30, 0.25), description="EE rest position of the idle left hand (gripper pointing down).")
+    home_right_m: tuple[float, float, float] = Field(
+        (0.30, 0.30, 0.25), description="EE rest position of the idle right hand (gripper pointing down).")
+    approach_height_m: float = Field(
+        0.08, gt=0, description="Height of the pre-grasp pose above the grasp pose, m.")
+    preplace_height_m: float = Field(
+        0.05, gt=0, description="Height above the place pose where the slow final descent starts, m.")
+    lift_height_m: float = Field(0.10, gt=0, description="How far a grasped block is lifted before transport, m.")
+    travel_clearance_m: float = Field(
+        0.04, ge=0, description="Clearance of a carried block over blocks near the target during transport, m.")
+    withdraw_back_m: float = Field(0.05, ge=0, description="Retreat along the approach axis after release, m.")
+    withdraw_up_m: float = Field(0.06, ge=0, description="Rise after release, m.")
+    grasp_depth_m: float = Field(
+        0.013, gt=0, description="Depth of the fingertip centre below the block face the gripper approaches, m.")
+    end_inset_m: float = Field(
+        0.03, gt=0, description="Distance of an end grasp (for standing a block up) from the block's end, m.")
+    grasp_timeout_s: float = Field(
+        1.5, gt=0, description="How long the person waits for the fingers to hold the block after closing, s.")
+    release_s: float = Field(0.35, gt=0, description="Time the person keeps still after opening the grip, s.")
+    max_grasp_retries: int = Field(
+        3, ge=0, description="Failed grasps (or drops) of one block before the person takes another block.")
+    max_blocks_per_step: int = Field(3, ge=1, description="Blocks tried for one step before the step is given up.")
+    tolerance_m: float = Field(
+        0.04, gt=0, description="Position error of a placed block the person notices as wrong, m.")
+    tolerance_deg: float = Field(15.0, gt=0, description="Orientation error the person notices as wrong, deg.")
+    correction_p: float = Field(
+        0.6, ge=0, le=1, description="Probability that the person corrects a block noticed as wrong.")
+    max_corrections: int = Field(1, ge=0, description="Corrections of one block at most.")
+    settle_tol_m: float = Field(
+        0.01, gt=0, description="Before closing or opening, the person waits until the gripper is this close "
+        "to where they put the hand (the robot lags the hand), m.")
+    settle_timeout_s: float = Field(1.0, ge=0, description="Longest such wait, s.")
+    lag_tol_m: float = Field(
+        0.05, gt=0, description="While the gripper trails the hand by more than this, the person holds the "
+        "movement (waits for the robot), m.")
+    max_lag_wait_s: float = Field(2.0, ge=0, description="Longest hold of one movement for a lagging robot, s.")
+    moved_block_m: float = Field(
+        0.02, gt=0, description="A block that moved this far since the reach began is reached for again, m.")
+    hesitation_s: tuple[float, float] = Field(
+        (0.4, 1.5), description="Range of the duration of a hesitation pause, s.")
+    give_up_s: float = Field(600.0, gt=0, description="Session time after which the person stops (done), s.")
+
+
+# ---------------------------------------------------------------------------------------
+# Small geometry helpers
+# ---------------------------------------------------------------------------------------
+
+
+def min_jerk(tau: float) -> float:
+    """Minimum-jerk profile 10t^3 - 15t^4 + 6t^5 on [0, 1]."""
+    t = min(1.0, max(0.0, tau))
+    return t * t * t * (10.0 + t * (-15.0 + 6.0 * t))
+
+
+def _rot_angle(a: np.ndarray, b: np.ndarray) -> float:
+    c = (float(np.trace(a.T @ b)) - 1.0) / 2.0
+    return math.acos(min(1.0, max(-1.0, c)))
+
+
+def _sym_angle(a: np.ndarray, b: np.ndarray) -> float:
+    """Smallest rotation between two block orientations, over the box symmetries."""
+    return min(_rot_angle(a @ s, b) for s in _SYMS)
+
+
+def _rodrigues(axis: np.ndarray, angle: float) -> np.ndarray:
+    n = np.linalg.norm(axis)
+    if n < 1e-12 or abs(angle) < 1e-12:
+        return np.eye(3)
+    k = axis / n
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(angle) * kx + (1 - math.cos(angle)) * kx @ kx
+
+
+def _rot_x(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def _rot_y(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+def _slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
+    q0 = q0 / np.linalg.norm(q0)
+    q1 = q1 / np.linalg.norm(q1)
+    d = float(np.dot(q0, q1))
+    if d < 0:
+        q1, d = -q1, -d
+    if d > 0.9995:
+        q = q0 + s * (q1 - q0)
+        return q / np.linalg.norm(q)
+    th = math.acos(min(1.0, d))
+    return (math.sin((1 - s) * th) * q0 + math.sin(s * th) * q1) / math.sin(th)
+
+
+def _pose(r: np.ndarray, p: np.ndarray) -> Pose:
+    return Pose.from_matrix(r, p)
+
+
+def _vertical_axis(r: np.ndarray) -> tuple[int, float]:
+    k = int(np.argmax(np.abs(r[2, :])))
+    return k, (1.0 if r[2, k] >= 0 else -1.0)
+
+
+def placement_label(graph, node: str) -> str:
+    """The ACTIONS label of placing ``node`` of a goal graph."""
+    attrs = graph.nodes[node]
+    name = _ORI_NAMES[int(attrs["orientation"])]
+    return name + "-on-block" if attrs.get("support") == "block" else name
+
+
+def _parents(graph, node: str) -> list[str]:
+    return [u for u, _, d in graph.in_edges(node, data=True) if d.get("kind") == "parent"]
+
+
+def support_order(graph, rng: np.random.Generator, nodes: list[str] | None = None) -> list[str]:
+    """A random assembly order in which every block comes after all of its parents."""
+    todo = list(nodes if nodes is not None else graph.nodes)
+    done: list[str] = []
+    while todo:
+        ready = [n for n in todo if all(p in done or p not in todo + done for p in _parents(graph, n))]
+        if not ready:  # a cycle cannot happen in a goal graph; fall back to the given order
+            ready = todo[:1]
+        pick = ready[int(rng.integers(len(ready)))]
+        todo.remove(pick)
+        done.append(pick)
+    return done
+
+
+# ---------------------------------------------------------------------------------------
+# State
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Segment:
+    p0: np.ndarray
+    q0: np.ndarray
+    p1: np.ndarray
+    q1: np.ndarray
+    t0: float
+    dur: float
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        s = min_jerk((t - self.t0) / self.dur if self.dur > 0 else 1.0)
+        return self.p0 + s * (self.p1 - self.p0), _slerp(self.q0, self.q1, s)
+
+    def finished(self, t: float) -> bool:
+        return t >= self.t0 + self.dur - 1e-9
+
+
+@dataclass
+class _Step:
+    index: int
+    goal_id: str
+    label: str
+    k_place: int  # vertical block axis at the goal
+    hand: str = "right"
+    status: str = "pending"  # pending, active, done, given_up
+    block: str | None = None
+    blocks_tried: list[str] = field(default_factory=list)
+    corrections: int = 0
+
+
+@dataclass
+class _Grasp:
+    offset: Pose  # block -> EE
+    sym: np.ndarray  # goal symmetry used
+    staging: bool
+    place_rot: np.ndarray | None  # planned EE orientation at the place (world)
+
+
+@dataclass
+class _Hand:
+    name: str
+    home: np.ndarray
+    p: np.ndarray
+    q: np.ndarray
+    grip: float = 0.0
+    label: str = "idle"
+    phase: str = "idle"
+    wait_until: float = 0.0
+    after_wait: str = ""
+    seg: _Segment | None = None
+    lag_wait_s: float = 0.0
+    queue: list[int] = field(default_factory=list)
+    step: _Step | None = None
+    grasp: _Grasp | None = None
+    grasp_pose: Pose | None = None  # planned EE grasp pose
+    grasp_block_pose: Pose | None = None  # block pose the grasp was planned on
+    offset_actual: Pose | None = None
+    place_ee: Pose | None = None
+    target: Pose | None = None
+    staging_target: Pose | None = None
+    retries: int = 0
+    phase_t0: float = 0.0
+    hesitate_at: float | None = None
+    tremor_f: np.ndarray | None = None
+    tremor_ph: np.ndarray | None = None
+    tremor_a: np.ndarray | None = None
+
+
+class SyntheticOperator(Operator):
+    """A simulated person (see module doc and docs/operator.md)."""
+
+    Params = SyntheticParams
+
+    def __init__(self, params: SyntheticParams | dict | None = None):
+        if params is None:
+            params = SyntheticParams()
+        elif isinstance(params, dict):
+            params = SyntheticParams.model_validate(params)
+        self.params = params
+        self.subject: Subject = sample_subject(params.subject, params.population_seed, params.population)
+        self._ctx: SessionContext | None = None
+
+    # -- public facts (for tests, logging, the calibration) --------------------------------
+    @property
+    def goal_name(self) -> str:
+        return self._goal.name
+
+    @property
+    def order(self) -> list[str]:
+        return [s.goal_id for s in self._steps]
+
+    @property
+    def assignment(self) -> dict[str, str | None]:
+        """Goal block id -> world block name used for it (None if not (yet) placed)."""
+        return {s.goal_id: s.block for s in self._steps}
+
+    @property
+    def step_hands(self) -> dict[str, str]:
+        return {s.goal_id: s.hand for s in self._steps}
+
+    @property
+    def frame(self) -> Pose:
+        """World pose of the task frame the person builds in (corrected after the first block)."""
+        return self._frame
+
+    @property
+    def events(self) -> list[dict]:
+        return self._events
+
+    # -- reset ------------------------------------------------------------------------------
+    def reset(self, ctx: SessionContext, first: WorldState) -> None:
+        p = self.params
+        self._ctx = ctx
+        base = [int(ctx.seed) & 0xFFFFFFFF, int(p.subject), int(p.population_seed)]
+        self._rng_plan = np.random.default_rng([*base, 1])
+        self._rng_move = np.random.default_rng([*base, 2])
+        self._rng_noise = np.random.default_rng([*base, 3])
+        self._rng_tremor = np.random.default_rng([*base, 4])
+        self._dt = 1.0 / float(ctx.rate_hz)
+        self._t0 = float(first.t_s)
+        self._size = np.asarray(ctx.task.size_m, dtype=float)
+        self._half = 0.5 * self._size
+        self._events: list[dict] = []
+        self._zone: str | None = None
+        self._frame_corrected = False
+        self._gave_up = False
+        self._done = False
+
+        task = ctx.task
+        gi = int(self._rng_plan.integers(len(task.goals)))
+        self._goal = task.goals[gi]
+        spec_goal = next((g for g in task.spec.goals if g.name == self._goal.name), None)
+        build = [b.id for b in spec_goal.blocks] if spec_goal is not None else list(self._goal.poses)
+
+        # Where to build: centre the assembly's footprint near the assembly centre.
+        yaw = math.radians(float(self._rng_plan.normal(0.0, p.assembly_yaw_sd_deg)))
+        rz = rotation_z(yaw)
+        xy = np.array([self._goal.poses[b].p[:2] for b in build])
+        centroid = np.array([*xy.mean(axis=0), 0.0])
+        centre = np.array([*p.assembly_center_m, 0.0])
+        centre[:2] += self._rng_plan.normal(0.0, p.assembly_jitter_m, 2)
+        anchor = centre - rz @ centroid
+        anchor[2] = 0.0
+        self._frame = _pose(rz, anchor)
+
+        order = support_order(self._goal.graph, self._rng_plan, build)
+        self._steps: list[_Step] = []
+        for i, gid in enumerate(order):
+            ori = int(self._goal.graph.nodes[gid]["orientation"])
+            self._steps.append(_Step(i, gid, placement_label(self._goal.graph, gid), _VERTICAL_AXIS[ori]))
+        self._assign_hands()
+
+        self._hands: dict[str, _Hand] = {}
+        for h in HANDS:
+            home = np.asarray(p.home_left_m if h == "left" else p.home_right_m, dtype=float)
+            ee = None
+            if first.robot is not None and h in first.robot.ee:
+                ee = first.robot.ee[h]
+            start_p = ee.p if ee is not None else home.copy()
+            start_q = ee.q if ee is not None else _pose(_NEUTRAL_EE, home).q
+            hs = _Hand(h, home, np.array(start_p, dtype=float), np.array(start_q, dtype=float))
+            hs.queue = [s.index for s in self._steps if s.hand == h]
+            k = 6
+            hs.tremor_f = self._rng_tremor.uniform(0.5, 9.0, (2, 3, k))
+            hs.tremor_ph = self._rng_tremor.uniform(0.0, 2 * math.pi, (2, 3, k))
+            w = self._rng_tremor.uniform(0.3, 1.0, (2, 3, k))
+            # RMS of sum a_i sin(.) is sqrt(sum a_i^2 / 2): normalise to 1 per axis.
+            hs.tremor_a = w / np.sqrt((w ** 2).sum(axis=2, keepdims=True) / 2.0)
+            self._hands[h] = hs
+            self._begin_next_step(hs, self._t0)
+        self._world = first
+        self._observe(first)
+
+    def _assign_hands(self) -> None:
+        p = self.params
+        dom = self.subject.handedness
+        other = "left" if dom == "right" else "right"
+        xs = {}
+        for s in self._steps:
+            x = float(self._frame.compose(self._goal.poses[s.goal_id]).p[0])
+            xs[s.index] = x
+            if x < -p.middle_band_m:
+                s.hand = "left"
+            elif x > p.middle_band_m:
+                s.hand = "right"
+            else:
+                s.hand = dom if self._rng_plan.random() < p.dominant_hand_p else other
+        if len(self._steps) >= 2:
+            for h, sign in (("left", -1.0), ("right", 1.0)):
+                if not any(s.hand == h for s in self._steps):
+                    best = max(self._steps, key=lambda s, sg=sign: (sg * xs[s.index], -s.index))
+                    best.hand = h
+
+    # -- helpers ----------------------------------------------------------------------------
+    def _observe(self, world: WorldState) -> None:
+        self._blocks = {k: v.pose for k, v in world.blocks.items()}
+        if world.robot is not None:
+            self._grasped = dict(world.robot.grasped)
+            self._ee = dict(world.robot.ee)
+        else:
+            self._grasped = {}
+            self._ee = {}
+
+    def _event(self, t: float, kind: str, **kw) -> None:
+        self._events.append({"t_s": round(t, 4), "event": kind, **kw})
+
+    def _reaction(self) -> float:
+        return self.subject.reaction_s * math.exp(float(self._rng_move.normal(0.0, 0.2)))
+
+    def _move(self, hs: _Hand, t: float, p1: np.ndarray, q1: np.ndarray, fine: bool = False) -> None:
+        v = self.subject.peak_speed_mps * (self.params.fine_speed_factor if fine else 1.0)
+        w = math.radians(self.subject.peak_ang_speed_dps)
+        dist = float(np.linalg.norm(p1 - hs.p))
+        q0 = hs.q / np.linalg.norm(hs.q)
+        ang = 2 * math.acos(min(1.0, abs(float(np.dot(q0, q1 / np.linalg.norm(q1))))))
+        dur = max(self.params.min_move_s, 1.875 * dist / v, 1.875 * ang / w)
+        dur *= math.exp(float(self._rng_move.normal(0.0, self.params.movement_time_cv)))
+        hs.seg = _Segment(hs.p.copy(), q0.copy(), np.asarray(p1, float).copy(), np.asarray(q1, float).copy(), t, dur)
+        hs.lag_wait_s = 0.0
+
+    def _wait(self, hs: _Hand, t: float, dur: float, then: str) -> None:
+        hs.phase = "wait"
+        hs.wait_until = t + dur
+        hs.after_wait = then
+
+    def _holds(self, hs: _Hand) -> bool:
+        return hs.step is not None and self._grasped.get(hs.name) == hs.step.block
+
+    def _actual_ee(self, hs: _Hand) -> Pose:
+        ee = self._ee.get(hs.name)
+        return ee if ee is not None else Pose(tuple(hs.p), tuple(hs.q))
+
+    def _settled(self, hs: _Hand, t: float) -> bool:
+        """Whether the gripper has caught up with the hand (or the person stops waiting)."""
+        if hs.seg is None or t - (hs.seg.t0 + hs.seg.dur) >= self.params.settle_timeout_s:
+            return True
+        ee = self._ee.get(hs.name)
+        return ee is None or float(np.linalg.norm(ee.p - hs.p)) <= self.params.settle_tol_m
+
+    def _earlier_steps_finished(self, step: _Step) -> bool:
+        return all(s.status in ("done", "given_up") for s in self._steps[: step.index])
+
+    def _goal_world(self, gid: str) -> Pose:
+        return self._frame.compose(self._goal.poses[gid])
+
+    def _noise_sd_factor(self, t: float) -> float:
+        return self.params.noise_scale * (1.0 + self.params.fatigue_per_min * (t - self._t0) / 60.0)
+
+    # -- planning ---------------------------------------------------------------------------
+    def _perceived_goal(self, step: _Step) -> Pose:
+        """Where the person means to put the block: relative to what is already built."""
+        g = self._goal_world(step.goal_id)
+        shift = np.zeros(3)
+        placed = [s for s in self._steps if s.goal_id in _parents(self._goal.graph, step.goal_id)
+                  and s.status == "done" and s.block in self._blocks]
+        if placed:
+            for s in placed:
+                shift += self._blocks[s.block].p - self._goal_world(s.goal_id).p
+            shift /= len(placed)
+        return _pose(g.rotation, g.p + shift)
+
+    def _noisy_target(self, step: _Step, t: float) -> Pose:
+        p, sub = self.params, self.subject
+        f = self._noise_sd_factor(t)
+        rng = self._rng_noise
+        g = self._perceived_goal(step)
+        d = np.zeros(3)
+        d[:2] = rng.normal(0.0, sub.pos_sd_m * f, 2)
+        d[1] += p.noise_scale * (sub.depth_bias_m + float(rng.normal(0.0, sub.depth_noise_m)))
+        d[2] = p.release_clearance_m + abs(float(rng.normal(0.0, p.release_height_sd_m * f)))
+        yaw = math.radians(float(rng.normal(0.0, sub.yaw_sd_deg * f)))
+        tilt = np.radians(rng.normal(0.0, p.tilt_sd_deg * f, 2))
+        r = rotation_z(yaw) @ _rot_x(float(tilt[0])) @ _rot_y(float(tilt[1])) @ g.rotation
+        return _pose(r, g.p + d)
+
+    def _pref_approach(self, hand: str) -> np.ndarray:
+        v = np.array([0.3 if hand == "left" else -0.3, 0.45, -1.0])
+        return v / np.linalg.norm(v)
+
+    def _plan_grasp(self, hand: str, block: Pose, k_place: int, goal: Pose | None) -> tuple[_Grasp, Pose] | None:
+        """Choose a grasp of ``block`` that can put it down with axis ``k_place`` vertical.
+
+        Returns the grasp and the pose the block will be placed at (the goal, or a staging
+        pose standing on the table when the block must be turned over in two moves).
+        """
+        half = self._half
+        depth = self.params.grasp_depth_m
+        r_b = block.rotation
+        k_pick, s_up = _vertical_axis(r_b)
+        closing = [c for c in (1, 2) if c not in (k_pick, k_place)]
+        staging = not closing
+        k_eff = 0 if staging else k_place
+        if staging:
+            closing = [c for c in (1, 2) if c not in (k_pick, 0)]
+        pref = self._pref_approach(hand)
+        best: tuple[float, _Grasp, Pose] | None = None
+        for c in closing:
+            third = 3 - k_pick - c
+            ends = (1.0, -1.0) if (third == 0 and k_eff == 0) else (0.0,)
+            for sc in (1.0, -1.0):
+                for e in ends:
+                    pos = np.zeros(3)
+                    pos[k_pick] = s_up * max(0.0, half[k_pick] - depth)
+                    if e != 0.0:
+                        pos[0] = e * (half[0] - self.params.end_inset_m)
+                    z_l = np.zeros(3)
+                    z_l[k_pick] = -s_up
+                    y_l = np.zeros(3)
+                    y_l[c] = sc
+                    r_g = np.column_stack([np.cross(y_l, z_l), y_l, z_l])
+                    r_pick = r_b @ r_g
+                    p_pick = block.p + r_b @ pos
+                    if staging:
+                        xb = e * r_b[:, 0]
+                        ang = math.acos(min(1.0, max(-1.0, float(xb @ _UP))))
+                        r_t = _rodrigues(np.cross(xb, _UP), ang) @ r_b
+                        tgt = _pose(r_t, np.array([p_pick[0], p_pick[1], half[0]]))
+                        syms = (np.eye(3),)
+                    else:
+                        tgt = goal
+                        syms = _SYMS
+                    for s in syms:
+                        r_tgt = tgt.rotation @ s
+                        r_place = r_tgt @ r_g
+                        p_place = tgt.p + r_tgt @ pos
+                        if r_place[2, 2] > 0.3 or p_place[2] < 0.012 or p_place[2] < tgt.p[2] - 0.005:
+                            continue
+                        cost = (_rot_angle(r_pick, r_place)
+                                + 0.5 * (_rot_angle(_NEUTRAL_EE, r_pick) + _rot_angle(_NEUTRAL_EE, r_place))
+                                + (1.0 - float(r_place[:, 2] @ pref)))
+                        if best is None or cost < best[0] - 1e-9:
+                            best = (cost, _Grasp(_pose(r_g, pos), s, staging, r_place), tgt)
+        if best is None:
+            return None
+        return best[1], best[2]
+
+    def _choose_block(self, hs: _Hand) -> str | None:
+        step = hs.step
+        assert step is not None
+        busy = {s.block for s in self._steps if s.status == "done" or (s.status == "active" and s is not step)}
+        busy |= {h.step.block for h in self._hands.values() if h is not hs and h.step is not None}
+        sign = -1.0 if hs.name == "left" else 1.0
+        best, best_cost = None, math.inf
+        for name in sorted(self._blocks):
+            if name in busy or name in step.blocks_tried:
+                continue
+            bp = self._blocks[name].p
+            if not np.all(np.isfinite(bp)) or bp[2] < -0.02:
+                continue
+            cost = float(np.linalg.norm(bp[:2] - hs.home[:2])) + 0.3 * max(0.0, -sign * float(bp[0]))
+            cost += float(self._rng_plan.normal(0.0, 0.03))
+            if cost < best_cost:
+                best, best_cost = name, cost
+        return best
+
+    # -- phases -----------------------------------------------------------------------------
+    def _begin_next_step(self, hs: _Hand, t: float) -> None:
+        hs.step = None
+        hs.grasp = None
+        while hs.queue:
+            step = self._steps[hs.queue.pop(0)]
+            if step.status == "pending":
+                hs.step = step
+                step.status = "active"
+                hs.retries = 0
+                self._wait(hs, t, self._reaction(), "select")
+                return
+        hs.label = "idle"
+        hs.phase = "home"
+        self._move(hs, t, hs.home, _pose(_NEUTRAL_EE, hs.home).q)
+
+    def _start_reach(self, hs: _Hand, t: float) -> None:
+        """Plan a grasp on the step's block as it lies now and move above it."""
+        step = hs.step
+        assert step is not None and step.block is not None
+        bp = self._blocks.get(step.block)
+        if bp is None:
+            self._abandon_block(hs, t)
+            return
+        goal = self._goal_world(step.goal_id)
+        plan = self._plan_grasp(hs.name, bp, step.k_place, goal)
+        if plan is None:
+            self._abandon_block(hs, t)
+            return
+        hs.grasp, hs.staging_target = plan
+        if not hs.grasp.staging:
+            hs.staging_target = None
+        hs.grasp_block_pose = bp
+        hs.grasp_pose = bp.compose(hs.grasp.offset)
+        hs.label = "pick-up"
+        hs.grip = 0.0
+        hs.phase = "reach"
+        self._move(hs, t, hs.grasp_pose.p + _UP * self.params.approach_height_m, hs.grasp_pose.q)
+
+    def _abandon_block(self, hs: _Hand, t: float) -> None:
+        step = hs.step
+        assert step is not None
+        self._event(t, "abandon_block", hand=hs.name, block=step.block, goal=step.goal_id)
+        if step.block is not None:
+            step.blocks_tried.append(step.block)
+        step.block = None
+        hs.grip = 0.0
+        hs.retries = 0
+        if len(step.blocks_tried) >= self.params.max_blocks_per_step:
+            self._give_up_step(hs, t)
+            return
+        self._wait(hs, t, self._reaction(), "select")
+
+    def _give_up_step(self, hs: _Hand, t: float) -> None:
+        step = hs.step
+        assert step is not None
+        step.status = "given_up"
+        step.block = None
+        self._event(t, "give_up_step", hand=hs.name, goal=step.goal_id)
+        if self._zone == hs.name:
+            self._zone = None
+        self._begin_next_step(hs, t)
+
+    def _retry(self, hs: _Hand, t: float, why: str) -> None:
+        """A grasp failed or the block was lost: open, wait, reach for it again."""
+        step = hs.step
+        assert step is not None
+        hs.retries += 1
+        hs.grip = 0.0
+        self._event(t, why, hand=hs.name, block=step.block, goal=step.goal_id, retries=hs.retries)
+        if self._zone == hs.name and step.corrections == 0:
+            self._zone = None
+        if hs.retries > self.params.max_grasp_retries:
+            self._abandon_block(hs, t)
+            return
+        self._wait(hs, t, self._reaction(), "reach")
+
+    def _start_transport(self, hs: _Hand, t: float) -> None:
+        step = hs.step
+        assert step is not None and hs.grasp is not None and hs.offset_actual is not None
+        if hs.grasp.staging and hs.staging_target is not None:
+            target = hs.staging_target
+            sym = np.eye(3)
+        else:
+            target = self._noisy_target(step, t)
+            # Keep the planned way of turning the block, with the grasp actually obtained.
+            ref = hs.grasp.place_rot if hs.grasp.place_rot is not None else target.rotation
+            sym = min(_SYMS, key=lambda s: _rot_angle(target.rotation @ s @ hs.offset_actual.rotation, ref))
+        hs.target = target
+        r_t = target.rotation @ sym
+        place = _pose(r_t, target.p).compose(hs.offset_actual)
+        hs.place_ee = place
+        # Lowest point of the carried block below the EE, in the place orientation.
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * self._half
+        block_in_ee = hs.offset_actual.inverse()
+        r_be = place.rotation @ block_in_ee.rotation
+        pts = place.p + (place.rotation @ block_in_ee.p) + corners @ r_be.T
+        hang = float(place.p[2] - pts[:, 2].min())
+        tops = [0.0]
+        for name, bp in self._blocks.items():
+            if name == step.block:
+                continue
+            if np.linalg.norm(bp.p[:2] - place.p[:2]) < 0.25:
+                tops.append(float(bp.p[2] + (np.abs(bp.rotation) @ self._half)[2]))
+        z_tr = max(hs.p[2], max(tops) + hang + self.params.travel_clearance_m,
+                   place.p[2] + self.params.preplace_height_m)
+        hs.phase = "transport"
+        hs.label = step.label
+        above = np.array([place.p[0], place.p[1], z_tr])
+        self._move(hs, t, above, place.q)
+        hs.hesitate_at = None
+        if self._rng_move.random() < self.subject.hesitation_p:
+            hs.hesitate_at = hs.seg.t0 + hs.seg.dur * float(self._rng_move.uniform(0.25, 0.75))
+
+    def _check_placement(self, hs: _Hand, t: float) -> None:
+        step = hs.step
+        assert step is not None
+        p = self.params
+        bp = self._blocks.get(step.block) if step.block else None
+        g = self._perceived_goal(step)
+        # The person judges with their own (biased) depth perception.
+        gp = g.p + np.array([0.0, p.noise_scale * self.subject.depth_bias_m, 0.0])
+        bad = True
+        err_m = err_deg = float("nan")
+        if bp is not None:
+            err_m = float(np.linalg.norm(bp.p - gp))
+            err_deg = math.degrees(_sym_angle(bp.rotation, g.rotation))
+            bad = err_m > p.tolerance_m or err_deg > p.tolerance_deg
+        self._event(t, "placed", hand=hs.name, block=step.block, goal=step.goal_id,
+                    error_m=err_m, error_deg=err_deg, noticed=bad)
+        if bp is None or err_m > 2.5 * p.tolerance_m:
+            # Not a small misplacement: the block never got there (dropped, knocked away).
+            self._retry(hs, t, "placement_failed")
+            return
+        if bad and step.corrections < p.max_corrections and \
+                self._rng_move.random() < p.correction_p:
+            step.corrections += 1
+            hs.retries = 0
+            self._event(t, "correct", hand=hs.name, block=step.block, goal=step.goal_id)
+            self._wait(hs, t, self._reaction(), "reach")
+            return
+        step.status = "done"
+        if self._zone == hs.name:
+            self._zone = None
+        if not self._frame_corrected and bp is not None:
+            self._correct_frame(step, bp)
+        self._begin_next_step(hs, t)
+
+    def _correct_frame(self, step: _Step, actual: Pose) -> None:
+        """After the first block, the person builds relative to where it really is."""
+        self._frame_corrected = True
+        planned = self._goal_world(step.goal_id)
+        s = min(_SYMS, key=lambda s: _rot_angle(planned.rotation @ s, actual.rotation))
+        r_err = actual.rotation @ (planned.rotation @ s).T
+        dyaw = math.atan2(r_err[1, 0], r_err[0, 0])
+        dp = actual.p - planned.p
+        dp[2] = 0.0
+        if np.linalg.norm(dp) > 0.06 or abs(math.degrees(dyaw)) > 25:
+            return
+        rz = rotation_z(dyaw)
+        c = planned.p.copy()
+        c[2] = 0.0
+        fr = self._frame
+        new_r = rz @ fr.rotation
+        new_p = c + rz @ (fr.p - c) + dp
+        self._frame = _pose(new_r, new_p)
+
+    def _update_hand(self, hs: _Hand, t: float) -> None:
+        p = self.params
+        step = hs.step
+        # Follow the current movement.
+        if hs.seg is not None and hs.phase != "pause":
+            ee = self._ee.get(hs.name)
+            if ee is not None and not hs.seg.finished(t) and hs.lag_wait_s < p.max_lag_wait_s and \
+                    float(np.linalg.norm(ee.p - hs.p)) > p.lag_tol_m:
+                # The robot trails the hand: hold the movement until it catches up.
+                hs.seg.t0 += self._dt
+                hs.lag_wait_s += self._dt
+            hs.p, hs.q = hs.seg.at(t)
+        moving_done = hs.seg is None or (hs.seg.finished(t) and self._settled(hs, t))
+
+        if hs.phase == "wait":
+            if t >= hs.wait_until:
+                nxt = hs.after_wait
+                hs.phase = nxt
+                if nxt == "select":
+                    step = hs.step
+                    assert step is not None
+                    step.block = self._choose_block(hs)
+                    if step.block is None:
+                        self._give_up_step(hs, t)
+                        return
+                    self._start_reach(hs, t)
+                elif nxt == "reach":
+                    self._start_reach(hs, t)
+                elif nxt == "next":
+                    self._begin_next_step(hs, t)
+            return
+
+        if hs.phase in ("home", "idle"):
+            if moving_done:
+                hs.phase = "idle"
+                hs.label = "idle"
+            return
+
+        assert step is not None
+        carrying = hs.phase in ("lift", "hover", "transport", "pause", "approach")
+        if carrying and not self._holds(hs):
+            # The block slipped out (or was knocked out) of the fingers.
+            if hs.phase == "lift" and t - hs.phase_t0 < 0.2:
+                pass  # contact settles right after closing; give it a moment
+            else:
+                hs.seg = None
+                self._retry(hs, t, "lost_block")
+                return
+
+        if hs.phase == "reach":
+            if moving_done:
+                bp = self._blocks.get(step.block) if step.block else None
+                if bp is None:
+                    self._abandon_block(hs, t)
+                    return
+                if hs.grasp_block_pose is not None and \
+                        np.linalg.norm(bp.p - hs.grasp_block_pose.p) > p.moved_block_m:
+                    self._start_reach(hs, t)  # it moved; aim again
+                    return
+                hs.grasp_pose = bp.compose(hs.grasp.offset)
+                hs.phase = "descend"
+                self._move(hs, t, hs.grasp_pose.p, hs.grasp_pose.q, fine=True)
+        elif hs.phase == "descend":
+            if moving_done:
+                hs.grip = 1.0
+                hs.phase = "close"
+                hs.phase_t0 = t
+        elif hs.phase == "close":
+            if self._grasped.get(hs.name) == step.block:
+                bp = self._blocks[step.block]
+                hs.offset_actual = bp.inverse().compose(self._actual_ee(hs))
+                self._event(t, "grasp", hand=hs.name, block=step.block, goal=step.goal_id,
+                            staging=bool(hs.grasp is not None and hs.grasp.staging))
+                hs.phase = "lift"
+                hs.phase_t0 = t
+                hs.label = step.label
+                self._move(hs, t, hs.p + _UP * p.lift_height_m, hs.q)
+            elif t - hs.phase_t0 > p.grasp_timeout_s:
+                hs.seg = None
+                self._retry(hs, t, "grasp_failed")
+        elif hs.phase == "lift" and moving_done:
+            hs.phase = "hover"
+        if hs.phase == "hover":
+            staging = hs.grasp is not None and hs.grasp.staging
+            if staging or self._zone == hs.name or (
+                    self._zone is None and self._earlier_steps_finished(step)):
+                if not staging:
+                    self._zone = hs.name
+                self._start_transport(hs, t)
+        elif hs.phase == "transport":
+            if hs.hesitate_at is not None and t >= hs.hesitate_at:
+                hs.hesitate_at = None
+                lo, hi = p.hesitation_s
+                dur = float(self._rng_move.uniform(lo, max(lo, hi)))
+                hs.phase = "pause"
+                hs.wait_until = t + dur
+                self._event(t, "hesitate", hand=hs.name, goal=step.goal_id, duration_s=round(dur, 3))
+            elif moving_done:
+                hs.phase = "approach"
+                pre = hs.place_ee.p + _UP * p.preplace_height_m
+                self._move(hs, t, pre, hs.place_ee.q)
+        elif hs.phase == "pause":
+            if t >= hs.wait_until:
+                hs.phase = "transport"
+                # Continue from where the hand stopped.
+                self._move(hs, t, hs.seg.p1, hs.seg.q1)
+        elif hs.phase == "approach":
+            if moving_done:
+                hs.phase = "place"
+                self._move(hs, t, hs.place_ee.p, hs.place_ee.q, fine=True)
+        elif hs.phase == "place":
+            if moving_done or not self._holds(hs):
+                hs.grip = 0.0
+                hs.phase = "release"
+                hs.phase_t0 = t
+        elif hs.phase == "release":
+            if (t - hs.phase_t0 >= p.release_s and self._grasped.get(hs.name) is None) or \
+                    t - hs.phase_t0 > p.release_s + 2.0:
+                hs.phase = "withdraw"
+                hs.label = "withdraw"
+                back = hs.p - hs.place_ee.rotation[:, 2] * p.withdraw_back_m + _UP * p.withdraw_up_m
+                self._move(hs, t, back, hs.q)
+        elif hs.phase == "withdraw":
+            if moving_done:
+                if hs.grasp is not None and hs.grasp.staging:
+                    # The block now stands on the table: take it again with the final grasp.
+                    hs.retries = 0
+                    self._wait(hs, t, self._reaction(), "reach")
+                    hs.label = "idle"
+                else:
+                    hs.label = "idle"
+                    hs.phase = "look"
+                    hs.phase_t0 = t
+                    hs.wait_until = t + self._reaction()
+        elif hs.phase == "look" and t >= hs.wait_until:
+            self._check_placement(hs, t)
+
+    # -- act --------------------------------------------------------------------------------
+    def act(self, world: WorldState) -> OperatorOutput:
+        if self._ctx is None:
+            raise RuntimeError("SyntheticOperator.act() called before reset()")
+        t = float(world.t_s)
+        self._observe(world)
+        if not self._gave_up and t - self._t0 > self.params.give_up_s:
+            self._gave_up = True
+            self._event(t, "give_up_session")
+            for hs in self._hands.values():
+                if hs.step is not None and hs.step.status == "active":
+                    hs.step.status = "given_up"
+                hs.queue.clear()
+                hs.grip = 0.0
+                hs.step = None
+                hs.label = "idle"
+                hs.phase = "home"
+                self._move(hs, t, hs.home, _pose(_NEUTRAL_EE, hs.home).q)
+        for h in HANDS:
+            self._update_hand(self._hands[h], t)
+        if not self._done:
+            finished = all(s.status in ("done", "given_up") for s in self._steps)
+            if (finished and all(h.phase in ("home", "idle") for h in self._hands.values())) or self._gave_up:
+                self._done = True
+                self._event(t, "done")
+        hands = {}
+        labels = {}
+        for h in HANDS:
+            hs = self._hands[h]
+            hands[h] = HandInput(self._ctx.retarget.ee_to_hand(self._emit_pose(hs, t)), float(hs.grip))
+            labels[h] = hs.label if hs.label in ACTIONS else "idle"
+        return OperatorOutput(hands=hands, labels=labels, task_label=self._ctx.task.name, done=self._done)
+
+    def _emit_pose(self, hs: _Hand, t: float) -> Pose:
+        amp = self.subject.tremor_mm * 1e-3 * self.params.tremor_scale
+        p, q = hs.p, hs.q / np.linalg.norm(hs.q)
+        if amp > 0:
+            s = (hs.tremor_a * np.sin(2 * math.pi * hs.tremor_f * (t - self._t0) + hs.tremor_ph)).sum(axis=2)
+            p = p + amp * s[0]
+            rot = s[1] * amp * 1e3 * math.radians(self.params.tremor_rot_deg_per_mm)
+            r = _rodrigues(rot, float(np.linalg.norm(rot))) @ Pose((0.0, 0.0, 0.0), tuple(q)).rotation
+            q = _pose(r, p).q
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
+            p, q = hs.home, _pose(_NEUTRAL_EE, hs.home).q
+        return Pose(tuple(float(v) for v in p), tuple(float(v) for v in q))

@@ -1,0 +1,338 @@
+"""Tests of the synthetic operator in a tiny kinematic fake world (no physics engine)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+from subta_operators.population import PopulationParams, sample_subject
+from subta_operators.synthetic import SyntheticOperator, SyntheticParams, support_order
+
+from subta.contracts import ACTIONS, HANDS, RobotObservation, SessionContext, TrackedBlock, WorldState
+from subta.geometry import Pose, quat_from_rpy
+from subta.scene.graph import BlockGeometry
+from subta.session.retarget import Retarget
+from subta.tasks.library import TaskLibrary
+
+SIZE = np.array([0.15, 0.05, 0.03])
+HALF = SIZE / 2
+LIB = TaskLibrary()
+SYMS = (np.eye(3), np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0]))
+
+
+def _rot_angle(a, b):
+    return math.acos(min(1.0, max(-1.0, (np.trace(a.T @ b) - 1) / 2)))
+
+
+def _sym_angle_deg(a, b):
+    return math.degrees(min(_rot_angle(a @ s, b) for s in SYMS))
+
+
+class FakeWorld:
+    """EE follows the target exactly; closing the gripper grasps a block whose (inflated)
+    box contains the fingertip centre when the fingers close across a face pair that fits
+    the 8 cm gripper; a grasped block moves rigidly with the EE; a released block drops
+    straight down onto the table or the highest block under its footprint."""
+
+    def __init__(self, n_blocks: int, seed: int = 0, rate_hz: float = 20.0, refuse_grasps: int = 0,
+                 slip_after_ticks: int | None = None):
+        rng = np.random.default_rng(seed)
+        self.refuse_grasps = refuse_grasps  # the first N closings find nothing (fingers slide off)
+        self.slip_after_ticks = slip_after_ticks  # the first held block slips out after N ticks
+        self.held_ticks = 0
+        self.shove_m: float = 0.0  # the first released block slides this far along +x
+        self.dt = 1.0 / rate_hz
+        self.tick = 0
+        self.blocks: dict[str, Pose] = {}
+        xs = np.linspace(-0.33, 0.33, 4)
+        ys = (0.31, 0.42)
+        slots = [(x, y) for y in ys for x in xs]
+        order = rng.permutation(len(slots))
+        for i in range(n_blocks):
+            x, y = slots[order[i]]
+            x += rng.uniform(-0.01, 0.01)
+            y += rng.uniform(-0.01, 0.01)
+            yaw = rng.uniform(-0.5, 0.5)
+            self.blocks[f"b{i}"] = Pose((x, y, 0.015), tuple(quat_from_rpy(0.0, 0.0, yaw)))
+        self.ee = {h: Pose((s * 0.3, 0.3, 0.25), (1.0, 0.0, 0.0, 0.0)) for h, s in (("left", -1), ("right", 1))}
+        self.closed = {h: False for h in HANDS}
+        self.grasped: dict[str, str | None] = {h: None for h in HANDS}
+        self.offset: dict[str, Pose] = {}
+
+    def state(self) -> WorldState:
+        robot = RobotObservation(
+            ee=dict(self.ee),
+            gripper_width_m={h: (0.0 if self.closed[h] else 0.08) for h in HANDS},
+            joints={h: [] for h in HANDS},
+            grasped=dict(self.grasped),
+        )
+        return WorldState(tick=self.tick, t_s=self.tick * self.dt, robot=robot,
+                          blocks={k: TrackedBlock(v) for k, v in self.blocks.items()})
+
+    def _try_grasp(self, hand: str) -> None:
+        if self.refuse_grasps > 0:
+            self.refuse_grasps -= 1
+            return
+        ee = self.ee[hand]
+        best, best_d = None, math.inf
+        for name, bp in self.blocks.items():
+            if name in self.grasped.values():
+                continue
+            local = bp.inverse().compose(ee)
+            if np.any(np.abs(local.p) > HALF + 0.015):
+                continue
+            closing = local.rotation[:, 1]
+            axis = int(np.argmax(np.abs(closing)))
+            if abs(closing[axis]) < 0.9 or SIZE[axis] > 0.08:
+                continue
+            d = float(np.linalg.norm(local.p))
+            if d < best_d:
+                best, best_d = name, d
+        if best is not None:
+            self.grasped[hand] = best
+            self.offset[hand] = ee.inverse().compose(self.blocks[best])
+
+    def _drop(self, name: str) -> None:
+        bp = self.blocks[name]
+        g = BlockGeometry(bp, tuple(SIZE))
+        support = 0.0
+        for other, op in self.blocks.items():
+            if other == name:
+                continue
+            go = BlockGeometry(op, tuple(SIZE))
+            overlap = True
+            for axis in (g.u, g.v, go.u, go.v):
+                pa, pb = g.corners_xy @ axis[:2], go.corners_xy @ axis[:2]
+                if min(pa.max(), pb.max()) - max(pa.min(), pb.min()) < 1e-3:
+                    overlap = False
+                    break
+            if overlap and go.top <= g.bottom + 0.02:
+                support = max(support, go.top)
+        p = bp.p.copy()
+        p[2] = support + g.half_world[2]
+        if self.shove_m:
+            p[0] += self.shove_m
+            self.shove_m = 0.0
+        self.blocks[name] = Pose(tuple(p), bp.quaternion)
+
+    def step(self, out, retarget: Retarget) -> None:
+        for h in HANDS:
+            self.ee[h] = retarget.hand_to_ee(out.hands[h].pose)
+            close = out.hands[h].grip > 0.5
+            if close and not self.closed[h]:
+                self._try_grasp(h)
+            if not close and self.closed[h] and self.grasped[h] is not None:
+                name = self.grasped[h]
+                self.grasped[h] = None
+                self._drop(name)
+            self.closed[h] = close
+            if self.grasped[h] is not None:
+                self.blocks[self.grasped[h]] = self.ee[h].compose(self.offset[h])
+                self.held_ticks += 1
+                if self.slip_after_ticks is not None and self.held_ticks >= self.slip_after_ticks:
+                    self.slip_after_ticks = None
+                    name = self.grasped[h]
+                    self.grasped[h] = None
+                    self._drop(name)
+        self.tick += 1
+
+
+def _ctx(task: str, seed: int = 0) -> SessionContext:
+    return SessionContext(task=LIB.get(task), mode="m1", seed=seed, rate_hz=20.0, retarget=Retarget())
+
+
+def _run(task: str, params: SyntheticParams, seed: int = 0, max_ticks: int = 20 * 240, world_seed: int = 0,
+         stop_when_done: bool = True, shove_m: float = 0.0, **world_kw):
+    ctx = _ctx(task, seed)
+    world = FakeWorld(ctx.task.n_blocks + 2, seed=world_seed, **world_kw)
+    world.shove_m = shove_m
+    op = SyntheticOperator(params)
+    op.reset(ctx, world.state())
+    outs = []
+    for _ in range(max_ticks):
+        out = op.act(world.state())
+        outs.append(out)
+        world.step(out, ctx.retarget)
+        if out.done and stop_when_done:
+            break
+    return op, world, outs
+
+
+def _errors(op: SyntheticOperator, world: FakeWorld, task: str):
+    """Per goal block: position error (m) and orientation error (deg) relative to the anchor."""
+    goal = next(g for g in LIB.get(task).goals if g.name == op.goal_name)
+    spec = next(g for g in LIB.get(task).spec.goals if g.name == op.goal_name)
+    anchor = spec.blocks[0].id
+    names = op.assignment
+    assert names[anchor] is not None
+    r = op.frame.rotation
+    pa = world.blocks[names[anchor]].p
+    out = {}
+    for gid, name in names.items():
+        assert name is not None, f"{gid} was not placed"
+        bp = world.blocks[name]
+        rel = bp.p - pa
+        want = r @ (goal.poses[gid].p - goal.poses[anchor].p)
+        out[gid] = (float(np.linalg.norm(rel - want)), _sym_angle_deg(bp.rotation, r @ goal.poses[gid].rotation))
+    return out
+
+
+EXACT = SyntheticParams(noise_scale=0.0, tremor_scale=0.0)
+
+
+@pytest.mark.parametrize("task", ["arch", "tower"])
+def test_zero_noise_builds_task_exactly(task):
+    op, world, outs = _run(task, EXACT)
+    assert outs[-1].done
+    errs = _errors(op, world, task)
+    for gid, (e_m, e_deg) in errs.items():
+        assert e_m < 0.005, (gid, e_m)
+        assert e_deg < 2.0, (gid, e_deg)
+    assert not [e for e in op.events if e["event"] in ("give_up_step", "lost_block")]
+
+
+@pytest.mark.parametrize("task", ["bridge", "horse"])
+def test_zero_noise_reorients_side_lie(task):
+    """Side-lie blocks are stood up first, then regrasped across their height."""
+    found = False
+    for seed in range(4):
+        op, world, outs = _run(task, EXACT, seed=seed, max_ticks=20 * 400)
+        if task == "horse" and op.goal_name != "tail-side-lie":
+            continue
+        found = True
+        assert outs[-1].done
+        staged = [e for e in op.events if e["event"] == "grasp" and e["staging"]]
+        assert staged, "a side-lie block lying flat must be stood up before the final grasp"
+        for gid, (e_m, e_deg) in _errors(op, world, task).items():
+            assert e_m < 0.005 and e_deg < 2.0, (gid, e_m, e_deg)
+        break
+    assert found
+
+
+def test_recovers_from_failed_grasp_and_drop():
+    """Failures come from the world; the person notices them and tries again."""
+    op, world, outs = _run("arch", EXACT, refuse_grasps=2, slip_after_ticks=30)
+    kinds = [e["event"] for e in op.events]
+    assert kinds.count("grasp_failed") >= 2
+    assert "lost_block" in kinds
+    assert outs[-1].done
+    for gid, (e_m, e_deg) in _errors(op, world, "arch").items():
+        assert e_m < 0.005 and e_deg < 2.0, (gid, e_m, e_deg)
+
+
+def test_corrects_a_block_noticed_as_misplaced():
+    params = SyntheticParams(noise_scale=0.0, tremor_scale=0.0, correction_p=1.0)
+    op, world, outs = _run("tower", params, shove_m=0.07)
+    kinds = [e["event"] for e in op.events]
+    assert "correct" in kinds
+    placed = [e for e in op.events if e["event"] == "placed"]
+    assert placed[0]["noticed"] and placed[0]["error_m"] > 0.05
+    assert outs[-1].done
+    for gid, (e_m, _) in _errors(op, world, "tower").items():
+        assert e_m < 0.005, (gid, e_m)
+
+
+def test_gives_up_when_nothing_can_be_grasped():
+    op, _, outs = _run("arch", EXACT, refuse_grasps=10**6, max_ticks=20 * 600)
+    assert outs[-1].done
+    assert all(v is None for v in op.assignment.values())
+    assert "give_up_step" in [e["event"] for e in op.events]
+
+
+def test_determinism():
+    def stream(params, seed=0):
+        _, _, outs = _run("arch", params, seed=seed, max_ticks=300, stop_when_done=False)
+        return [tuple(o.hands[h].pose.as_list() + [o.hands[h].grip]) for o in outs for h in HANDS]
+
+    a = stream(SyntheticParams(subject=3))
+    b = stream(SyntheticParams(subject=3))
+    assert a == b
+    c = stream(SyntheticParams(subject=4))
+    assert a != c
+    d = stream(SyntheticParams(subject=3), seed=1)
+    assert a != d
+    assert all(np.all(np.isfinite(x)) for x in a)
+
+
+def _collapse(seq):
+    out = []
+    for s in seq:
+        if not out or out[-1] != s:
+            out.append(s)
+    return out
+
+
+def test_labels():
+    op, _, outs = _run("arch", SyntheticParams(subject=1))
+    placement = set(ACTIONS) - {"idle", "pick-up", "withdraw"}
+    for o in outs:
+        assert set(o.labels) == set(HANDS)
+        assert all(v in ACTIONS for v in o.labels.values())
+        assert o.task_label == "arch"
+    used = set(op.step_hands.values())
+    assert used == {"left", "right"}
+    for h in used:
+        seq = _collapse([o.labels[h] for o in outs])
+        i = seq.index("pick-up")
+        j = next(k for k in range(i, len(seq)) if seq[k] in placement)
+        assert "withdraw" in seq[j:]
+    # The lintel is labelled as placed on blocks, the legs as standing on the table.
+    all_labels = {o.labels[h] for o in outs for h in HANDS}
+    assert {"stand", "lie-on-block"} <= all_labels
+
+
+def test_population():
+    subs = [sample_subject(i, 0) for i in range(2000)]
+    left = sum(s.handedness == "left" for s in subs) / len(subs)
+    assert abs(left - 0.10) < 0.025
+    for attr in ("peak_speed_mps", "reaction_s", "tremor_mm", "pos_sd_m", "yaw_sd_deg", "depth_bias_m",
+                 "depth_noise_m", "hesitation_p"):
+        vals = np.array([getattr(s, attr) for s in subs])
+        assert np.all(np.isfinite(vals))
+        assert vals.std() > 0, attr
+        assert len(set(vals.round(9))) > 1500, attr
+    pop = PopulationParams()
+    speeds = np.array([s.peak_speed_mps for s in subs])
+    assert abs(speeds.mean() - pop.speed_mean_mps) < 0.02
+    assert np.all([s.hesitation_p >= 0 and s.hesitation_p <= 1 for s in subs])
+    assert sample_subject(7, 0) == sample_subject(7, 0)
+    assert sample_subject(7, 0) != sample_subject(7, 1)
+
+
+def test_support_order_horse():
+    task = LIB.get("horse")
+    orders = set()
+    for seed in range(50):
+        for g in task.goals:
+            order = support_order(g.graph, np.random.default_rng(seed))
+            orders.add(tuple(order))
+            assert order.index("body") > order.index("leg_front")
+            assert order.index("body") > order.index("leg_back")
+            assert order.index("neck") > order.index("body")
+            assert order.index("tail") > order.index("body")
+    assert len(orders) > 2  # free choice among the ready blocks
+
+
+def test_default_noise_still_finishes_arch():
+    worst = 0.0
+    for subject in (0, 2):
+        op, world, outs = _run("arch", SyntheticParams(subject=subject))
+        assert outs[-1].done
+        placed = [v for v in op.assignment.values() if v is not None]
+        assert len(placed) == 3
+        errs = _errors(op, world, "arch")
+        worst = max(worst, max(e for e, _ in errs.values()))
+        # Noise is there but it is a person, not chaos.
+        assert max(e for e, _ in errs.values()) < 0.08
+    assert worst > 0.001
+
+
+def test_params_are_strict():
+    with pytest.raises(ValidationError):
+        SyntheticParams(bogus=1)
+    for name, f in SyntheticParams.model_fields.items():
+        assert f.description, name
+    for name, f in PopulationParams.model_fields.items():
+        assert f.description, name
