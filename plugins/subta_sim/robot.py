@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from subta.contracts import HANDS, DeviceNotConnectedError, Robot, RobotCommand, RobotObservation, SessionContext
-from subta.geometry import Pose, quat_angle_deg, quat_from_rpy
+from subta.geometry import Pose, quat_angle_deg, quat_from_rpy, quat_multiply
 from subta_sim.layout import place_blocks
 from subta_sim.params import PybulletParams
 
@@ -29,6 +29,7 @@ __all__ = ["PybulletRobot", "PybulletParams", "EE_LINK", "ARM_JOINTS", "FINGER_J
 ARM_JOINTS = (0, 1, 2, 3, 4, 5, 6)
 FINGER_JOINTS = (9, 10)
 EE_LINK = 11  # panda_grasptarget
+_FLIP = np.array([0.0, 0.0, 1.0, 0.0])  # 180 degrees about the EE's approach (z) axis
 HAND_LINK = 8  # panda_hand
 SAFETY_KEYS = ("invalid_target", "workspace", "ee_speed", "ee_angular_speed", "joint_limit", "joint_speed",
                "ee_speed_joint", "clearance")
@@ -71,6 +72,10 @@ class _Arm:
         self.twin = -1
         self.base_inv_p: Any = (0.0, 0.0, 0.0)
         self.base_inv_q: Any = (0.0, 0.0, 0.0, 1.0)
+        # The parallel gripper looks the same turned 180 degrees about its approach axis.
+        # When the commanded orientation is only reachable turned, the arm drives the turned
+        # one and reports the EE in the commanded representative (see _choose_flip).
+        self.flipped = False
 
 
 class PybulletRobot(Robot):
@@ -273,6 +278,7 @@ class PybulletRobot(Robot):
             arm = self._arms[hand]
             pose = cmd.ee_target.get(hand) if cmd.ee_target else None
             if pose is not None:
+                pose = self._choose_flip(arm, pose)
                 pos, q = self._limit_target(arm, pose)
                 arm.target_p, arm.target_q = pos, q
                 # With currentPositions, pybullet reads the IK target in the base's COM frame.
@@ -310,6 +316,41 @@ class PybulletRobot(Robot):
                 arm = self._arms[hand]
                 arm.ik_seed = [*arm.q_cmd.tolist(), *arm.ik_seed[7:]]
                 self._apply_arm(arm)
+
+    def _ik(self, arm: _Arm, pos: Any, q: Any) -> np.ndarray:
+        p = self._p
+        lp, lq = p.multiplyTransforms(arm.base_inv_p, arm.base_inv_q, list(pos), list(q))
+        sol = p.calculateInverseKinematics(
+            arm.body, EE_LINK, lp, lq, lowerLimits=arm.ik_lower, upperLimits=arm.ik_upper,
+            jointRanges=arm.ik_range, restPoses=arm.ik_rest, currentPositions=arm.ik_seed,
+            maxNumIterations=self.params.ik_iterations, residualThreshold=self.params.ik_residual_m,
+            physicsClientId=self._cid)
+        return np.asarray(sol[:7], dtype=float)
+
+    def _choose_flip(self, arm: _Arm, pose: Pose) -> Pose:
+        """Drive the commanded orientation or its 180-degree twin, whichever the wrist can reach.
+
+        Keeps the current choice unless it would push a joint past its limit and the other
+        does not (hysteresis, so the wrist does not swap back and forth).
+        """
+        q = np.asarray(pose.quaternion, dtype=float)
+        if q.shape != (4,) or not np.all(np.isfinite(q)) or not np.all(np.isfinite(pose.position)):
+            return pose
+        turned = quat_multiply(q, _FLIP)
+        cands = {arm.flipped: turned if arm.flipped else q, not arm.flipped: q if arm.flipped else turned}
+        m = self.params.joint_limit_margin_rad
+
+        def violation(qq: np.ndarray) -> float:
+            sol = self._ik(arm, pose.position, qq)
+            if not np.all(np.isfinite(sol)):
+                return math.inf
+            return float(np.sum(np.clip(arm.lower + m - sol, 0, None) + np.clip(sol - arm.upper + m, 0, None)))
+
+        keep = violation(cands[arm.flipped])
+        if keep > 1e-3 and violation(cands[not arm.flipped]) < keep * 0.5:
+            arm.flipped = not arm.flipped
+            self.safety_counts["wrist_flip"] = self.safety_counts.get("wrist_flip", 0) + 1
+        return Pose(pose.position, tuple(float(v) for v in cands[arm.flipped]))  # type: ignore[arg-type]
 
     def _violation(self, qs: dict[str, np.ndarray]) -> float:
         """How far (m) joint configurations ``qs`` break the arm-arm and arm-table clearances; 0 = clear."""
@@ -457,7 +498,10 @@ class PybulletRobot(Robot):
         ee, width, joints, grasped = {}, {}, {}, {}
         for hand, arm in self._arms.items():
             st = p.getLinkState(arm.body, EE_LINK, computeForwardKinematics=True, physicsClientId=cid)
-            ee[hand] = Pose(tuple(float(v) for v in st[4]), tuple(float(v) for v in st[5]))  # type: ignore[arg-type]
+            q_ee = np.asarray(st[5], dtype=float)
+            if arm.flipped:  # report the representative the caller commanded
+                q_ee = quat_multiply(q_ee, _FLIP)
+            ee[hand] = Pose(tuple(float(v) for v in st[4]), tuple(float(v) for v in q_ee))  # type: ignore[arg-type]
             js = p.getJointStates(arm.body, [*ARM_JOINTS, *FINGER_JOINTS], physicsClientId=cid)
             joints[hand] = [float(s[0]) for s in js[:7]]
             width[hand] = float(js[7][0] + js[8][0])
