@@ -117,6 +117,15 @@ class SyntheticParams(BaseModel):
     hesitation_s: tuple[float, float] = Field(
         (0.4, 1.5), description="Range of the duration of a hesitation pause, s.")
     give_up_s: float = Field(600.0, gt=0, description="Session time after which the person stops (done), s.")
+    follow_target_p: float = Field(
+        0.8, ge=0, le=1, description="M3: probability that the person places a block where the digital twin "
+        "shows the planner's target rather than where they think it goes.")
+    follow_noise_factor: float = Field(
+        0.5, ge=0, description="M3: placement noise when following the shown target, relative to their own "
+        "(the target is visible, so depth misjudgement is smaller).")
+    snap_release_s: float = Field(
+        0.35, ge=0, description="M2/M3: after a surface snap engages, the person lets go this long after "
+        "noticing it (they relax instead of fine-positioning), s.")
 
 
 # ---------------------------------------------------------------------------------------
@@ -277,6 +286,13 @@ class _Hand:
     tremor_f: np.ndarray | None = None
     tremor_ph: np.ndarray | None = None
     tremor_a: np.ndarray | None = None
+    followed: bool = False  # this placement aims at the target the twin shows (M3)
+    snap_seen_t: float | None = None  # when the person noticed the current snap
+
+
+# Behavior states (plugins/subta_support) in which the system, not the hand, drives the gripper.
+_SYSTEM_DRIVEN = ("snap_to_object", "align_with_object", "grasp_object", "unsnap_surface", "snap_to_surface",
+                  "release_object")
 
 
 class SyntheticOperator(Operator):
@@ -338,6 +354,9 @@ class SyntheticOperator(Operator):
         self._frame_corrected = False
         self._gave_up = False
         self._done = False
+        self._support: dict[str, dict] = {h: {} for h in HANDS}
+        self._shown_target = None
+        self._hands_following: dict[str, bool] = {}
 
         task = ctx.task
         gi = int(self._rng_plan.integers(len(task.goals)))
@@ -407,6 +426,10 @@ class SyntheticOperator(Operator):
     # -- helpers ----------------------------------------------------------------------------
     def _observe(self, world: WorldState) -> None:
         self._blocks = {k: v.pose for k, v in world.blocks.items()}
+        # What the digital twin shows: behavior states and highlights, the planner's target.
+        self._support = {h: (world.behaviors.get(h) or {}) for h in HANDS}
+        plan = world.plan if isinstance(world.plan, dict) else None
+        self._shown_target = plan.get("next_target_pose") if plan else None
         if world.robot is not None:
             self._grasped = dict(world.robot.grasped)
             self._ee = dict(world.robot.ee)
@@ -443,8 +466,16 @@ class SyntheticOperator(Operator):
         ee = self._ee.get(hs.name)
         return ee if ee is not None else Pose(tuple(hs.p), tuple(hs.q))
 
+    def _support_state(self, hs: _Hand) -> str:
+        return str(self._support.get(hs.name, {}).get("state", "") or "")
+
+    def _system_drives(self, hs: _Hand) -> bool:
+        return self._support_state(hs) in _SYSTEM_DRIVEN
+
     def _settled(self, hs: _Hand, t: float) -> bool:
         """Whether the gripper has caught up with the hand (or the person stops waiting)."""
+        if self._system_drives(hs):
+            return True  # the gripper is where the system put it; the person does not wait for it
         if hs.seg is None or t - (hs.seg.t0 + hs.seg.dur) >= self.params.settle_timeout_s:
             return True
         ee = self._ee.get(hs.name)
@@ -477,9 +508,17 @@ class SyntheticOperator(Operator):
         f = self._noise_sd_factor(t)
         rng = self._rng_noise
         g = self._perceived_goal(step)
+        shown = self._shown_target
+        step_follow = shown is not None and float(self._rng_move.random()) < p.follow_target_p
+        self._hands_following[step.goal_id] = step_follow
+        depth = 1.0
+        if step_follow:
+            g = Pose(tuple(shown[:3]), tuple(shown[3:]))
+            f *= p.follow_noise_factor
+            depth = p.follow_noise_factor
         d = np.zeros(3)
         d[:2] = rng.normal(0.0, sub.pos_sd_m * f, 2)
-        d[1] += p.noise_scale * (sub.depth_bias_m + float(rng.normal(0.0, sub.depth_noise_m)))
+        d[1] += depth * p.noise_scale * (sub.depth_bias_m + float(rng.normal(0.0, sub.depth_noise_m)))
         d[2] = p.release_clearance_m + abs(float(rng.normal(0.0, p.release_height_sd_m * f)))
         yaw = math.radians(float(rng.normal(0.0, sub.yaw_sd_deg * f)))
         tilt = np.radians(rng.normal(0.0, p.tilt_sd_deg * f, 2))
@@ -686,8 +725,10 @@ class SyntheticOperator(Operator):
         p = self.params
         bp = self._blocks.get(step.block) if step.block else None
         g = self._perceived_goal(step)
-        # The person judges with their own (biased) depth perception.
+        # The person judges with their own (biased) depth perception ...
         gp = g.p + np.array([0.0, p.noise_scale * self.subject.depth_bias_m, 0.0])
+        if self._hands_following.get(step.goal_id) and hs.target is not None:
+            g, gp = hs.target, hs.target.p  # ... or against the target the twin showed, if they followed it
         bad = True
         err_m = err_deg = float("nan")
         if bp is not None:
@@ -740,7 +781,7 @@ class SyntheticOperator(Operator):
         if hs.seg is not None and hs.phase != "pause":
             ee = self._ee.get(hs.name)
             if ee is not None and not hs.seg.finished(t) and hs.lag_wait_s < p.max_lag_wait_s and \
-                    float(np.linalg.norm(ee.p - hs.p)) > p.lag_tol_m:
+                    not self._system_drives(hs) and float(np.linalg.norm(ee.p - hs.p)) > p.lag_tol_m:
                 # The robot trails the hand: hold the movement until it catches up.
                 hs.seg.t0 += self._dt
                 hs.lag_wait_s += self._dt
@@ -782,6 +823,27 @@ class SyntheticOperator(Operator):
                 self._retry(hs, t, "lost_block")
                 return
 
+        if hs.phase in ("reach", "descend") and self._support_state(hs) == "align_with_object":
+            # The gripper snapped onto the block (object highlight): press the button now.
+            hs.seg = None
+            hs.grip = 1.0
+            hs.phase = "close"
+            hs.phase_t0 = t
+            return
+        if hs.phase in ("reach", "descend") and self._support_state(hs) == "snap_to_object":
+            return  # frozen while the system drives the gripper to the grasp pose
+        if hs.phase in ("transport", "approach", "place") and self._support_state(hs) == "snap_to_surface":
+            # The block snapped onto its surface or target: relax and let go.
+            if hs.snap_seen_t is None:
+                hs.snap_seen_t = t + self._reaction()
+            elif t >= hs.snap_seen_t + p.snap_release_s:
+                hs.snap_seen_t = None
+                hs.seg = None
+                hs.grip = 0.0
+                hs.phase = "release"
+                hs.phase_t0 = t
+            return
+        hs.snap_seen_t = None
         if hs.phase == "reach":
             if moving_done:
                 bp = self._blocks.get(step.block) if step.block else None

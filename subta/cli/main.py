@@ -222,6 +222,38 @@ def cmd_replay(args) -> int:
     return 0
 
 
+def cmd_study(args) -> int:
+    from subta.study import StudySpec, run_study, summarise, table_markdown
+
+    def csv(v: str, what: str) -> tuple[str, ...]:
+        items = tuple(x.strip() for x in v.split(",") if x.strip())
+        if not items:
+            raise UserError(f"--{what} needs a comma-separated list", field=f"--{what}")
+        return items
+
+    modes = csv(args.modes, "modes")
+    bad = [m for m in modes if m not in ("m1", "m2", "m3")]
+    if bad:
+        raise UserError(f"unknown mode '{bad[0]}' (available: m1, m2, m3)", field="--modes")
+    lib = _lib(args)
+    tasks = csv(args.tasks, "tasks") if args.tasks else tuple(n for n in lib.names() if lib.get(n).n_blocks <= 5)
+    for t in tasks:
+        lib.path(t)
+    if args.seeds < 1:
+        raise UserError("--seeds must be at least 1", field="--seeds")
+    seeds = tuple(range(args.first_seed, args.first_seed + args.seeds))
+    spec = StudySpec(tasks, modes, seeds, args.config, tuple(args.set or []), Path(args.output),
+                     tuple(args.tasks_dir or []))
+    results = run_study(spec, jobs=args.jobs)
+    rows = summarise(results)
+    md = table_markdown(rows)
+    (Path(args.output) / "table.md").write_text(md + "\n")
+    (Path(args.output) / "summary.json").write_text(json.dumps(rows, indent=2))
+    print(md)
+    print(f"\n{len(results)} sessions; per-session metrics in {args.output}/results.jsonl")
+    return 0
+
+
 # --- plumbing ---------------------------------------------------------------------------------
 
 
@@ -279,6 +311,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--realtime", action="store_true", help="pace the loop to the wall clock")
     r.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key, e.g. seed=3")
     r.set_defaults(fn=cmd_run)
+
+    r = sub.add_parser("study", help="many sessions over tasks x modes x seeds, summarised like Table III")
+    r.add_argument("config", nargs="?", help="base config (default: configs/<mode>.yaml)")
+    r.add_argument("--tasks", help="comma-separated tasks (default: every task with at most 5 blocks)")
+    r.add_argument("--modes", default="m1", help="comma-separated modes, e.g. m1,m2,m3")
+    r.add_argument("--seeds", type=int, default=20, help="seeds per task and mode")
+    r.add_argument("--first-seed", type=int, default=0)
+    r.add_argument("--jobs", type=int, default=1, help="parallel processes")
+    r.add_argument("--output", default="runs/study", metavar="DIR")
+    r.add_argument("--set", action="append", metavar="KEY=VALUE")
+    r.set_defaults(fn=cmd_study)
 
     r = sub.add_parser("replay", help="re-run a recorded session from its operator stream")
     r.add_argument("dir", help="output folder of a session")

@@ -1,0 +1,140 @@
+"""User-study style batches: many sessions over tasks x modes x seeds, and a Table III.
+
+``subta study --tasks arch,horse --modes m1,m2 --seeds 20`` runs every combination
+(in parallel processes with ``--jobs``), keeps each session's output folder, and
+summarises them like the paper's Table III: time, success rate, progress, orientation
+and position error, mean and std, per task and overall.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ["StudySpec", "run_study", "summarise", "table_markdown"]
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    tasks: tuple[str, ...]
+    modes: tuple[str, ...]
+    seeds: tuple[int, ...]
+    config: str | None
+    sets: tuple[str, ...]
+    output: Path
+    tasks_dirs: tuple[str, ...] = ()
+
+
+def _one(args: tuple) -> dict:
+    config, sets, task, mode, seed, out, tasks_dirs = args
+    from subta.config.loader import load_config
+    from subta.plugins.manager import get_manager
+    from subta.session.runner import run_session
+
+    mode_cfg = Path(__file__).resolve().parents[1] / "configs" / f"{mode}.yaml"
+    base = config or (str(mode_cfg) if mode_cfg.exists() else None)
+    overrides = {"task": task, "mode": mode, "seed": seed, "output": str(out)}
+    if tasks_dirs:
+        overrides["tasks_dirs"] = list(tasks_dirs)
+    rc = load_config(base, list(sets), overrides)
+    t0 = time.perf_counter()
+    res = run_session(rc, get_manager())
+    m = dict(res.metrics)
+    m["wall_s"] = time.perf_counter() - t0
+    m["output"] = str(res.output_dir)
+    return m
+
+
+def run_study(spec: StudySpec, jobs: int = 1, progress: bool = True) -> list[dict]:
+    """Run every (task, mode, seed); results are also appended to ``results.jsonl`` as they finish."""
+    spec.output.mkdir(parents=True, exist_ok=True)
+    todo = [(spec.config, spec.sets, t, m, s, spec.output / f"{t}-{m}-seed{s}", spec.tasks_dirs)
+            for m in spec.modes for t in spec.tasks for s in spec.seeds]
+    results: list[dict] = []
+    log = (spec.output / "results.jsonl").open("w", encoding="utf-8")
+    t0 = time.perf_counter()
+
+    def report(m: dict) -> None:
+        results.append(m)
+        log.write(json.dumps({k: v for k, v in m.items() if k != "per_block"}) + "\n")
+        log.flush()
+        if progress:
+            n, total = len(results), len(todo)
+            eta = (time.perf_counter() - t0) / n * (total - n)
+            sys.stderr.write(f"\r  [{'#' * (25 * n // total)}{'.' * (25 - 25 * n // total)}] {n}/{total} sessions, "
+                             f"eta {eta / 60:.1f} min  ")
+            sys.stderr.flush()
+
+    try:
+        if jobs <= 1:
+            for args in todo:
+                report(_one(args))
+        else:
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                futures = [pool.submit(_one, a) for a in todo]
+                for f in as_completed(futures):
+                    report(f.result())
+    finally:
+        log.close()
+        if progress:
+            sys.stderr.write("\n")
+    return results
+
+
+def _mean_std(xs: list[float]) -> tuple[float | None, float | None]:
+    xs = [x for x in xs if x is not None and not (isinstance(x, float) and math.isnan(x))]
+    if not xs:
+        return None, None
+    m = sum(xs) / len(xs)
+    sd = math.sqrt(sum((x - m) ** 2 for x in xs) / (len(xs) - 1)) if len(xs) > 1 else 0.0
+    return m, sd
+
+
+def summarise(results: list[dict]) -> list[dict]:
+    """One row per (task, mode) plus an Overall row per mode.
+
+    Time is the mean over successful sessions (as a completion time); errors are means
+    over sessions that placed at least two blocks (the anchor has no error).
+    """
+    rows = []
+    modes = sorted({r["mode"] for r in results})
+    tasks = sorted({r["task"] for r in results})
+    for task in [*tasks, "Overall"]:
+        for mode in modes:
+            rs = [r for r in results if r["mode"] == mode and (task == "Overall" or r["task"] == task)]
+            if not rs:
+                continue
+            ok = [r for r in rs if r["success"]]
+            t = _mean_std([r["time_s"] for r in ok])
+            prog = _mean_std([r["progress"] for r in rs])
+            ori = _mean_std([r["ori_err_deg"] for r in rs])
+            pos = _mean_std([r["pos_err_m"] for r in rs])
+            rows.append({"task": task, "mode": mode, "n": len(rs), "success_rate": len(ok) / len(rs),
+                         "time_s": t, "progress": prog, "ori_err_deg": ori, "pos_err_m": pos,
+                         "knocked_per_session": sum(len(r.get("knocked", [])) for r in rs) / len(rs)})
+    return rows
+
+
+def _fmt(ms: tuple, spec: str, scale: float = 1.0, pct: bool = False) -> str:
+    m, s = ms
+    if m is None:
+        return "-"
+    if pct:
+        return f"{m * 100:.1f}% ± {s * 100:.1f}%"
+    return f"{m * scale:{spec}} ± {s * scale:{spec}}"
+
+
+def table_markdown(rows: list[dict]) -> str:
+    out = ["| Task | Mode | n | Time (s) | Success rate | Progress | Orientation error (deg) | Position error (m) "
+           "| Knocked blocks / session |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {r['task']} | {r['mode'].upper()} | {r['n']} | {_fmt(r['time_s'], '.2f')} | "
+                   f"{r['success_rate'] * 100:.1f}% | {_fmt(r['progress'], '', pct=True)} | "
+                   f"{_fmt(r['ori_err_deg'], '.3f')} | {_fmt(r['pos_err_m'], '.3f')} | {r['knocked_per_session']:.2f} |")
+    return "\n".join(out)
