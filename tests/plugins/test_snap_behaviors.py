@@ -1,0 +1,145 @@
+"""The nine behaviors of Table II, driven tick by tick with hand-made world states."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from subta.contracts import HANDS, RobotCommand, RobotObservation, SessionContext, TrackedBlock, WorldState
+from subta.geometry import Pose, quat_from_matrix, quat_from_rpy
+from subta.tasks.library import TaskLibrary
+from subta_support.behaviors import SnapBehaviors, SnapParams
+
+DOWN = tuple(quat_from_matrix(np.array([[0.0, 1, 0], [1, 0, 0], [0, 0, -1]])))  # z down, y along +x
+TASK = TaskLibrary().get("arch")
+
+
+class Rig:
+    """A world with one block on the table and a perfect robot: the EE goes where commanded."""
+
+    def __init__(self, mode="m2", plan=None, **params):
+        self.b = SnapBehaviors(SnapParams(**params))
+        self.b.reset(SessionContext(task=TASK, mode=mode, seed=0, rate_hz=20.0, retarget=None))
+        self.block = Pose((0.0, 0.5, 0.015))
+        self.ee = {h: Pose((0.3 * (1 if h == "right" else -1), 0.3, 0.25), DOWN) for h in HANDS}
+        self.grasped = {h: None for h in HANDS}
+        self.plan = plan
+        self.t = 0.0
+        self.events = []
+
+    def tick(self, right_pose, grip=False):
+        self.t += 0.05
+        obs = RobotObservation(ee=dict(self.ee), gripper_width_m={h: 0.0 if self.grasped[h] else 0.08 for h in HANDS},
+                               joints={}, grasped=dict(self.grasped), blocks={"b0": self.block})
+        world = WorldState(tick=int(self.t * 20), t_s=self.t, robot=obs, blocks={"b0": TrackedBlock(self.block)},
+                           plan=self.plan)
+        cmd = RobotCommand(ee_target={"left": self.ee["left"], "right": right_pose},
+                           gripper_closed={"left": False, "right": grip})
+        out = self.b.adjust(world, cmd)
+        self.events += world.behaviors.get("events", [])
+        self.ee["right"] = out.ee_target["right"]
+        return out, world.behaviors["right"]
+
+    def states(self):
+        return [e["to"] for e in self.events if e["type"] == "behavior"]
+
+
+def test_approach_then_snap_to_object_drives_to_the_grasp_pose():
+    rig = Rig()
+    _, st = rig.tick(Pose((0.0, 0.5, 0.20), DOWN))
+    assert st["state"] == "approach_object"
+    out, st = rig.tick(Pose((0.02, 0.51, 0.05), DOWN))  # 3.6 cm from the grasp point < delta1
+    assert st["state"] == "snap_to_object" and st["highlight_block"] == "b0"
+    target = out.ee_target["right"]
+    assert np.allclose(target.p[:2], [0.0, 0.5], atol=1e-9)  # centred on the block, whatever the hand does
+    assert target.p[2] == np.float64(0.03 - 0.012)
+    assert target.rotation[2, 2] < -0.999  # approach axis down
+    assert abs(target.rotation[:, 1] @ np.array([0.0, 1.0, 0.0])) > 0.999  # fingers close across the width
+    out, st = rig.tick(Pose((0.02, 0.51, 0.05), DOWN))
+    assert st["state"] == "align_with_object"
+    assert "snap" in rig.events[1]["cause"] or "delta1" in rig.events[1]["cause"]
+
+
+def test_lifting_past_delta2_overrides_a_snap():
+    rig = Rig()
+    rig.tick(Pose((0.0, 0.5, 0.2), DOWN))
+    rig.tick(Pose((0.0, 0.5, 0.05), DOWN))
+    _, st = rig.tick(Pose((0.0, 0.5, 0.05 + 0.06), DOWN))
+    assert st["state"] == "free"
+    assert rig.events[-1]["cause"].startswith("controller lifted past delta2")
+
+
+def test_grasp_align_surface_unsnap_approach_snap_release():
+    rig = Rig()
+    hand = Pose((0.0, 0.5, 0.05), DOWN)
+    rig.tick(Pose((0.0, 0.5, 0.2), DOWN))
+    rig.tick(hand)
+    rig.tick(hand)  # align_with_object
+    _, st = rig.tick(hand, grip=True)
+    assert st["state"] == "grasp_object"
+    assert any(e.get("feedback") == "haptic_click" for e in rig.events)
+    rig.grasped["right"] = "b0"
+    out, st = rig.tick(hand, grip=True)
+    assert st["state"] == "align_with_surface"
+    # On-plane: the hand dips and moves sideways; the EE keeps its height and follows x, y.
+    out, st = rig.tick(Pose((0.03, 0.52, 0.02), DOWN), grip=True)
+    assert st["state"] == "align_with_surface" and st["highlight_plane"]
+    assert out.ee_target["right"].p[2] == np.float64(0.018) and out.ee_target["right"].p[0] == 0.03
+    # Lift past delta2: safe lift, then free approach.
+    out, st = rig.tick(Pose((0.03, 0.52, 0.05 + 0.06), DOWN), grip=True)
+    assert st["state"] == "unsnap_surface"
+    rig.ee["right"] = Pose((0.03, 0.52, 0.08), DOWN)
+    out, st = rig.tick(Pose((0.03, 0.52, 0.2), DOWN), grip=True)
+    assert st["state"] == "approach_surface"
+    # Carry the block (it hangs from the EE) high, then bring it near the table again.
+    rig.block = Pose((0.2, 0.5, 0.1))
+    out, st = rig.tick(Pose((0.2, 0.5, 0.3), DOWN), grip=True)
+    assert st["state"] == "approach_surface"
+    out, st = rig.tick(Pose((0.2, 0.5, 0.018 + 0.03), DOWN), grip=True)  # block bottom 3 cm above the table
+    assert st["state"] == "snap_to_surface"
+    # The EE is driven so that the held block rests level on the table (slight press).
+    snapped = out.ee_target["right"]
+    off = rig.b.hands["right"].grasp_offset
+    block_at = snapped.compose(off)
+    assert abs(block_at.p[2] - (0.015 - 0.002)) < 1e-6
+    out, st = rig.tick(Pose((0.2, 0.5, 0.05), DOWN), grip=False)
+    assert st["state"] == "release_object" and out.gripper_closed["right"] is False
+    rig.grasped["right"] = None
+    out, st = rig.tick(Pose((0.2, 0.5, 0.05), DOWN))
+    assert st["state"] == "free"
+    assert rig.states() == ["approach_object", "snap_to_object", "align_with_object", "grasp_object",
+                            "align_with_surface", "unsnap_surface", "approach_surface", "snap_to_surface",
+                            "release_object", "free"]
+
+
+def test_m3_snaps_to_the_planned_target_pose():
+    target = [0.25, 0.55, 0.015, *quat_from_rpy(0, 0, math.radians(95))]  # held block's yaw is 90
+    rig = Rig(mode="m3", plan={"next_target_pose": target, "next_target_block": "b0"})
+    b = rig.b.hands["right"]
+    b.state, b.block = "approach_surface", "b0"
+    b.grasp_offset = Pose((0.0, 0.0, 0.018))  # block 1.8 cm along the EE approach axis
+    rig.grasped["right"] = "b0"
+    rig.ee["right"] = Pose((0.24, 0.56, 0.2), DOWN)
+    # Hand so that the held block would be 3 cm from the target: within target_snap_m.
+    hand = Pose((0.27, 0.56, 0.015 + 0.018 + 0.01), DOWN)
+    out, st = rig.tick(hand, grip=True)
+    assert st["state"] == "snap_to_surface" and st["highlight_target"] == target
+    block_at = out.ee_target["right"].compose(b.grasp_offset)
+    assert np.allclose(block_at.p, [0.25, 0.55, 0.013], atol=1e-6)
+
+
+def test_m3_without_pick_intention_offers_no_help():
+    rig = Rig(mode="m3")
+    rig.b.hands["right"].state = "free"
+    world_intent = {"right": {"action": "withdraw"}, "left": {"action": "idle"}}
+    obs = RobotObservation(ee=dict(rig.ee), gripper_width_m={h: 0.08 for h in HANDS}, joints={},
+                           grasped={h: None for h in HANDS}, blocks={"b0": rig.block})
+    w = WorldState(tick=1, t_s=0.05, robot=obs, blocks={"b0": TrackedBlock(rig.block)}, intention=world_intent)
+    rig.b.adjust(w, RobotCommand({"left": rig.ee["left"], "right": Pose((0, 0.5, 0.05), DOWN)},
+                                 {"left": False, "right": False}))
+    assert w.behaviors["right"]["state"] == "free"
+    w.intention = {"right": {"action": "pick-up"}, "left": {"action": "idle"}}
+    rig.b.adjust(w, RobotCommand({"left": rig.ee["left"], "right": Pose((0, 0.5, 0.15), DOWN)},
+                                 {"left": False, "right": False}))
+    assert w.behaviors["right"]["state"] == "approach_object"
