@@ -44,7 +44,9 @@ class SyntheticParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    subject: int = Field(0, ge=0, description="Which subject of the population plays the operator.")
+    subject: int | None = Field(
+        None, ge=0, description="Which subject of the population plays the operator; None: the session seed "
+        "picks the subject, so N seeds are N people (and the same seed in M1, M2, M3 is the same person).")
     population_seed: int = Field(
         0, ge=0, description="Seed of the population: the same (subject, population_seed) is the same person.")
     population: PopulationParams = Field(
@@ -117,6 +119,9 @@ class SyntheticParams(BaseModel):
     hesitation_s: tuple[float, float] = Field(
         (0.4, 1.5), description="Range of the duration of a hesitation pause, s.")
     give_up_s: float = Field(600.0, gt=0, description="Session time after which the person stops (done), s.")
+    relative_bias_factor: float = Field(
+        0.3, ge=0, le=1, description="Share of the constant depth bias left when a block is placed next to or on "
+        "blocks already built: judging depth relative to visible blocks cancels most of it.")
     follow_target_p: float = Field(
         0.8, ge=0, le=1, description="M3: probability that the person places a block where the digital twin "
         "shows the planner's target rather than where they think it goes.")
@@ -306,7 +311,10 @@ class SyntheticOperator(Operator):
         elif isinstance(params, dict):
             params = SyntheticParams.model_validate(params)
         self.params = params
-        self.subject: Subject = sample_subject(params.subject, params.population_seed, params.population)
+        self.subject_id = params.subject
+        self.subject: Subject | None = None
+        if params.subject is not None:
+            self.subject = sample_subject(params.subject, params.population_seed, params.population)
         self._ctx: SessionContext | None = None
 
     # -- public facts (for tests, logging, the calibration) --------------------------------
@@ -340,7 +348,10 @@ class SyntheticOperator(Operator):
     def reset(self, ctx: SessionContext, first: WorldState) -> None:
         p = self.params
         self._ctx = ctx
-        base = [int(ctx.seed) & 0xFFFFFFFF, int(p.subject), int(p.population_seed)]
+        if p.subject is None:
+            self.subject_id = int(ctx.seed) & 0xFFFFFFFF
+            self.subject = sample_subject(self.subject_id, p.population_seed, p.population)
+        base = [int(ctx.seed) & 0xFFFFFFFF, int(self.subject_id), int(p.population_seed)]
         self._rng_plan = np.random.default_rng([*base, 1])
         self._rng_move = np.random.default_rng([*base, 2])
         self._rng_noise = np.random.default_rng([*base, 3])
@@ -518,7 +529,8 @@ class SyntheticOperator(Operator):
             depth = p.follow_noise_factor
         d = np.zeros(3)
         d[:2] = rng.normal(0.0, sub.pos_sd_m * f, 2)
-        d[1] += depth * p.noise_scale * (sub.depth_bias_m + float(rng.normal(0.0, sub.depth_noise_m)))
+        bias = sub.depth_bias_m * (p.relative_bias_factor if self._frame_corrected else 1.0)
+        d[1] += depth * p.noise_scale * (bias + float(rng.normal(0.0, sub.depth_noise_m)))
         d[2] = p.release_clearance_m + abs(float(rng.normal(0.0, p.release_height_sd_m * f)))
         yaw = math.radians(float(rng.normal(0.0, sub.yaw_sd_deg * f)))
         tilt = np.radians(rng.normal(0.0, p.tilt_sd_deg * f, 2))
@@ -726,7 +738,8 @@ class SyntheticOperator(Operator):
         bp = self._blocks.get(step.block) if step.block else None
         g = self._perceived_goal(step)
         # The person judges with their own (biased) depth perception ...
-        gp = g.p + np.array([0.0, p.noise_scale * self.subject.depth_bias_m, 0.0])
+        bias = self.subject.depth_bias_m * (p.relative_bias_factor if self._frame_corrected else 1.0)
+        gp = g.p + np.array([0.0, p.noise_scale * bias, 0.0])
         if self._hands_following.get(step.goal_id) and hs.target is not None:
             g, gp = hs.target, hs.target.p  # ... or against the target the twin showed, if they followed it
         bad = True

@@ -144,6 +144,19 @@ def cmd_config_schema(args) -> int:
     return 0
 
 
+def cmd_config_reference(args) -> int:
+    from subta.config.reference import config_reference
+    from subta.plugins.manager import get_manager
+
+    text = config_reference(get_manager())
+    if args.output:
+        Path(args.output).write_text(text)
+        print(f"wrote {args.output}")
+    else:
+        print(text, end="")
+    return 0
+
+
 # --- sessions ------------------------------------------------------------------------------
 
 
@@ -300,6 +313,10 @@ def build_parser() -> argparse.ArgumentParser:
     s = cs.add_parser("schema", help="write JSON Schema for configs and tasks")
     s.add_argument("-o", "--output", default="schemas", metavar="DIR")
     s.set_defaults(fn=cmd_config_schema)
+
+    s = cs.add_parser("reference", help="every config key and component param, as Markdown")
+    s.add_argument("-o", "--output", metavar="FILE.md")
+    s.set_defaults(fn=cmd_config_reference)
 
     r = sub.add_parser("run", help="run a session (default: configs/default.yaml)")
     r.add_argument("config", nargs="?", help="config YAML file")
