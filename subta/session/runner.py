@@ -86,16 +86,25 @@ class Session:
         tracker.reset(ctx)
         world.blocks = tracker.update(world)
         operator.reset(ctx, world)
-        for o in observers:
-            o.on_start(ctx, world)
-        hook.subta_session_start(ctx=ctx, world=world)
 
         def emit(event: dict) -> None:
             event = {"tick": world.tick, "t_s": round(world.t_s, 4), **event}
             rec.event(event)
-            for o in observers:
-                o.on_event(world, event)
+            notify("on_event", world, event)
             hook.subta_session_event(world=world, event=event)
+
+        def notify(method: str, *args: Any) -> None:
+            # A failing observer is reported and switched off; the session and its log go on.
+            for o in list(observers):
+                try:
+                    getattr(o, method)(*args)
+                except Exception as exc:  # noqa: BLE001 - third-party observers must not end a session
+                    observers.remove(o)
+                    emit({"type": "observer_error", "observer": type(o).__name__, "during": method,
+                          "error": f"{type(exc).__name__}: {exc}"})
+
+        notify("on_start", ctx, world)
+        hook.subta_session_start(ctx=ctx, world=world)
 
         emit({"type": "session_start", "task": self.task.name, "mode": cfg.mode, "seed": cfg.seed})
         first_release: dict[str, float] = {}
@@ -140,8 +149,7 @@ class Session:
                             emit({"type": "grasp", "hand": h, "block": now})
                         held[h] = now
                 rec.tick(world)
-                for o in observers:
-                    o.on_tick(world)
+                notify("on_tick", world)
                 hook.subta_session_tick(world=world)
                 if video is not None and tick % max(1, int(round(cfg.rate_hz / video.fps))) == 0:
                     video.add(robot.render())
@@ -174,8 +182,7 @@ class Session:
             emit({"type": "session_end", "reason": reason, "success": metrics["success"]})
             rec.close()
             (self.out / "metrics.json").write_text(json.dumps(metrics, indent=2))
-            for o in observers:
-                o.on_end(world, metrics)
+            notify("on_end", world, metrics)
             hook.subta_session_end(world=world, summary=metrics)
             if video is not None:
                 video.close()
