@@ -116,7 +116,7 @@ def summarise(results: list[dict]) -> list[dict]:
             pos = _mean_std([r["pos_err_m"] for r in rs])
             rows.append({"task": task, "mode": mode, "n": len(rs), "success_rate": len(ok) / len(rs),
                          "time_s": t, "progress": prog, "ori_err_deg": ori, "pos_err_m": pos,
-                         "knocked_per_session": sum(len(r.get("knocked", [])) for r in rs) / len(rs)})
+                         "knocked_per_session": sum(len(r.get("knocked") or []) for r in rs) / len(rs)})
     return rows
 
 

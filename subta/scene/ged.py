@@ -129,43 +129,114 @@ class GedResult:
     expanded: int = 0
 
 
-class PreparedGraph:
-    """A scene graph in index form (labels, adjacency). Prepare a goal once, reuse it."""
+# Global, append-only registries: node labels (orientation, support) and edge attribute
+# tuples get small integer ids once, so prepared graphs and cost tables can be reused.
+_LABELS: dict[tuple, int] = {}
+_LABEL_LIST: list[tuple] = []
+_ATTRS: dict[tuple, int] = {}
+_ATTR_LIST: list[tuple] = []
+for _o in (1, 2, 3):
+    for _s in ("table", "block", "air"):
+        _LABELS[(_o, _s)] = len(_LABEL_LIST)
+        _LABEL_LIST.append((_o, _s))
 
-    __slots__ = ("graph", "names", "labels", "out", "inn", "edges", "isolated", "n", "n_edges")
+
+def _label_id(lab: tuple) -> int:
+    k = _LABELS.get(lab)
+    if k is None:
+        k = _LABELS[lab] = len(_LABEL_LIST)
+        _LABEL_LIST.append(lab)
+    return k
+
+
+def _attr_id(attr: tuple) -> int:
+    k = _ATTRS.get(attr)
+    if k is None:
+        k = _ATTRS[attr] = len(_ATTR_LIST)
+        _ATTR_LIST.append(attr)
+    return k
+
+
+class PreparedGraph:
+    """A scene graph in index form (label ids, adjacency). Prepare a goal once, reuse it."""
+
+    __slots__ = ("graph", "names", "labels", "l", "out", "inn", "edges", "e", "isolated", "n", "n_edges", "_key")
 
     def __init__(self, g: nx.DiGraph):
         self.graph = g
-        self.names = list(g.nodes)
-        index = {n: i for i, n in enumerate(self.names)}
-        self.n = len(self.names)
-        self.labels = [(d["orientation"], d["support"]) for _, d in g.nodes(data=True)]
-        self.out: list[list[tuple[int, tuple]]] = [[] for _ in range(self.n)]
-        self.inn: list[list[tuple[int, tuple]]] = [[] for _ in range(self.n)]
-        self.edges: dict[tuple[int, int], tuple] = {}
-        for a, b, d in g.edges(data=True):
-            if a == b:
-                raise ValueError("scene graphs have no self-loops")
-            i, j, attr = index[a], index[b], tuple(d["attr"])
-            self.edges[(i, j)] = attr
-            self.out[i].append((j, attr))
-            self.inn[j].append((i, attr))
-        self.n_edges = len(self.edges)
-        self.isolated = [not self.out[i] and not self.inn[i] for i in range(self.n)]
+        names = self.names = list(g.nodes)
+        index = {n: i for i, n in enumerate(names)}
+        n = self.n = len(names)
+        self.labels = [(d["orientation"], d["support"]) for d in g._node.values()]
+        self.l = [_label_id(lab) for lab in self.labels]
+        out: list[list[tuple[int, int]]] = [[] for _ in range(n)]
+        inn: list[list[tuple[int, int]]] = [[] for _ in range(n)]
+        edges: dict[tuple[int, int], int] = {}
+        e = []
+        for a, nbrs in g._adj.items():
+            i = index[a]
+            for b, d in nbrs.items():
+                j = index[b]
+                if i == j:
+                    raise ValueError("scene graphs have no self-loops")
+                k = _attr_id(tuple(d["attr"]))
+                edges[(i, j)] = k
+                out[i].append((j, k))
+                inn[j].append((i, k))
+                e.append((i, j, k))
+        self.out, self.inn, self.edges, self.e = out, inn, edges, e
+        self.n_edges = len(e)
+        self.isolated = [not out[i] and not inn[i] for i in range(n)]
+        self._key = None
+
+    def key(self) -> tuple:
+        """Exact labelled content (names included): the memo key."""
+        if self._key is None:
+            self._key = (tuple(self.names), tuple(self.l), tuple(sorted(self.e)))
+        return self._key
 
 
 def prepare(g: nx.DiGraph | PreparedGraph) -> PreparedGraph:
     return g if isinstance(g, PreparedGraph) else PreparedGraph(g)
 
 
+class _Tables:
+    """Savings tables of one cost setting over the registered labels and attributes."""
+
+    def __init__(self, c: GedCosts):
+        self.full_n = c.node_del + c.node_ins
+        self.full_e = c.edge_del + c.edge_ins
+        self.part_n = max(0.0, self.full_n - min(c.node_subst_orientation, c.node_subst_support))
+        self.part_e = max(0.0, self.full_e - c.edge_subst)
+        self.n_lab = len(_LABEL_LIST)
+        self.n_attr = len(_ATTR_LIST)
+        self.lab_sav = [[self.full_n - node_subst_cost({"orientation": a[0], "support": a[1]},
+                                                       {"orientation": b[0], "support": b[1]}, c)
+                         for b in _LABEL_LIST] for a in _LABEL_LIST]
+        self.se = [[self.full_e - min(edge_subst_cost(a, b, c), self.full_e) for b in _ATTR_LIST]
+                   for a in _ATTR_LIST]
+
+
+_TABLES: dict[GedCosts, _Tables] = {}
+
+
+def _tables(c: GedCosts) -> _Tables:
+    t = _TABLES.get(c)
+    if t is None or t.n_lab != len(_LABEL_LIST) or t.n_attr != len(_ATTR_LIST):
+        t = _TABLES[c] = _Tables(c)
+    return t
+
+
 # --- tiny exact assignment (isolated nodes) ------------------------------------------------
 
 
-def _hungarian_max(w: list[list[float]]) -> float:
-    """Maximum-weight assignment value of a rectangular matrix (rows <= cols), O(n^2 m)."""
+def _hungarian_max(w: list[list[float]]) -> tuple[float, list[int]]:
+    """Maximum-weight assignment of a rectangular matrix (rows <= cols), O(n^2 m).
+
+    Returns the value and, per row, its column."""
     n = len(w)
     if n == 0:
-        return 0.0
+        return 0.0, []
     m = len(w[0])
     inf = float("inf")
     u = [0.0] * (n + 1)
@@ -207,7 +278,11 @@ def _hungarian_max(w: list[list[float]]) -> float:
             j0 = j1
             if j0 == 0:
                 break
-    return sum(w[p[j] - 1][j - 1] for j in range(1, m + 1) if p[j])
+    col = [0] * n
+    for j in range(1, m + 1):
+        if p[j]:
+            col[p[j] - 1] = j - 1
+    return sum(w[i][col[i]] for i in range(n)), col
 
 
 # --- the solver -------------------------------------------------------------------------------
@@ -216,45 +291,26 @@ def _hungarian_max(w: list[list[float]]) -> float:
 class _Solver:
     def __init__(self, g1: PreparedGraph, g2: PreparedGraph, costs: GedCosts):
         self.g1, self.g2, self.costs = g1, g2, costs
-        c = costs
-        self.full_n = c.node_del + c.node_ins
-        self.full_e = c.edge_del + c.edge_ins
-        # Best saving of a non-equal pair (for the multiset bounds).
-        self.part_n = max(0.0, self.full_n - min(c.node_subst_orientation, c.node_subst_support))
-        es_min = c.edge_subst
-        self.part_e = max(0.0, self.full_e - es_min)
-        # Label classes shared by both graphs.
-        labels = sorted(set(g1.labels) | set(g2.labels), key=repr)
-        self.lab_index = {lab: k for k, lab in enumerate(labels)}
-        self.n_lab = len(labels)
-        lab_sav = [[self.full_n - node_subst_cost({"orientation": a[0], "support": a[1]},
-                                                  {"orientation": b[0], "support": b[1]}, c)
-                    for b in labels] for a in labels]
-        self.lab_sav = lab_sav
-        self.l1 = [self.lab_index[lab] for lab in g1.labels]
-        self.l2 = [self.lab_index[lab] for lab in g2.labels]
-        self.sn = [[lab_sav[a][b] for b in self.l2] for a in self.l1]
-        # Edge attribute classes.
-        attrs = sorted(set(g1.edges.values()) | set(g2.edges.values()))
-        self.attr_index = {a: k for k, a in enumerate(attrs)}
-        self.n_attr = len(attrs)
-        self.se = [[self.full_e - min(edge_subst_cost(a, b, c), self.full_e) for b in attrs] for a in attrs]
-        ai = self.attr_index
-        self.out1 = [[(j, ai[a]) for j, a in lst] for lst in g1.out]
-        self.in1 = [[(j, ai[a]) for j, a in lst] for lst in g1.inn]
-        self.out2 = [[(j, ai[a]) for j, a in lst] for lst in g2.out]
-        self.in2 = [[(j, ai[a]) for j, a in lst] for lst in g2.inn]
-        self.e1 = [(i, j, ai[a]) for (i, j), a in g1.edges.items()]
-        self.e2 = [(i, j, ai[a]) for (i, j), a in g2.edges.items()]
-        self.e2map = {(i, j): ai[a] for (i, j), a in g2.edges.items()}
-        self.const = c.node_del * g1.n + c.node_ins * g2.n + c.edge_del * g1.n_edges + c.edge_ins * g2.n_edges
+        t = self.t = _tables(costs)
+        self.full_n, self.full_e, self.part_n, self.part_e = t.full_n, t.full_e, t.part_n, t.part_e
+        self.n_lab = t.n_lab
+        self.lab_sav = t.lab_sav
+        self.se = t.se
+        self.l1, self.l2 = g1.l, g2.l
+        self.out1, self.in1, self.out2, self.in2 = g1.out, g1.inn, g2.out, g2.inn
+        self.e1, self.e2 = g1.e, g2.e
+        self.e2map = g2.edges
+        self.const = (costs.node_del * g1.n + costs.node_ins * g2.n + costs.edge_del * g1.n_edges
+                      + costs.edge_ins * g2.n_edges)
         self.order, self.n_struct = self._order()
         self.iso_memo: dict[tuple, float] = {}
         self.expanded = 0
 
     def _order(self) -> tuple[list[int], int]:
         g1 = self.g1
-        nbrs = [sorted({j for j, _ in g1.out[i]} | {j for j, _ in g1.inn[i]}) for i in range(g1.n)]
+        if not g1.n_edges:
+            return list(range(g1.n)), 0
+        nbrs = [{j for j, _ in g1.out[i]} | {j for j, _ in g1.inn[i]} for i in range(g1.n)]
         seen = [False] * g1.n
         comps: list[list[int]] = []
         for start in sorted(range(g1.n), key=lambda i: -len(nbrs[i])):
@@ -277,11 +333,11 @@ class _Solver:
         order += [i for i in range(g1.n) if g1.isolated[i]]
         return order, n_struct
 
-    # gain of assigning u -> v given the current partial assignment
     def _gain(self, phi: list[int], u: int, v: int) -> float:
+        """Savings of assigning u -> v given the assigned nodes (node pair + decided edges)."""
         if v < 0:
             return 0.0
-        g = self.sn[u][v]
+        g = self.lab_sav[self.l1[u]][self.l2[v]]
         e2map, se = self.e2map, self.se
         for j, a in self.out1[u]:
             pj = phi[j]
@@ -297,34 +353,39 @@ class _Solver:
                     g += se[a][b]
         return g
 
-    @staticmethod
-    def _pool(c1: dict, c2: dict, n1: int, n2: int, full: float, part: float) -> float:
-        if not n1 or not n2:
-            return 0.0
+    def _pool(self, c1: dict, c2: dict, n1: int, n2: int, full: float, part: float) -> float:
+        """Bound on the savings of matching edge multisets ``c1`` and ``c2`` (attr id -> count).
+
+        ``m`` equal pairs at most save ``full`` each; any other pair saves at most the best
+        saving of an unequal attribute pair present in the two pools."""
         m = 0
-        if len(c1) <= len(c2):
-            for k, x in c1.items():
-                y = c2.get(k)
-                if y:
-                    m += x if x < y else y
-        else:
-            for k, y in c2.items():
-                x = c1.get(k)
-                if x:
-                    m += x if x < y else y
+        for k, x in c1.items():
+            y = c2.get(k)
+            if y:
+                m += x if x < y else y
         k = n1 if n1 < n2 else n2
-        return m * full + (k - m) * part
+        if k == m or part <= 0.0:
+            return m * full
+        se = self.se
+        best = 0.0
+        for a in c1:
+            row = se[a]
+            for b in c2:
+                if a != b and row[b] > best:
+                    best = row[b]
+        return m * full + (k - m) * best
 
     def _bound(self, phi: list[int], used: list[bool], c1: list[int], c2: list[int], n_free1: int,
                n_free2: int) -> float:
-        # nodes
+        """Upper bound on the savings the unassigned current nodes can still add."""
         m = 0
         for k in range(self.n_lab):
             x, y = c1[k], c2[k]
             m += x if x < y else y
         k = n_free1 if n_free1 < n_free2 else n_free2
         b = m * self.full_n + (k - m) * self.part_n
-        # edges between two unassigned / two free nodes
+        full_e, part_e = self.full_e, self.part_e
+        # edges between two unassigned current nodes against edges between two free goal nodes
         pa: dict = {}
         na = 0
         for i, j, a in self.e1:
@@ -338,8 +399,9 @@ class _Solver:
                 if not used[x] and not used[y]:
                     pb[a] = pb.get(a, 0) + 1
                     nb += 1
-            b += self._pool(pa, pb, na, nb, self.full_e, self.part_e)
-        # per assigned node and direction: undecided edges against its image's free edges
+            if nb:
+                b += self._pool(pa, pb, na, nb, full_e, part_e)
+        # per assigned node and direction: its undecided edges against its image's free edges
         out1, in1, out2, in2 = self.out1, self.in1, self.out2, self.in2
         for i in self.assigned:
             v = phi[i]
@@ -361,72 +423,68 @@ class _Solver:
                         p2[a] = p2.get(a, 0) + 1
                         n2 += 1
                 if n2:
-                    b += self._pool(p1, p2, n1, n2, self.full_e, self.part_e)
+                    b += self._pool(p1, p2, n1, n2, full_e, part_e)
         return b
 
+    def _isolated_solve(self, rows: list[int], cols: list[int]) -> tuple[float, list[tuple[int, int]]]:
+        """Best node savings pairing current-label list ``rows`` with goal-label list ``cols``.
+
+        Exact label matches first (optimal: the node cost is a weighted Hamming metric, so
+        swapping towards an exact match never loses), then a Hungarian on the rest.
+        Returns the value and pairs (row position, col position) with positive saving."""
+        val = 0.0
+        pairs: list[tuple[int, int]] = []
+        by_lab: dict[int, list[int]] = {}
+        for k, lab in enumerate(cols):
+            by_lab.setdefault(lab, []).append(k)
+        rest_r, taken = [], set()
+        for k, lab in enumerate(rows):
+            lst = by_lab.get(lab)
+            if lst:
+                c = lst.pop()
+                taken.add(c)
+                pairs.append((k, c))
+                val += self.full_n
+            else:
+                rest_r.append(k)
+        rest_c = [k for k in range(len(cols)) if k not in taken]
+        if rest_r and rest_c:
+            ls = self.lab_sav
+            w = [[max(0.0, ls[rows[r]][cols[c]]) for c in rest_c] for r in rest_r]
+            flip = len(rest_r) > len(rest_c)
+            if flip:
+                w = [list(col) for col in zip(*w, strict=True)]
+            v, col = _hungarian_max(w)
+            val += v
+            for i, j in enumerate(col):
+                r, c = (rest_r[j], rest_c[i]) if flip else (rest_r[i], rest_c[j])
+                if ls[rows[r]][cols[c]] > _EPS:
+                    pairs.append((r, c))
+        return val, pairs
+
     def _isolated_value(self, c1: list[int], c2: list[int]) -> float:
-        """Exact best node savings of the remaining (isolated) current nodes."""
+        """Exact best node savings of the remaining (isolated) current nodes, by label counts."""
         key = (tuple(c1), tuple(c2))
         val = self.iso_memo.get(key)
-        if val is not None:
-            return val
-        r1, r2 = list(c1), list(c2)
-        val = 0.0
-        for k in range(self.n_lab):  # exact label matches first (optimal: the node cost is a metric)
-            x = min(r1[k], r2[k])
-            val += x * self.full_n
-            r1[k] -= x
-            r2[k] -= x
-        rows = [k for k in range(self.n_lab) for _ in range(r1[k])]
-        cols = [k for k in range(self.n_lab) for _ in range(r2[k])]
-        if rows and cols:
-            ls = self.lab_sav
-            w = [[max(0.0, ls[a][b]) for b in cols] for a in rows]
-            if len(rows) > len(cols):
-                w = [list(col) for col in zip(*w, strict=True)]
-            val += _hungarian_max(w)
-        self.iso_memo[key] = val
+        if val is None:
+            rows = [k for k in range(self.n_lab) for _ in range(c1[k])]
+            cols = [k for k in range(self.n_lab) for _ in range(c2[k])]
+            val = self._isolated_solve(rows, cols)[0]
+            self.iso_memo[key] = val
         return val
 
     def _isolated_assign(self, phi: list[int], used: list[bool]) -> None:
-        """Materialise an optimal assignment of the isolated nodes (after the search)."""
+        """Materialise an optimal assignment of the unassigned isolated nodes."""
         rest = [u for u in self.order[self.n_struct:] if phi[u] == _FREE]
-        free = [v for v in range(self.g2.n) if not used[v]]
         if not rest:
             return
-        # exact matches first
-        by_lab: dict[int, list[int]] = {}
-        for v in free:
-            by_lab.setdefault(self.l2[v], []).append(v)
-        left = []
+        free = [v for v in range(self.g2.n) if not used[v]]
+        _val, pairs = self._isolated_solve([self.l1[u] for u in rest], [self.l2[v] for v in free])
         for u in rest:
-            lst = by_lab.get(self.l1[u])
-            if lst:
-                v = lst.pop(0)
-                phi[u] = v
-                used[v] = True
-            else:
-                left.append(u)
-        free = [v for v in free if not used[v]]
-        # the rest: greedy by saving is optimal here only up to the Hungarian; do it exactly
-        # by trying the Hungarian value and a simple augmenting greedy that reaches it.
-        cands = sorted(((self.sn[u][v], u, v) for u in left for v in free if self.sn[u][v] > _EPS), reverse=True)
-        target = self._isolated_value(self._counts1(left), self._counts2(free)) if left and free else 0.0
-        best = self._best_iso_assignment(left, free, target)
-        if best is None:  # greedy fallback (should not happen)
-            best = {}
-            taken: set[int] = set()
-            for _s, u, v in cands:
-                if u not in best and v not in taken:
-                    best[u] = v
-                    taken.add(v)
-        for u in left:
-            v = best.get(u)
-            if v is None:
-                phi[u] = _DEL
-            else:
-                phi[u] = v
-                used[v] = True
+            phi[u] = _DEL
+        for r, c in pairs:
+            phi[rest[r]] = free[c]
+            used[free[c]] = True
 
     def _counts1(self, us: list[int]) -> list[int]:
         c = [0] * self.n_lab
@@ -439,40 +497,6 @@ class _Solver:
         for v in vs:
             c[self.l2[v]] += 1
         return c
-
-    def _best_iso_assignment(self, left: list[int], free: list[int], target: float) -> dict[int, int] | None:
-        # small DFS over label classes (left has no exact-label partner in free)
-        best: dict[int, int] = {}
-        val = [0.0]
-        done = [False]
-
-        def rec(k: int, taken: set[int], cur: float, assign: dict[int, int]) -> None:
-            if done[0]:
-                return
-            if k == len(left):
-                if cur >= target - _EPS:
-                    best.clear()
-                    best.update(assign)
-                    val[0] = cur
-                    done[0] = True
-                return
-            u = left[k]
-            tried: set[int] = set()
-            for v in free:
-                if v in taken or self.l2[v] in tried or self.sn[u][v] <= _EPS:
-                    continue
-                tried.add(self.l2[v])
-                taken.add(v)
-                assign[u] = v
-                rec(k + 1, taken, cur + self.sn[u][v], assign)
-                del assign[u]
-                taken.discard(v)
-                if done[0]:
-                    return
-            rec(k + 1, taken, cur, assign)
-
-        rec(0, set(), 0.0, {})
-        return best if done[0] else None
 
     # --- search ------------------------------------------------------------------------------
 
@@ -488,46 +512,78 @@ class _Solver:
         for v in range(n2):
             c2[self.l2[v]] += 1
         self.assigned: list[int] = []
-        # incumbent: greedy completion of the hint in search order
+        root_bound = self.root_bound = self._bound(phi, used, c1, c2, n1, n2)
+        # incumbent: greedy completion of the hint, greedy runs from each root image
         inc_phi, inc_val = self._greedy(hint)
         self.best_val = inc_val
         self.best_phi = inc_phi
-        root_bound = self._bound(phi, used, c1, c2, n1, n2)
         if root_bound > self.best_val + _EPS:
             self._dfs(0, phi, used, c1, c2, 0.0)
         return self.const - self.best_val, self.best_phi
 
     def _greedy(self, hint: Mapping[int, int | None] | None) -> tuple[list[int], float]:
-        n1, n2 = self.g1.n, self.g2.n
-        phi = [_FREE] * n1
+        """Incumbent: the hint completed greedily, and greedy runs from every root image."""
+        best_phi, best_val = None, -1.0
+        runs: list[dict[int, int]] = []
+        if hint:
+            runs.append(dict(hint))
+        if self.n_struct:
+            u0 = self.order[0]
+            l0 = self.l1[u0]
+            roots = [v for v in range(self.g2.n) if self.l2[v] == l0] or list(range(self.g2.n))
+            runs.extend({u0: v} for v in roots)
+        if not runs:
+            runs.append({})
+        for seed in runs:
+            phi, val = self._greedy_run(seed)
+            if val > best_val + _EPS:
+                best_phi, best_val = phi, val
+                if best_val >= self.root_bound - _EPS:
+                    break
+        return best_phi, best_val
+
+    def _greedy_run(self, seed: Mapping[int, int | None]) -> tuple[list[int], float]:
+        n2 = self.g2.n
+        phi = [_FREE] * self.g1.n
         used = [False] * n2
+        out1, in1, out2, in2 = self.out1, self.in1, self.out2, self.in2
         val = 0.0
         for u in self.order[: self.n_struct]:
-            choice = _DEL
-            gain = 0.0
-            if hint is not None and u in hint:
-                h = hint[u]
-                if h is not None and 0 <= h < n2 and not used[h]:
-                    choice, gain = h, self._gain(phi, u, h)
-            if choice == _DEL:
-                for v in range(n2):
-                    if not used[v]:
-                        g = self._gain(phi, u, v)
-                        if g > gain + _EPS:
-                            choice, gain = v, g
+            choice, gain = _DEL, 0.0
+            h = seed.get(u, _FREE)
+            if h is not None and 0 <= h < n2 and not used[h]:
+                choice, gain = h, self._gain(phi, u, h)
+            else:
+                cand = set()
+                for j, _a in out1[u]:
+                    pj = phi[j]
+                    if pj >= 0:
+                        cand.update(y for y, _b in in2[pj] if not used[y])
+                for j, _a in in1[u]:
+                    pj = phi[j]
+                    if pj >= 0:
+                        cand.update(y for y, _b in out2[pj] if not used[y])
+                if not cand:
+                    cand = [v for v in range(n2) if not used[v]]
+                for v in sorted(cand):
+                    g = self._gain(phi, u, v)
+                    if g > gain + _EPS:
+                        choice, gain = v, g
             phi[u] = choice
             if choice >= 0:
                 used[choice] = True
             val += gain
-        rest1 = [u for u in self.order[self.n_struct:]]
-        free = [v for v in range(n2) if not used[v]]
-        if rest1:
+        if self.n_struct < self.g1.n:
+            rest1 = self.order[self.n_struct:]
+            free = [v for v in range(n2) if not used[v]]
             val += self._isolated_value(self._counts1(rest1), self._counts2(free))
             self._isolated_assign(phi, used)
         return phi, val
 
     def _dfs(self, depth: int, phi: list[int], used: list[bool], c1: list[int], c2: list[int], cur: float) -> None:
         self.expanded += 1
+        if self.best_val >= self.root_bound - _EPS:  # incumbent meets the root bound: optimal
+            return
         if depth == self.n_struct:
             free1 = [u for u in self.order[depth:]]
             total = cur
@@ -583,11 +639,6 @@ def clear_cache() -> None:
     _CACHE.clear()
 
 
-def _content_key(g: PreparedGraph) -> tuple:
-    return (tuple(zip(g.names, g.labels, strict=True)),
-            tuple(sorted(((g.names[i], g.names[j], a) for (i, j), a in g.edges.items()), key=repr)))
-
-
 def mapping_cost(current: nx.DiGraph | PreparedGraph, goal: nx.DiGraph | PreparedGraph,
                  mapping: Mapping[Hashable, Hashable | None], costs: GedCosts | None = None) -> float:
     """Cost of the edit path induced by a node mapping (current node -> goal node or None)."""
@@ -624,9 +675,12 @@ def _edit_path(p1: PreparedGraph, p2: PreparedGraph, phi: list[int], costs: GedC
             ops.append({"op": "insert_node", "goal": n2[v], "cost": costs.node_ins})
     full = costs.edge_del + costs.edge_ins
     matched2 = set()
-    for (i, j), a in p1.edges.items():
+    attrs = _ATTR_LIST
+    for (i, j), ka in p1.edges.items():
         vi, vj = phi[i], phi[j]
-        b = p2.edges.get((vi, vj)) if vi >= 0 and vj >= 0 else None
+        a = attrs[ka]
+        kb = p2.edges.get((vi, vj)) if vi >= 0 and vj >= 0 else None
+        b = attrs[kb] if kb is not None else None
         if b is None:
             ops.append({"op": "delete_edge", "current": [n1[i], n1[j]], "attr": list(a), "cost": costs.edge_del})
             continue
@@ -638,9 +692,10 @@ def _edit_path(p1: PreparedGraph, p2: PreparedGraph, phi: list[int], costs: GedC
         elif c > 0:
             ops.append({"op": "substitute_edge", "current": [n1[i], n1[j]], "goal": [n2[vi], n2[vj]],
                         "from": list(a), "to": list(b), "cost": c})
-    for (x, y), b in p2.edges.items():
+    for (x, y), kb in p2.edges.items():
         if (x, y) not in matched2:
-            ops.append({"op": "insert_edge", "goal": [n2[x], n2[y]], "attr": list(b), "cost": costs.edge_ins})
+            ops.append({"op": "insert_edge", "goal": [n2[x], n2[y]], "attr": list(attrs[kb]),
+                        "cost": costs.edge_ins})
     return ops
 
 
@@ -656,7 +711,7 @@ def ged(current: nx.DiGraph | PreparedGraph, goal: nx.DiGraph | PreparedGraph, c
     p1, p2 = prepare(current), prepare(goal)
     key = None
     if cache:
-        key = (_content_key(p1), _content_key(p2), costs)
+        key = (p1.key(), p2.key(), costs)
         hit = _CACHE.get(key)
         if hit is not None:
             _CACHE.move_to_end(key)

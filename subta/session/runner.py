@@ -30,6 +30,7 @@ __all__ = ["Session", "SessionResult", "run_session"]
 
 SETTLE_S = 1.0  # after the operator says done, let blocks come to rest before scoring
 MOVED_M = 0.02  # a released block counts as placed once it is this far from where it started
+KNOCK_SETTLE_S = 0.75  # a released block is "at rest" this long after the hand let go
 
 
 @dataclass
@@ -109,6 +110,10 @@ class Session:
         emit({"type": "session_start", "task": self.task.name, "mode": cfg.mode, "seed": cfg.seed})
         first_release: dict[str, float] = {}
         held = {h: None for h in HANDS}
+        # Knocked blocks: a block at rest that moves while no hand holds it.
+        rest: dict[str, Pose | None] = dict(initial)
+        free_since: dict[str, float] = {b: 0.0 for b in block_names}
+        knocked: list[dict] = []
         reason = "timeout"
         done_at: float | None = None
         n_ticks = int(math.ceil(cfg.timeout_s * cfg.rate_hz))
@@ -148,6 +153,22 @@ class Session:
                         if now is not None:
                             emit({"type": "grasp", "hand": h, "block": now})
                         held[h] = now
+                holding = {b for b in world.robot.grasped.values() if b}
+                for b, pose in world.robot.blocks.items():
+                    if b in holding:
+                        rest[b] = None
+                        free_since[b] = t
+                    elif rest.get(b) is None:
+                        if t - free_since.get(b, 0.0) >= KNOCK_SETTLE_S:
+                            rest[b] = pose
+                    else:
+                        ref = rest[b]
+                        moved = float(np.linalg.norm(pose.p - ref.p))
+                        if moved > MOVED_M or box_angle_deg(pose, ref) > 10.0:
+                            knocked.append({"block": b, "t_s": round(t, 3)})
+                            emit({"type": "knocked", "block": b, "moved_m": round(moved, 4)})
+                            rest[b] = None
+                            free_since[b] = t
                 rec.tick(world)
                 notify("on_tick", world)
                 hook.subta_session_tick(world=world)
@@ -176,7 +197,7 @@ class Session:
                        "time_s": round(world.t_s, 4), **m.as_dict()}
             if reason != "operator_done":
                 metrics["success"] = False
-            metrics["knocked"] = _knocked(final, initial, first_release)
+            metrics["knocked"] = knocked
             safety = dict(getattr(robot, "safety_counts", {}) or {})
             metrics["safety_clips"] = safety
             emit({"type": "session_end", "reason": reason, "success": metrics["success"]})
@@ -202,12 +223,6 @@ def _placed_blocks(final: dict[str, Pose], initial: dict[str, Pose], first_relea
         if moved:
             out.append((name, final[name]))
     return out
-
-
-def _knocked(final: dict[str, Pose], initial: dict[str, Pose], first_release: dict[str, float]) -> list[str]:
-    """Blocks that moved without ever being released by a hand: pushed or knocked over."""
-    return [n for n in final if n not in first_release and n in initial
-            and (np.linalg.norm(final[n].p - initial[n].p) > MOVED_M or box_angle_deg(final[n], initial[n]) > 10.0)]
 
 
 class _VideoWriter:
