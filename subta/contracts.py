@@ -124,6 +124,7 @@ class SessionContext:
     retarget: Any  # subta.session.retarget.Retarget
     output_dir: Any = None
     config: Any = None
+    robot: Any = None  # the connected Robot, for simulated sensors that render its scene
 
 
 class Robot(abc.ABC):

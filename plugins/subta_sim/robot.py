@@ -528,3 +528,17 @@ class PybulletRobot(Robot):
                                physicsClientId=self._cid)
         rgba = np.asarray(img[2], dtype=np.uint8).reshape(int(height), int(width), 4)
         return np.ascontiguousarray(rgba[:, :, :3])
+
+    # ------------------------------------------------------------------ for simulated sensors
+    @property
+    def physics_client(self) -> int:
+        """pybullet client id of the simulation (for simulated cameras rendering the same scene)."""
+        self._require()
+        assert self._cid is not None
+        return self._cid
+
+    @property
+    def block_body_ids(self) -> dict[str, int]:
+        """Block name -> pybullet body id (segmentation masks of simulated cameras use body ids)."""
+        self._require()
+        return dict(self._blocks)

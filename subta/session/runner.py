@@ -76,6 +76,7 @@ class Session:
         hook = self.manager.hook
         dt = 1.0 / cfg.rate_hz
         obs = robot.connect(ctx)
+        ctx.robot = robot
         block_names = sorted(obs.blocks)
         initial = dict(obs.blocks)
         rec = Recorder(self.out, block_names, rows_per_part=max(1, int(round(cfg.rate_hz))))
