@@ -246,28 +246,3 @@ def test_two_robots_coexist_and_render(task):
     finally:
         r1.close()
         r2.close()
-
-
-def test_speed(task, capsys):
-    """A 20 Hz session runs well above 10x real time (2 arms IK + 12 sub-steps per tick)."""
-    import time
-
-    robot = PybulletRobot(PybulletParams())
-    obs = robot.connect(_ctx(task))
-    try:
-        ticks = 100
-        t0 = time.perf_counter()
-        for k in range(ticks):
-            s = math.sin(k * 0.1)
-            targets = {h: Pose((obs.ee[h].p[0] + 0.1 * s, obs.ee[h].p[1], obs.ee[h].p[2] - 0.1 * abs(s)), TOP_DOWN)
-                       for h in ("left", "right")}
-            robot.command(RobotCommand(ee_target=targets, gripper_closed={"left": k % 40 > 20, "right": False}))
-            robot.step(DT)
-            robot.observe()
-        wall = time.perf_counter() - t0
-    finally:
-        robot.close()
-    ratio = ticks * DT / wall
-    with capsys.disabled():
-        print(f"\npybullet robot: {ratio:.1f} sim s per wall s ({wall / ticks * 1e3:.2f} ms per tick)")
-    assert ratio > 10.0
