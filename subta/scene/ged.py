@@ -71,7 +71,8 @@ class GedCosts(BaseModel):
     node_ins: float = Field(1.0, ge=0, description="Insert a node (a block still to be placed).")
     node_del: float = Field(1.0, ge=0, description="Delete a node (a block that is not part of the goal).")
     node_subst_orientation: float = Field(1.0, ge=0, description="Substitute a node whose orientation class differs.")
-    node_subst_support: float = Field(1.0, ge=0, description="Substitute a node whose support (table/block/air) differs.")
+    node_subst_support: float = Field(1.0, ge=0,
+                                      description="Substitute a node whose support (table/block/air) differs.")
     edge_ins: float = Field(1.0, ge=0, description="Insert one directed edge.")
     edge_del: float = Field(1.0, ge=0, description="Delete one directed edge.")
     edge_subst: float = Field(0.5, ge=0, description="Substitute an edge: per differing attribute, or flat.")
@@ -120,6 +121,7 @@ class GedResult:
     labels are left out; ``mapping`` has every pair), each a dict with ``op`` and
     ``cost``; their costs add up to ``distance``.
     ``inserted``: goal nodes no current node maps to. ``expanded``: search nodes visited.
+    ``exact``: True unless a ``max_expansions`` budget cut the search short.
     """
 
     distance: float
@@ -127,6 +129,7 @@ class GedResult:
     edit_path: list[dict[str, Any]]
     inserted: list[Hashable] = field(default_factory=list)
     expanded: int = 0
+    exact: bool = True  # False only when max_expansions stopped the search (distance is then an upper bound)
 
 
 # Global, append-only registries: node labels (orientation, support) and edge attribute
@@ -289,8 +292,10 @@ def _hungarian_max(w: list[list[float]]) -> tuple[float, list[int]]:
 
 
 class _Solver:
-    def __init__(self, g1: PreparedGraph, g2: PreparedGraph, costs: GedCosts):
+    def __init__(self, g1: PreparedGraph, g2: PreparedGraph, costs: GedCosts, max_expansions: int | None = None):
         self.g1, self.g2, self.costs = g1, g2, costs
+        self.limit = max_expansions
+        self.aborted = False
         t = self.t = _tables(costs)
         self.full_n, self.full_e, self.part_n, self.part_e = t.full_n, t.full_e, t.part_n, t.part_e
         self.n_lab = t.n_lab
@@ -582,6 +587,9 @@ class _Solver:
 
     def _dfs(self, depth: int, phi: list[int], used: list[bool], c1: list[int], c2: list[int], cur: float) -> None:
         self.expanded += 1
+        if self.limit is not None and self.expanded > self.limit:
+            self.aborted = True
+            return
         if self.best_val >= self.root_bound - _EPS:  # incumbent meets the root bound: optimal
             return
         if depth == self.n_struct:
@@ -700,12 +708,16 @@ def _edit_path(p1: PreparedGraph, p2: PreparedGraph, phi: list[int], costs: GedC
 
 
 def ged(current: nx.DiGraph | PreparedGraph, goal: nx.DiGraph | PreparedGraph, costs: GedCosts | None = None,
-        *, hint: Mapping[Hashable, Hashable | None] | None = None, cache: bool = True) -> GedResult:
+        *, hint: Mapping[Hashable, Hashable | None] | None = None, cache: bool = True,
+        max_expansions: int | None = None) -> GedResult:
     """Exact graph edit distance from ``current`` to ``goal`` with its optimal mapping and edit path.
 
     ``hint``: a mapping (current node -> goal node or None), e.g. the previous call's,
     used as the first incumbent; it only changes speed, never the distance.
     ``cache``: reuse results for identical labelled graphs (an LRU of 256 entries).
+    ``max_expansions``: optional search budget; None (default) always gives the exact
+    distance. With a budget the best mapping found is returned and ``exact`` says
+    whether it was proven optimal.
     """
     costs = costs or GedCosts()
     p1, p2 = prepare(current), prepare(goal)
@@ -716,7 +728,7 @@ def ged(current: nx.DiGraph | PreparedGraph, goal: nx.DiGraph | PreparedGraph, c
         if hit is not None:
             _CACHE.move_to_end(key)
             return GedResult(hit.distance, dict(hit.mapping), [dict(o) for o in hit.edit_path], list(hit.inserted), 0)
-    solver = _Solver(p1, p2, costs)
+    solver = _Solver(p1, p2, costs, max_expansions)
     ihint = None
     if hint:
         idx1 = {n: i for i, n in enumerate(p1.names)}
@@ -727,11 +739,11 @@ def ged(current: nx.DiGraph | PreparedGraph, goal: nx.DiGraph | PreparedGraph, c
     mapping = {p1.names[u]: (p2.names[v] if v >= 0 else None) for u, v in enumerate(phi)}
     used = {v for v in phi if v >= 0}
     res = GedResult(float(round(dist, 12)), mapping, path, [p2.names[v] for v in range(p2.n) if v not in used],
-                    solver.expanded)
-    if key is not None:
+                    solver.expanded, not solver.aborted)
+    if key is not None and res.exact:
         _CACHE[key] = res
         if len(_CACHE) > _CACHE_SIZE:
             _CACHE.popitem(last=False)
         res = GedResult(res.distance, dict(res.mapping), [dict(o) for o in res.edit_path], list(res.inserted),
-                        res.expanded)
+                        res.expanded, res.exact)
     return res

@@ -1,0 +1,92 @@
+"""Benchmark: the exact GED kernel (subta.scene.ged) against networkx.graph_edit_distance.
+
+    .venv/bin/python benchmarks/bench_ged.py [--reps 20] [--nx-reps 5] [--nx-timeout 2] [--seed 0]
+
+Per task size (horse: 5, wall-12: 12, stack-20: 20 blocks) and case type (states derived
+from the goal, see plugins/subta_planning/states.py) it prints the kernel's median and
+p99 time per call (cold: result cache off, the goal graph prepared once as the planner
+does, the current graph converted on every call), networkx's median on the first
+``--nx-reps`` cases with a timeout (cases it does not finish are counted, not timed),
+and the speedup on the cases both finished. Same costs (GedCosts defaults) for both.
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import sys
+import time
+from pathlib import Path
+
+import networkx as nx
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "plugins"))
+
+from subta_planning.states import CASE_TYPES, make_case  # noqa: E402
+
+from subta.scene.ged import GedCosts, ged, networkx_costs, prepare  # noqa: E402
+from subta.scene.graph import scene_graph  # noqa: E402
+from subta.tasks.library import GOAL_GRAPH_PARAMS, TaskLibrary  # noqa: E402
+
+TASKS = ("horse", "wall-12", "stack-20")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reps", type=int, default=20, help="cases per task and case type")
+    ap.add_argument("--nx-reps", type=int, default=5, help="of those, how many also run networkx")
+    ap.add_argument("--nx-timeout", type=float, default=2.0, help="networkx timeout per case, seconds")
+    ap.add_argument("--budget", type=int, default=300000, help="kernel max_expansions safety net (reported)")
+    ap.add_argument("--tasks", nargs="*", default=list(TASKS))
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    lib = TaskLibrary()
+    costs = GedCosts()
+    nxc = networkx_costs(costs)
+    rows = [("task", "blocks", "case", "n", "ged_med_ms", "ged_p99_ms", "ged_max_ms", "nx_done", "nx_med_ms",
+             "speedup_med")]
+    for name in args.tasks:
+        task = lib.get(name)
+        goal = task.goals[0]
+        prepared = prepare(goal.graph)
+        rng = random.Random(args.seed)
+        for kind in CASE_TYPES:
+            t_ged, t_nx, ratio, not_exact, nx_total = [], [], [], 0, 0
+            for rep in range(args.reps):
+                g1 = scene_graph(make_case(kind, goal.poses, rng), task.size_m, GOAL_GRAPH_PARAMS)
+                t0 = time.perf_counter()
+                res = ged(g1, prepared, costs, cache=False, max_expansions=args.budget)
+                dt = time.perf_counter() - t0
+                t_ged.append(dt)
+                not_exact += not res.exact
+                if rep < args.nx_reps:
+                    nx_total += 1
+                    t0 = time.perf_counter()
+                    d = nx.graph_edit_distance(g1, goal.graph, **nxc, timeout=args.nx_timeout)
+                    tn = time.perf_counter() - t0
+                    if tn < 0.95 * args.nx_timeout:
+                        t_nx.append(tn)
+                        ratio.append(tn / dt)
+                        if d < res.distance - 1e-9:
+                            print(f"  !! networkx below the kernel on {name}/{kind}: {d} < {res.distance}")
+            g = np.array(t_ged) * 1e3
+            rows.append((name, str(len(goal.poses)), kind, str(len(g)), f"{np.median(g):.3f}",
+                         f"{np.percentile(g, 99):.3f}", f"{g.max():.2f}" + ("*" if not_exact else ""),
+                         f"{len(t_nx)}/{nx_total}",
+                         f"{1e3 * np.median(t_nx):.2f}" if t_nx else "-",
+                         f"{np.median(ratio):.0f}x" if ratio else "-"))
+            print(" | ".join(rows[-1]), flush=True)
+    print()
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    for k, r in enumerate(rows):
+        print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)))
+        if k == 0:
+            print("  ".join("-" * w for w in widths))
+    print("\n* the max_expansions safety net stopped at least one case (its time is a lower bound)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

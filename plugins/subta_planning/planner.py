@@ -1,0 +1,286 @@
+"""Planner ``ged``: graph edit distance to the goal graph, and the next block to place.
+
+Every tick :meth:`GedPlanner.plan` builds the scene graph ``G_t = h(tracked poses)``
+(held blocks, i.e. blocks in the air, left out), and only when its labels changed it
+recomputes the exact graph edit distance to every goal variant, picks the variant and
+derives the next step from the optimal mapping. docs/planner.md describes the rules.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from subta.contracts import SessionContext, WorldState
+from subta.geometry import Pose, rotation_z, yaw_of
+from subta.scene.ged import GedCosts, GedResult, ged, prepare
+from subta.scene.graph import BlockGeometry, SceneGraphParams, scene_graph
+
+__all__ = ["GedPlannerParams", "GedPlanner", "plan_scene", "current_graph", "graph_to_json"]
+
+
+class GedPlannerParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    costs: GedCosts = Field(default_factory=GedCosts, description="Edit operation costs (see docs/planner.md).")
+    contact_tol_m: float = Field(0.012, gt=0, description="h: vertical slack for 'resting on'.")
+    same_height_tol_m: float = Field(0.012, gt=0, description="h: bottoms this close are at the same height.")
+    neighbor_gap_m: float = Field(0.085, gt=0, description="h: neighbours are at most this far apart.")
+    center_tol_m: float = Field(0.015, gt=0, description="h: offsets below this are 'center'.")
+    assembly_spot_m: tuple[float, float, float] = Field(
+        (0.0, 0.58, 0.0), description="World position of the task frame origin while nothing is placed (yaw 0).")
+    intention_weight: float = Field(
+        2.0, ge=0, description="Score = distance + intention_weight * (1 - p), p the estimated probability of "
+        "the variant's task in world.intention['task'] (p = 1 when there is no estimate).")
+    max_expansions: int | None = Field(
+        None, ge=1, description="Search budget per goal; None keeps the distance exact (the default).")
+
+
+def _sg_params(p: GedPlannerParams) -> SceneGraphParams:
+    return SceneGraphParams(contact_tol_m=p.contact_tol_m, same_height_tol_m=p.same_height_tol_m,
+                            neighbor_gap_m=p.neighbor_gap_m, center_tol_m=p.center_tol_m, table_z_m=0.0)
+
+
+def current_graph(poses: dict[str, Pose], size_m, params: SceneGraphParams):
+    """``h`` of the scene without blocks in the air (held); repeated, since what rested on a
+    removed block is in the air too."""
+    poses = dict(poses)
+    while True:
+        g = scene_graph(poses, size_m, params)
+        air = [n for n, d in g.nodes(data=True) if d["support"] == "air"]
+        if not air:
+            return g, poses
+        for n in air:
+            poses.pop(n)
+
+
+def _labels_key(g) -> tuple:
+    return (tuple(sorted((n, d["orientation"], d["support"]) for n, d in g.nodes(data=True))),
+            tuple(sorted((a, b, tuple(d["attr"])) for a, b, d in g.edges(data=True))))
+
+
+def graph_to_json(g) -> dict:
+    """Node-link form with poses as [x, y, z, qx, qy, qz, qw] and attr tuples as lists."""
+    import networkx as nx
+
+    h = g.copy()
+    for _n, d in h.nodes(data=True):
+        if isinstance(d.get("pose"), Pose):
+            d["pose"] = d["pose"].as_list()
+    for _a, _b, d in h.edges(data=True):
+        d["attr"] = list(d["attr"])
+    return nx.node_link_data(h, edges="edges")
+
+
+def _heading(pose: Pose, size_m) -> float:
+    u = BlockGeometry(pose, size_m).u  # long horizontal axis (defined for every orientation class)
+    return math.atan2(float(u[1]), float(u[0]))
+
+
+def _upright_yaw_transform(block: Pose, goal: Pose, size_m, yaw_offset: float = 0.0) -> Pose:
+    """T_world_task with T * goal ~= block, restricted to a yaw and a table-level translation."""
+    yaw = _heading(block, size_m) - _heading(goal, size_m) + yaw_offset
+    r = rotation_z(yaw)
+    t = block.p - r @ goal.p
+    t[2] = 0.0
+    return Pose.from_matrix(r, t)
+
+
+def _frame(anchor: str, placed: list[str], mapping: dict, cur_poses: dict[str, Pose],
+           goal_poses: dict[str, Pose], size_m) -> Pose:
+    """Frame from the anchor; of the two yaws a box allows (it looks the same turned by
+    180 degrees), the one that best fits the other placed blocks, else the one nearer 0."""
+    best, best_err = None, math.inf
+    for off in (0.0, math.pi):
+        t = _upright_yaw_transform(cur_poses[anchor], goal_poses[mapping[anchor]], size_m, off)
+        err = sum(float(np.linalg.norm(t.compose(goal_poses[mapping[b]]).p - cur_poses[b].p))
+                  for b in placed if b != anchor)
+        y = abs(math.atan2(math.sin(yaw_of(t.q)), math.cos(yaw_of(t.q))))
+        err += 1e-6 * y
+        if err < best_err:
+            best, best_err = t, err
+    assert best is not None
+    return best
+
+
+def plan_scene(cur_graph, cur_poses: dict[str, Pose], all_poses: dict[str, Pose], goals: list, params: GedPlannerParams,
+               size_m, intention: Any = None, hints: dict | None = None, origin: Pose | None = None) -> dict:
+    """The plan for one scene. ``goals``: [(task name, GoalVariant, PreparedGraph)].
+
+    ``cur_poses``: poses in ``cur_graph``; ``all_poses``: every tracked block (held ones
+    too, they are candidates to place). ``origin``: the frame used while nothing is placed.
+    """
+    probs = {}
+    if isinstance(intention, dict) and isinstance(intention.get("task"), dict):
+        probs = {str(k): float(v) for k, v in intention["task"].items()}
+    p1 = prepare(cur_graph)
+    best = None
+    for task_name, variant, prepared in goals:
+        hint = (hints or {}).get((task_name, variant.name))
+        res = ged(p1, prepared, params.costs, hint=hint, max_expansions=params.max_expansions)
+        p = probs.get(task_name, 1.0) if probs else 1.0
+        score = res.distance + params.intention_weight * (1.0 - p)
+        if best is None or score < best[0] - 1e-9:
+            best = (score, task_name, variant, prepared, res)
+    assert best is not None
+    score, task_name, variant, prepared, res = best
+    if hints is not None:
+        hints[(task_name, variant.name)] = res.mapping
+    step = _next_step(cur_graph, cur_poses, all_poses, variant, res, params, origin, size_m)
+    return {
+        "distance": res.distance,
+        "exact": res.exact,
+        "score": score,
+        "task": task_name,
+        "goal": variant.name,
+        "costs": params.costs.model_dump(),
+        "mapping": res.mapping,
+        "edit_path": res.edit_path,
+        **step,
+    }
+
+
+def _next_step(g, cur_poses, all_poses, variant, res: GedResult, params: GedPlannerParams, origin: Pose | None,
+               size_m) -> dict:
+    gg = variant.graph
+    order = list(variant.poses)  # build order
+    rank = {n: i for i, n in enumerate(order)}
+    mapping = {c: t for c, t in res.mapping.items() if t is not None}
+    # Blocks touched by a costly edit: node substitution, edge deletion or substitution.
+    bad: set[str] = set()
+    for op in res.edit_path:
+        if op["op"] == "substitute_node":
+            bad.add(op["current"])
+        elif op["op"] in ("substitute_edge", "delete_edge"):
+            # blame the block placed later in build order (it was placed relative to the other)
+            a, b = op["current"]
+            if a in mapping and b in mapping:
+                bad.add(a if rank[mapping[a]] > rank[mapping[b]] else b)
+    # The structure: the connected part of G_t holding the earliest matched goal node that
+    # has a correct relation to another matched block (or the only block near the spot).
+    und = g.to_undirected(as_view=True)
+    good_edge_nodes = set()
+    for a, b in g.edges:
+        if a in mapping and b in mapping and gg.has_edge(mapping[a], mapping[b]) \
+                and tuple(g.edges[a, b]["attr"]) == tuple(gg.edges[mapping[a], mapping[b]]["attr"]):
+            good_edge_nodes.update((a, b))
+    origin = origin or Pose(tuple(params.assembly_spot_m))
+    structure: set[str] = set()
+    anchor = None
+    cands = sorted((c for c in mapping if c in good_edge_nodes and c not in bad), key=lambda c: rank[mapping[c]])
+    if not cands:  # no correct relation yet: a matched block related to another matched (misplaced) one
+        cands = sorted((c for c in mapping if c not in bad and any(n in mapping for n in und[c])),
+                       key=lambda c: rank[mapping[c]])
+    if cands:
+        anchor = cands[0]
+        import networkx as nx
+
+        structure = set(nx.node_connected_component(und, anchor))
+    else:
+        # a single correct block near the assembly spot counts as the placed anchor
+        near = [c for c in mapping if c not in bad and g.degree(c) == 0
+                and float(np.linalg.norm(cur_poses[c].p[:2] - origin.p[:2])) < 0.12]
+        if near:
+            anchor = min(near, key=lambda c: (rank[mapping[c]],
+                                              float(np.linalg.norm(cur_poses[c].p[:2] - origin.p[:2]))))
+            structure = {anchor}
+    placed = [c for c in structure if c in mapping and c not in bad]
+    misplaced = sorted((c for c in structure if c in bad and c in mapping), key=lambda c: rank[mapping[c]])
+    if anchor is not None:
+        frame = _frame(anchor, placed, mapping, cur_poses, variant.poses, size_m)
+    else:
+        frame = origin
+    built_goal = {mapping[c] for c in placed}
+    corrective = False
+    if misplaced:
+        block = misplaced[0]
+        node = mapping[block]
+        corrective = True
+    else:
+        node = None
+        if not built_goal:
+            node = order[0]
+        else:
+            # breadth-first over parents and neighbours from what is built; take the first
+            # unbuilt node whose goal parents are all built (ties: build order)
+            seen = set(built_goal)
+            queue = deque(sorted(built_goal, key=rank.get))
+            while queue and node is None:
+                x = queue.popleft()
+                nbrs = sorted(set(gg.successors(x)) | set(gg.predecessors(x)), key=rank.get)
+                for y in nbrs:
+                    if y in seen:
+                        continue
+                    seen.add(y)
+                    parents = [p for p in gg.predecessors(y) if gg.edges[p, y]["kind"] == "parent"]
+                    if all(p in built_goal for p in parents):
+                        node = y
+                        break
+                    queue.append(y)
+            if node is None:  # disconnected rest: the first unbuilt node in build order
+                node = next((n for n in order if n not in built_goal), None)
+        block = None
+    target_pose = frame.compose(variant.poses[node]) if node is not None else None
+    if not corrective and node is not None:
+        loose = [c for c in all_poses if c not in structure]
+        if loose and target_pose is not None:
+            block = min(loose, key=lambda c: (float(np.linalg.norm(all_poses[c].p - target_pose.p)), c))
+    return {
+        "next_target_block": block,
+        "next_goal_node": node,
+        "next_target_pose": target_pose.as_list() if target_pose is not None else None,
+        "corrective": corrective,
+        "anchor_block": anchor,
+        "placed": sorted(placed),
+        "misplaced": misplaced,
+        "done": res.distance == 0.0 and not misplaced,
+    }
+
+
+class GedPlanner:
+    """Component ``planner: ged``. ``reset(ctx)`` takes the task; ``plan(world)`` each tick."""
+
+    def __init__(self, params: GedPlannerParams | None = None):
+        self.params = params or GedPlannerParams()
+        self.sg = _sg_params(self.params)
+        self.task = None
+        self.goals: list = []
+        self._key = None
+        self._plan: dict | None = None
+        self.hints: dict = {}
+        self.recomputed = 0
+
+    def reset(self, ctx: SessionContext) -> None:
+        self.set_task(ctx.task)
+
+    def set_task(self, task) -> None:
+        self.task = task
+        self.goals = [(task.name, v, prepare(v.graph)) for v in task.goals]
+        self._key = None
+        self._plan = None
+        self.hints = {}
+
+    def plan(self, world: WorldState) -> dict | None:
+        if self.task is None:
+            ctx_task = getattr(world, "task", None)
+            if ctx_task is None:
+                return None
+            self.set_task(ctx_task)
+        all_poses = {n: tb.pose for n, tb in world.blocks.items()}
+        g, poses = current_graph(all_poses, self.task.size_m, self.sg)
+        probs = None
+        if isinstance(world.intention, dict) and isinstance(world.intention.get("task"), dict):
+            probs = tuple(sorted((str(k), round(float(v), 2)) for k, v in world.intention["task"].items()))
+        held = tuple(sorted(set(all_poses) - set(poses)))
+        key = (_labels_key(g), probs, held)
+        if key == self._key and self._plan is not None:
+            return self._plan
+        self._key = key
+        self.recomputed += 1
+        self._plan = plan_scene(g, poses, all_poses, self.goals, self.params, self.task.size_m, world.intention,
+                                self.hints)
+        return self._plan

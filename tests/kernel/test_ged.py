@@ -1,0 +1,194 @@
+"""The exact graph edit distance kernel (subta.scene.ged) against networkx and brute force."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import random
+import sys
+import time
+from pathlib import Path
+
+import networkx as nx
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from subta.geometry import Pose, quat_from_rpy
+from subta.scene.ged import GedCosts, clear_cache, ged, mapping_cost, networkx_costs, prepare
+from subta.scene.graph import scene_graph
+from subta.tasks.library import GOAL_GRAPH_PARAMS, TaskLibrary
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "plugins"))
+from subta_planning.states import CASE_TYPES, make_case, transform  # noqa: E402
+
+LIB = TaskLibrary()
+SMALL = [(t, g) for t in LIB.all() for g in t.goals if len(g.poses) <= 6]
+COSTS = [GedCosts(), GedCosts(edge_subst_mode="flat", edge_subst=1.5, node_subst_support=0.5),
+         GedCosts(node_ins=2.0, node_del=0.5, edge_ins=0.7, edge_del=1.3, edge_subst=0.2, node_subst_orientation=3.0)]
+
+
+def path_cost(g1: nx.DiGraph, g2: nx.DiGraph, mapping: dict, costs: GedCosts) -> float:
+    """Cost of the edit path a node mapping induces, from networkx_costs alone (independent of the kernel)."""
+    c = networkx_costs(costs)
+    total = 0.0
+    images = {v for v in mapping.values() if v is not None}
+    for u in g1:
+        v = mapping.get(u)
+        total += c["node_del_cost"](g1.nodes[u]) if v is None else c["node_subst_cost"](g1.nodes[u], g2.nodes[v])
+    total += sum(c["node_ins_cost"](g2.nodes[v]) for v in g2 if v not in images)
+    matched = set()
+    for a, b in g1.edges:
+        va, vb = mapping.get(a), mapping.get(b)
+        if va is not None and vb is not None and g2.has_edge(va, vb):
+            matched.add((va, vb))
+            total += min(c["edge_subst_cost"](g1.edges[a, b], g2.edges[va, vb]),
+                         c["edge_del_cost"](g1.edges[a, b]) + c["edge_ins_cost"](g2.edges[va, vb]))
+        else:
+            total += c["edge_del_cost"](g1.edges[a, b])
+    total += sum(c["edge_ins_cost"](g2.edges[e]) for e in g2.edges if e not in matched)
+    return total
+
+
+def brute_force(g1: nx.DiGraph, g2: nx.DiGraph, costs: GedCosts) -> float:
+    n1, n2 = list(g1), list(g2)
+    best = math.inf
+    for k in range(min(len(n1), len(n2)) + 1):
+        for us in itertools.combinations(n1, k):
+            for vs in itertools.permutations(n2, k):
+                m = {u: None for u in n1}
+                m.update(zip(us, vs, strict=True))
+                best = min(best, path_cost(g1, g2, m, costs))
+    return best
+
+
+def networkx_ged(g1, g2, costs, timeout=2.0):
+    """networkx's value, or None when it did not finish within ``timeout``."""
+    t0 = time.perf_counter()
+    d = nx.graph_edit_distance(g1, g2, **networkx_costs(costs), timeout=timeout)
+    return None if time.perf_counter() - t0 >= 0.95 * timeout else d
+
+
+def state_graph(task, poses):
+    return scene_graph(poses, task.size_m, GOAL_GRAPH_PARAMS)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, len(SMALL) - 1), st.sampled_from(CASE_TYPES), st.integers(0, 10**6), st.integers(0, 2),
+       st.floats(-math.pi, math.pi))
+def test_equals_networkx_on_derived_states(ti, kind, seed, ci, yaw):
+    task, goal = SMALL[ti]
+    costs = COSTS[ci]
+    rng = random.Random(seed)
+    poses = transform(make_case(kind, goal.poses, rng), yaw, (0.1, 0.5, 0.0))
+    g1 = state_graph(task, poses)
+    if g1.number_of_nodes() > 6:
+        return
+    clear_cache()
+    res = ged(g1, goal.graph, costs)
+    assert res.exact
+    # the result is achievable: its mapping costs exactly the distance, and the edit path adds up
+    assert path_cost(g1, goal.graph, res.mapping, costs) == pytest.approx(res.distance, abs=1e-9)
+    assert sum(op["cost"] for op in res.edit_path) == pytest.approx(res.distance, abs=1e-9)
+    ref = networkx_ged(g1, goal.graph, costs)
+    if ref is None:
+        return
+    # networkx's search is incomplete in rare cases (see test_networkx_misses_optimum): it can
+    # only be above the optimum, never below, and then brute force confirms our value.
+    assert res.distance <= ref + 1e-9
+    if res.distance < ref - 1e-9:
+        assert g1.number_of_nodes() <= 5 and goal.graph.number_of_nodes() <= 5
+        assert res.distance == pytest.approx(brute_force(g1, goal.graph, costs), abs=1e-9)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, len(SMALL) - 1), st.sampled_from(CASE_TYPES), st.integers(0, 10**6), st.integers(0, 2))
+def test_equals_brute_force(ti, kind, seed, ci):
+    task, goal = SMALL[ti]
+    if len(goal.poses) > 5:
+        return
+    g1 = state_graph(task, make_case(kind, goal.poses, random.Random(seed)))
+    if g1.number_of_nodes() > 5:
+        return
+    assert ged(g1, goal.graph, COSTS[ci], cache=False).distance == pytest.approx(
+        brute_force(g1, goal.graph, COSTS[ci]), abs=1e-9)
+
+
+def test_networkx_misses_optimum():
+    """A reproducer: networkx 3.x's search never tries to substitute the first node once its
+    assignment bound prefers deleting it, so here it reports 9 where 3 is achievable."""
+    task = LIB.get("pyramid")
+    goal = task.goals[0]
+    poses = {k: goal.poses[k] for k in ("base_left", "base_right", "cross")}
+    poses["x0"] = Pose((0.5, 0.5, 0.015), tuple(quat_from_rpy(0, 0, 1.0)))
+    g1 = state_graph(task, poses)
+    res = ged(g1, goal.graph, GedCosts())
+    assert res.distance == 3.0  # delete x0, insert top and its edge
+    assert path_cost(g1, goal.graph, res.mapping, GedCosts()) == 3.0
+    assert brute_force(g1, goal.graph, GedCosts()) == 3.0
+    nx_value = nx.graph_edit_distance(g1, goal.graph, **networkx_costs(GedCosts()))
+    assert nx_value >= 3.0  # 9.0 with networkx 3.6
+
+
+def _two(attr_a=(2, 1, 0, 2), attr_b=(2, 1, 0, 1), ori=2):
+    g = nx.DiGraph()
+    g.add_node("a", orientation=2, support="table")
+    g.add_node("b", orientation=ori, support="table")
+    g.add_edge("a", "b", attr=attr_a, kind="neighbor")
+    g.add_edge("b", "a", attr=attr_b, kind="neighbor")
+    return g
+
+
+def test_hand_made_distances():
+    c = GedCosts()
+    for _t, goal in SMALL:
+        assert ged(goal.graph, goal.graph, c).distance == 0.0
+        empty = nx.DiGraph()
+        n, e = goal.graph.number_of_nodes(), goal.graph.number_of_edges()
+        res = ged(empty, goal.graph, c)
+        assert res.distance == n * c.node_ins + e * c.edge_ins
+        assert len(res.inserted) == n
+        assert ged(goal.graph, empty, c).distance == n * c.node_del + e * c.edge_del
+    g = _two()
+    # b turned to stand: node substitution 1, both edges change one attribute entry (0.5 each)
+    assert ged(g, _two(ori=1, attr_a=(1, 1, 0, 2)), c).distance == 1.5
+    assert ged(g, _two(ori=1, attr_a=(1, 1, 0, 2)), GedCosts(edge_subst_mode="flat", edge_subst=0.3)).distance == 1.3
+    # substitution dearer than delete + insert is never used
+    far = _two(attr_a=(1, 2, 1, 0), attr_b=(3, 2, 3, 0))
+    assert ged(g, far, GedCosts(edge_subst=5.0)).distance == 4.0
+    # a lone extra node is deleted
+    g3 = g.copy()
+    g3.add_node("x", orientation=3, support="table")
+    res = ged(g3, g, c)
+    assert res.distance == 1.0 and res.mapping["x"] is None
+    assert {"op": "delete_node", "current": "x", "cost": 1.0} in res.edit_path
+
+
+def test_hint_and_budget_do_not_change_the_distance():
+    task = LIB.get("horse")
+    goal = task.goals[0]
+    rng = random.Random(3)
+    for kind in CASE_TYPES:
+        g1 = state_graph(task, make_case(kind, goal.poses, rng))
+        exact = ged(g1, goal.graph, cache=False)
+        wrong_hint = dict(zip(g1.nodes, reversed(list(goal.graph.nodes)), strict=False))
+        assert ged(g1, goal.graph, hint=wrong_hint, cache=False).distance == exact.distance
+        assert ged(g1, prepare(goal.graph), hint=exact.mapping, cache=False).distance == exact.distance
+        budget = ged(g1, goal.graph, max_expansions=1, cache=False)
+        assert budget.distance >= exact.distance
+        assert budget.exact or budget.distance >= exact.distance
+        assert mapping_cost(g1, goal.graph, exact.mapping) == pytest.approx(exact.distance)
+
+
+def test_large_tasks_are_consistent():
+    """12 and 20 blocks: no networkx reference, but the mapping must cost the distance and
+    a complete build must be at distance 0."""
+    rng = random.Random(5)
+    for name in ("wall-12", "stack-20"):
+        task = LIB.get(name)
+        goal = task.goals[0]
+        assert ged(state_graph(task, transform(goal.poses, 0.7, (0.2, 0.5, 0))), goal.graph).distance == 0.0
+        for kind in ("partial", "misplaced", "over-complete"):
+            g1 = state_graph(task, make_case(kind, goal.poses, rng))
+            res = ged(g1, goal.graph, cache=False)
+            assert path_cost(g1, goal.graph, res.mapping, GedCosts()) == pytest.approx(res.distance)

@@ -1,0 +1,165 @@
+"""The planner plugin ``ged`` and the ``subta plan`` command."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import math
+import random
+import sys
+from pathlib import Path
+
+import networkx as nx
+import numpy as np
+import pytest
+
+from subta.contracts import SessionContext, TrackedBlock, WorldState
+from subta.errors import EXIT_USER_ERROR, UserError
+from subta.geometry import Pose, quat_angle_deg, quat_from_rpy, quat_multiply
+from subta.scene.ged import GedCosts, networkx_costs
+from subta.tasks.library import TaskLibrary
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "plugins"))
+from subta_planning.planner import GedPlanner, GedPlannerParams  # noqa: E402
+from subta_planning.states import loose_band, transform  # noqa: E402
+
+LIB = TaskLibrary()
+YAW, AT = 0.4, (0.12, 0.61, 0.0)
+
+
+def world(poses: dict[str, Pose], intention=None) -> WorldState:
+    return WorldState(tick=0, t_s=0.0, blocks={k: TrackedBlock(p) for k, p in poses.items()}, intention=intention)
+
+
+def planner(task_name: str) -> GedPlanner:
+    p = GedPlanner(GedPlannerParams())
+    p.reset(SessionContext(task=LIB.get(task_name), mode="m3", seed=0, rate_hz=20.0, retarget=None))
+    return p
+
+
+def close(pose_list, pose: Pose, tol_m=1e-3, tol_deg=0.5):
+    assert np.linalg.norm(np.asarray(pose_list[:3]) - pose.p) < tol_m
+    assert quat_angle_deg(np.asarray(pose_list[3:]), pose.q) < tol_deg
+
+
+def test_registers_as_planner_ged():
+    spec = importlib.util.spec_from_file_location("_subta_planning_init", ROOT / "plugins/subta_planning/__init__.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    got = []
+    mod.subta_register_components(register=lambda kind, name, factory, params=None, description="":
+                                  got.append((kind, name, factory, params)))
+    assert [(k, n) for k, n, _f, _p in got] == [("planner", "ged")]
+    _k, _n, factory, params = got[0]
+    assert isinstance(factory(params()), GedPlanner)
+
+
+def test_empty_scene_targets_the_anchor_at_the_assembly_spot():
+    p = planner("arch")
+    loose = loose_band(["b0", "b1", "b2"], random.Random(1))
+    plan = p.plan(world(loose))
+    goal = LIB.get("arch").goals[0]
+    assert plan["next_goal_node"] == "leg_left" and not plan["corrective"]
+    assert plan["next_target_block"] in loose
+    close(plan["next_target_pose"], Pose((0.0, 0.58, 0.0)).compose(goal.poses["leg_left"]))
+    json.dumps(plan)  # JSON-able
+
+
+def test_two_legs_placed_target_the_lintel():
+    goal = LIB.get("arch").goals[0]
+    built = transform({"b0": goal.poses["leg_left"], "b1": goal.poses["leg_right"]}, YAW, AT)
+    scene = {**built, **loose_band(["b2", "b3"], random.Random(2))}
+    plan = planner("arch").plan(world(scene))
+    assert plan["next_goal_node"] == "lintel" and not plan["corrective"]
+    assert plan["next_target_block"] in ("b2", "b3")
+    assert plan["distance"] > 0 and plan["exact"]
+    close(plan["next_target_pose"], transform({"x": goal.poses["lintel"]}, YAW, AT)["x"])
+
+
+def test_misplaced_leg_is_corrected():
+    goal = LIB.get("arch").goals[0]
+    built = transform({"b0": goal.poses["leg_left"], "b1": goal.poses["leg_right"]}, YAW, AT)
+    p = built["b1"]
+    built["b1"] = Pose(p.position, tuple(quat_multiply(quat_from_rpy(0, 0, math.pi / 2), p.q)))  # turned 90 deg
+    plan = planner("arch").plan(world(built))
+    assert plan["corrective"] is True
+    assert plan["next_target_block"] == "b1" and plan["next_goal_node"] == "leg_right"
+    close(plan["next_target_pose"], transform({"x": goal.poses["leg_right"]}, YAW, AT)["x"])
+
+
+def test_held_blocks_are_left_out_and_plans_are_cached():
+    goal = LIB.get("arch").goals[0]
+    scene = transform({"b0": goal.poses["leg_left"], "b1": goal.poses["leg_right"]}, YAW, AT)
+    scene["b2"] = Pose((0.3, 0.4, 0.25))  # in the gripper
+    p = planner("arch")
+    plan = p.plan(world(scene))
+    assert "b2" not in plan["mapping"] and plan["next_target_block"] == "b2"
+    again = p.plan(world(scene))
+    assert again is plan and p.recomputed == 1
+    # a task estimate only changes the score
+    est = p.plan(world(scene, intention={"task": {"arch": 0.25, "horse": 0.75}}))
+    assert est["score"] == pytest.approx(est["distance"] + 2.0 * 0.75)
+
+
+def test_complete_structure_is_done():
+    goal = LIB.get("horse").goals[1]
+    plan = planner("horse").plan(world(transform(goal.poses, -0.3, AT)))
+    assert plan["distance"] == 0.0 and plan["done"] and plan["goal"] == "tail-side-lie"
+
+
+def _run_plan(argv: list[str], capsys):
+    from subta.cli.plan import add_parser
+
+    parser = argparse.ArgumentParser(prog="subta")
+    parser.add_argument("--tasks-dir", action="append")
+    add_parser(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    try:
+        code = args.fn(args)
+    except UserError as exc:  # what subta.cli.main does with it
+        print(exc.render(), file=sys.stderr)
+        code = EXIT_USER_ERROR
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def _graph(data: dict) -> nx.DiGraph:
+    g = nx.node_link_graph(data, directed=True, edges="edges")
+    for _a, _b, d in g.edges(data=True):
+        d["attr"] = tuple(d["attr"])
+    return g
+
+
+def test_plan_cli_json_recomputes_with_networkx(tmp_path, capsys):
+    goal = LIB.get("arch").goals[0]
+    scene = transform({"b0": goal.poses["leg_left"], "b1": goal.poses["leg_right"]}, YAW, AT)
+    state = tmp_path / "state.yaml"
+    lines = [f"- {{name: {n}, xyz_m: {list(p.position)}, quat_xyzw: {list(p.quaternion)}}}\n" for n, p in scene.items()]
+    state.write_text("".join(lines) + "- {name: b2, xyz_m: [0.4, 0.3, 0.015], rpy_deg: [0, 0, 30]}\n")
+    code, out, err = _run_plan(["plan", "arch", "--state", str(state), "--json"], capsys)
+    assert code == 0, err
+    data = json.loads(out)
+    assert data["next_goal_node"] == "lintel" and data["next_target_block"] == "b2"
+    costs = GedCosts(**data["costs"])
+    ref = nx.graph_edit_distance(_graph(data["current_graph"]), _graph(data["goal_graph"]), **networkx_costs(costs))
+    assert ref == data["distance"]
+    code, out, _ = _run_plan(["plan", "arch", "--state", str(state)], capsys)
+    assert code == 0 and "lintel" in out and "graph edit distance" in out
+
+
+@pytest.mark.parametrize("text, line, field", [
+    ("- {name: b0, xyz_m: [0.0, 0.58, 0.015]}\n- {name: b1, xyz_m: [0.1, 0.5]}\n", 2, "1.xyz_m"),
+    ("- {name: b0, xyz_m: [0, 0, 0.015]}\n- {name: b1, xyz_m: [0, 1, 0.015], colour: red}\n", 2, "1.colour"),
+    ("- name: b0\n  xyz_m: [0, 0, 0.015]\n  rpy_deg: [0, 0]\n", 3, "0.rpy_deg"),
+    ("- {name: b0, xyz_m: [0, 0, 0.015]\n", None, None),
+])
+def test_bad_state_file_exits_2_with_location(tmp_path, capsys, text, line, field):
+    state = tmp_path / "bad.yaml"
+    state.write_text(text)
+    code, _out, err = _run_plan(["plan", "arch", "--state", str(state)], capsys)
+    assert code == EXIT_USER_ERROR
+    assert str(state) in err
+    if line is not None:
+        assert f"{state}:{line}" in err and f"field '{field}'" in err
