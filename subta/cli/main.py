@@ -329,6 +329,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key, e.g. seed=3")
     r.set_defaults(fn=cmd_run)
 
+    from subta.cli.plan import add_parser as add_plan_parser
+
+    add_plan_parser(sub)
+
     r = sub.add_parser("study", help="many sessions over tasks x modes x seeds, summarised like Table III")
     r.add_argument("config", nargs="?", help="base config (default: configs/<mode>.yaml)")
     r.add_argument("--tasks", help="comma-separated tasks (default: every task with at most 5 blocks)")
