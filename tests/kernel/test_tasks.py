@@ -15,15 +15,20 @@ TASK_FILES = sorted((ROOT / "tasks").glob("*.yaml"))
 
 def test_eight_tasks_with_the_papers_six():
     names = TaskLibrary().names()
-    assert len(names) >= 8
+    assert set(STUDY_TASKS) <= set(names)
     for n in ("horse", "arch", "bridge", "snake", "frame", "tuningfork-ly"):
         assert n in names
 
 
+STUDY_TASKS = ("arch", "bridge", "frame", "horse", "pyramid", "snake", "tower", "tuningfork-ly")
+
+
 @pytest.mark.parametrize("path", TASK_FILES, ids=lambda p: p.stem)
-def test_task_valid_and_small(path):
+def test_task_valid(path):
     task = load_task(path)
-    assert 1 <= task.n_blocks <= 5
+    # The eight study tasks use at most five identical blocks, as in the paper; the larger
+    # ones (wall-12, stack-20) exist for the planner benchmark.
+    assert 1 <= task.n_blocks <= (5 if task.name in STUDY_TASKS else 20)
     for g in task.goals:
         assert g.graph.number_of_nodes() == len(g.poses)
         # Every block touches the structure: the goal graph is weakly connected.
