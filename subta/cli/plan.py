@@ -111,10 +111,9 @@ def _task(args):
 
 
 def cmd_plan(args) -> int:
-    from subta_planning.planner import GedPlannerParams, _sg_params, current_graph, graph_to_json, plan_scene
-
     from subta.geometry import Pose
     from subta.scene.ged import prepare
+    from subta_planning.planner import GedPlannerParams, _sg_params, current_graph, graph_to_json, plan_scene
 
     task = _task(args)
     poses = load_state(args.state)

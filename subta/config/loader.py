@@ -40,9 +40,9 @@ class _Origins(YamlDoc):
 def _merge(base: dict, top: dict) -> dict:
     out = copy.deepcopy(base)
     for k, v in top.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict) and "type" not in v:
-            out[k] = _merge(out[k], v)
-        elif isinstance(v, dict) and isinstance(out.get(k), dict) and v.get("type") == out[k].get("type"):
+        both_maps = isinstance(v, dict) and isinstance(out.get(k), dict)
+        # A component section with a new `type:` replaces the old one; otherwise mappings merge.
+        if both_maps and ("type" not in v or v.get("type") == out[k].get("type")):
             out[k] = _merge(out[k], v)
         else:
             out[k] = copy.deepcopy(v)

@@ -216,7 +216,7 @@ def _placed_blocks(final: dict[str, Pose], initial: dict[str, Pose], first_relea
                    robot_obs: Any) -> list[tuple[str, Pose]]:
     held = set((robot_obs.grasped or {}).values()) if robot_obs is not None else set()
     out = []
-    for name, t in sorted(first_release.items(), key=lambda kv: kv[1]):
+    for name, _t in sorted(first_release.items(), key=lambda kv: kv[1]):
         if name in held or name not in final:
             continue
         moved = np.linalg.norm(final[name].p - initial[name].p) > MOVED_M or \

@@ -46,7 +46,7 @@ def test_misspelled_hook_fails_loudly_and_others_keep_working():
     pm.add(good, name="good", distribution="good-dist 1.0")
     assert [f.name for f in pm.failures] == ["bad"]
     assert "subta_regster_components" in pm.failures[0].reason
-    assert "bad-dist 1.0" == pm.failures[0].distribution
+    assert pm.failures[0].distribution == "bad-dist 1.0"
     assert "greedy" in pm.components["planner"]
 
 
