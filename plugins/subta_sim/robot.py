@@ -72,6 +72,7 @@ class _Arm:
         self.twin = -1
         self.base_inv_p: Any = (0.0, 0.0, 0.0)
         self.base_inv_q: Any = (0.0, 0.0, 0.0, 1.0)
+        self.base_rot = np.eye(3)  # pybullet's Jacobians are in the base (COM) frame
         # The parallel gripper looks the same turned 180 degrees about its approach axis.
         # When the commanded orientation is only reachable turned, the arm drives the turned
         # one and reports the EE in the commanded representative (see _choose_flip).
@@ -151,6 +152,7 @@ class PybulletRobot(Robot):
             # The IK works in the base link's inertial (COM) frame, which pybullet reports as the base pose.
             com_p, com_q = p.getBasePositionAndOrientation(body, **kw)
             arm.base_inv_p, arm.base_inv_q = p.invertTransform(com_p, com_q)
+            arm.base_rot = np.asarray(p.getMatrixFromQuaternion(com_q, **kw), dtype=float).reshape(3, 3)
             for i, j in enumerate(ARM_JOINTS):
                 info = p.getJointInfo(body, j, **kw)
                 arm.lower[i], arm.upper[i] = info[8], info[9]
@@ -281,21 +283,13 @@ class PybulletRobot(Robot):
                 pose = self._choose_flip(arm, pose)
                 pos, q = self._limit_target(arm, pose)
                 arm.target_p, arm.target_q = pos, q
-                # With currentPositions, pybullet reads the IK target in the base's COM frame.
-                lp, lq = p.multiplyTransforms(arm.base_inv_p, arm.base_inv_q, pos.tolist(), q.tolist())
-                sol = p.calculateInverseKinematics(
-                    arm.body, EE_LINK, lp, lq,
-                    lowerLimits=arm.ik_lower, upperLimits=arm.ik_upper, jointRanges=arm.ik_range,
-                    restPoses=arm.ik_rest, currentPositions=arm.ik_seed,
-                    maxNumIterations=prm.ik_iterations, residualThreshold=prm.ik_residual_m,
-                    physicsClientId=cid)
-                q_ik = np.asarray(sol[:7], dtype=float)
+                q_ik, _, at_limit = self._solve_ik(arm, pos, q, arm.q_cmd)
                 if not np.all(np.isfinite(q_ik)):
                     self.safety_counts["invalid_target"] += 1
                     q_ik = arm.q_cmd.copy()
                 m = prm.joint_limit_margin_rad
                 q_lim = np.clip(q_ik, arm.lower + m, arm.upper - m)
-                if np.any(np.abs(q_lim - q_ik) > 1e-9):
+                if at_limit or np.any(np.abs(q_lim - q_ik) > 1e-9):
                     self.safety_counts["joint_limit"] += 1
                 dq = q_lim - arm.q_cmd
                 dq_max = prm.max_joint_speed_rad_s * self._period
@@ -317,39 +311,115 @@ class PybulletRobot(Robot):
                 arm.ik_seed = [*arm.q_cmd.tolist(), *arm.ik_seed[7:]]
                 self._apply_arm(arm)
 
+    def _solve_ik(self, arm: _Arm, pos: Any, quat: Any, seed: np.ndarray) -> tuple[np.ndarray, float, bool]:
+        """Joint-limited damped-least-squares IK from ``seed`` on the kinematics twin.
+
+        Returns the joints, the residual (position error in m plus 0.1 m per radian of
+        orientation error) and whether a joint limit stopped the solution. Joints are kept
+        ``joint_limit_margin_rad`` inside the URDF limits throughout (a joint that would go
+        past its limit is held there and the others solve the rest), so the solution
+        never has to be clipped afterwards: pybullet's own null-space IK, clipped, lets the
+        wrist stall at a limit and the arm swing away from the target.
+        """
+        p, kc, prm = self._p, self._kin_cid, self.params
+        m = prm.joint_limit_margin_rad
+        lo, hi = arm.lower + m, arm.upper - m
+        qj = np.clip(np.asarray(seed, dtype=float)[:7], lo, hi)
+        r_t = np.asarray(p.getMatrixFromQuaternion(list(quat)), dtype=float).reshape(3, 3)
+        pos = np.asarray(pos, dtype=float)
+        rest = np.asarray(arm.ik_rest[:7], dtype=float)
+        fingers = [float(v) for v in arm.ik_rest[7:9]]
+        zeros = [0.0] * 9
+        w_rot = 0.1  # m per rad
+        lam2 = 0.03 ** 2
+        rb = arm.base_rot
+        at_limit = False
+        resid = math.inf
+        for _ in range(prm.ik_iterations):
+            for i, j in enumerate(ARM_JOINTS):
+                p.resetJointState(arm.twin, j, float(qj[i]), physicsClientId=kc)
+            st = p.getLinkState(arm.twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
+            e_p = pos - np.asarray(st[4], dtype=float)
+            r_c = np.asarray(p.getMatrixFromQuaternion(st[5]), dtype=float).reshape(3, 3)
+            r_e = r_t @ r_c.T
+            c = max(-1.0, min(1.0, (float(np.trace(r_e)) - 1.0) / 2.0))
+            ang = math.acos(c)
+            vee = np.array([r_e[2, 1] - r_e[1, 2], r_e[0, 2] - r_e[2, 0], r_e[1, 0] - r_e[0, 1]])
+            sn = float(np.linalg.norm(vee))
+            if ang < 1e-9:
+                e_w = np.zeros(3)
+            elif sn > 1e-9:
+                e_w = vee / sn * ang
+            else:  # 180 degrees: any axis orthogonal to the fixed one
+                k = int(np.argmax(np.diag(r_e)))
+                ax = r_e[:, k] + np.eye(3)[:, k]
+                e_w = ax / np.linalg.norm(ax) * ang
+            resid = float(np.linalg.norm(e_p)) + w_rot * ang
+            if float(np.linalg.norm(e_p)) < prm.ik_residual_m and ang < 1e-3:
+                break
+            lin, angj = p.calculateJacobian(arm.twin, EE_LINK, [0.0, 0.0, 0.0], [*qj.tolist(), *fingers], zeros, zeros,
+                                            physicsClientId=kc)
+            jac = np.vstack([rb @ np.asarray(lin, dtype=float)[:, :7], w_rot * (rb @ np.asarray(angj, dtype=float)[:, :7])])
+            err = np.concatenate([e_p, w_rot * e_w])
+            free = np.ones(7, dtype=bool)
+            dq = np.zeros(7)
+            for _ in range(3):
+                jf = jac[:, free]
+                pinv = jf.T @ np.linalg.inv(jf @ jf.T + lam2 * np.eye(6))
+                d = pinv @ err
+                # Pull toward the rest posture in the null space (keeps the elbow up).
+                d += (np.eye(int(free.sum())) - pinv @ jf) @ (0.1 * (rest[free] - qj[free]))
+                dq = np.zeros(7)
+                dq[free] = d
+                blocked = free & (((qj + dq) < lo) & (dq < 0) & (qj <= lo + 1e-6) |
+                                  ((qj + dq) > hi) & (dq > 0) & (qj >= hi - 1e-6))
+                if not blocked.any():
+                    break
+                at_limit = True
+                free &= ~blocked
+                if not free.any():
+                    dq = np.zeros(7)
+                    break
+            big = float(np.max(np.abs(dq)))
+            if big > 0.3:
+                dq *= 0.3 / big
+            q_new = np.clip(qj + dq, lo, hi)
+            if np.any(np.abs(q_new - (qj + dq)) > 1e-9):
+                at_limit = True
+            qj = q_new
+        return qj, resid, at_limit
+
     def _ik(self, arm: _Arm, pos: Any, q: Any) -> np.ndarray:
-        p = self._p
-        lp, lq = p.multiplyTransforms(arm.base_inv_p, arm.base_inv_q, list(pos), list(q))
-        sol = p.calculateInverseKinematics(
-            arm.body, EE_LINK, lp, lq, lowerLimits=arm.ik_lower, upperLimits=arm.ik_upper,
-            jointRanges=arm.ik_range, restPoses=arm.ik_rest, currentPositions=arm.ik_seed,
-            maxNumIterations=self.params.ik_iterations, residualThreshold=self.params.ik_residual_m,
-            physicsClientId=self._cid)
-        return np.asarray(sol[:7], dtype=float)
+        return self._solve_ik(arm, pos, q, arm.q_cmd)[0]
 
     def _choose_flip(self, arm: _Arm, pose: Pose) -> Pose:
         """Drive the commanded orientation or its 180-degree twin, whichever the wrist can reach.
 
-        Keeps the current choice unless it would push a joint past its limit and the other
-        does not (hysteresis, so the wrist does not swap back and forth).
+        The twin is the same EE pose with the last joint turned by half a turn (its axis is
+        the approach axis), so each candidate is solved from the current joints with that
+        joint as it is or turned by pi. The current choice is kept unless it leaves a clear
+        residual (a joint limit is in the way) and the other reaches much better (hysteresis,
+        so the wrist does not swap back and forth).
         """
         q = np.asarray(pose.quaternion, dtype=float)
         if q.shape != (4,) or not np.all(np.isfinite(q)) or not np.all(np.isfinite(pose.position)):
             return pose
+        qn = float(np.linalg.norm(q))
+        if qn < 1e-9:
+            return pose
+        q = q / qn
         turned = quat_multiply(q, _FLIP)
         cands = {arm.flipped: turned if arm.flipped else q, not arm.flipped: q if arm.flipped else turned}
-        m = self.params.joint_limit_margin_rad
-
-        def violation(qq: np.ndarray) -> float:
-            sol = self._ik(arm, pose.position, qq)
-            if not np.all(np.isfinite(sol)):
-                return math.inf
-            return float(np.sum(np.clip(arm.lower + m - sol, 0, None) + np.clip(sol - arm.upper + m, 0, None)))
-
-        keep = violation(cands[arm.flipped])
-        if keep > 1e-3 and violation(cands[not arm.flipped]) < keep * 0.5:
-            arm.flipped = not arm.flipped
-            self.safety_counts["wrist_flip"] = self.safety_counts.get("wrist_flip", 0) + 1
+        pos = np.clip(np.asarray(pose.position, dtype=float), self.params.workspace_min_m, self.params.workspace_max_m)
+        _, keep, _ = self._solve_ik(arm, pos, cands[arm.flipped], arm.q_cmd)
+        if keep > 0.01:
+            seed = arm.q_cmd.copy()
+            j7 = seed[6]
+            seed[6] = j7 - math.pi if j7 - math.pi >= arm.lower[6] else j7 + math.pi
+            _, other, _ = self._solve_ik(arm, pos, cands[not arm.flipped], seed)
+            if other < keep * 0.5:
+                arm.flipped = not arm.flipped
+                self.safety_counts["wrist_flip"] = self.safety_counts.get("wrist_flip", 0) + 1
         return Pose(pose.position, tuple(float(v) for v in cands[arm.flipped]))  # type: ignore[arg-type]
 
     def _violation(self, qs: dict[str, np.ndarray]) -> float:
