@@ -343,6 +343,8 @@ def generate(subjects: int | list[int], episodes_per_subject: int, output: str |
                 rc = load_config(config, sets=sets_ep,
                                  overrides={"task": ep.task, "seed": ep.seed, "mode": "m1", "output": tmp})
                 res = run_session(rc, manager, output_dir=Path(tmp))
+                if res.reason == "interrupted":  # Ctrl-C inside the session: keep no half episode
+                    raise KeyboardInterrupt
                 log = read_log(tmp)
             table = session_to_episode(log, episode_index=ep.episode_index, subject=ep.subject, task=ep.task,
                                        seed=ep.seed, task_names=all_study, overlap=overlap)

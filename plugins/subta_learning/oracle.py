@@ -22,17 +22,19 @@ class OracleIntention:
         self._task: dict[str, float] = {}
 
     def reset(self, ctx: SessionContext) -> None:
-        from subta.tasks.library import TaskLibrary
+        """Task probabilities over the study tasks (at most five blocks) and the session's task."""
+        from subta.tasks.library import TaskLibrary, task_overlap
+        from subta_learning.dataset import MAX_BLOCKS
 
-        dirs = list(getattr(ctx.config, "tasks_dirs", None) or [])
-        lib = TaskLibrary(dirs=dirs)
         name = ctx.task.name
         try:
-            overlap = lib.overlap()
+            lib = TaskLibrary(dirs=list(getattr(ctx.config, "tasks_dirs", None) or []))
+            tasks = [t for t in lib.all() if t.n_blocks <= MAX_BLOCKS and t.name != name]
+            labels = set(task_overlap([ctx.task, *tasks])[name])
+            names = {t.name for t in tasks} | {name}
         except Exception:  # noqa: BLE001 - a broken extra task file must not stop the oracle
-            overlap = {name: [name]}
-        labels = set(overlap.get(name, [name]))
-        self._task = {t: (1.0 if t in labels else 0.0) for t in sorted(set(overlap) | {name})}
+            labels, names = {name}, {name}
+        self._task = {t: (1.0 if t in labels else 0.0) for t in sorted(names)}
 
     def estimate(self, world: WorldState) -> dict:
         labels = world.operator.labels if world.operator is not None else {}

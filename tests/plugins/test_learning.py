@@ -392,3 +392,22 @@ def test_cli_parsers():
     assert a.fn.__name__ == "cmd_intention_evaluate" and a.models == "cnn,hier,har,gnn"
     a = p.parse_args(["intention", "train", "--data", "d", "-o", "m.pt"])
     assert a.fn.__name__ == "cmd_intention_train"
+
+
+def test_generate_runs_real_sessions(tmp_path):
+    pytest.importorskip("pybullet")
+    out = tmp_path / "real"
+    info = ds.generate([1], 1, out, tasks=["arch"], seed=3, progress=False, sets=["timeout_s=4"])
+    assert info["total_episodes"] == 1 and info["subjects"] == [1]
+    assert info["generator"]["tasks"] == ["arch"] and "subta_version" in info
+    t = ds.read_episode(ds.episode_files(out)[0])
+    assert t.num_rows == 80 and t.column("n_blocks")[0].as_py() == 3
+    assert t.column("task.arch")[0].as_py() == 1
+    assert np.isfinite(t.column("hand.left.x").to_numpy()).all()
+    assert len(ds.windows(out)) == 2
+    again = ds.generate([1], 1, out, tasks=["arch"], seed=3, progress=False, sets=["timeout_s=4"])
+    assert again["total_episodes"] == 1  # resumed: nothing left to do
+    from subta.errors import UserError
+
+    with pytest.raises(UserError, match="other settings"):
+        ds.generate([1], 1, out, tasks=["arch"], seed=4, progress=False, sets=["timeout_s=4"])
