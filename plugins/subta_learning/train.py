@@ -317,7 +317,7 @@ def save_checkpoint(model: IntentionModel, path: str | Path, card: dict) -> tupl
     path.parent.mkdir(parents=True, exist_ok=True)
     torch.save(model.state_dict(), path)
     full = {"format": "subta-intention-checkpoint/1", "arch": model.arch, "model_config": model.config(),
-            "weights": path.name, "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "weights": path.name, "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "torch": torch.__version__, **card}
     cp = card_path(path)
     cp.write_text(json.dumps(full, indent=2, default=_json_default) + "\n", encoding="utf-8")

@@ -101,9 +101,9 @@ def fake_data(tmp_path_factory) -> Path:
 def test_plugin_import_does_not_import_torch():
     import subprocess
 
-    code = ("import sys; sys.path.insert(0, %r); import subta_learning, subta_learning.dataset, "
-            "subta_learning.cli, subta_learning.oracle; print('torch' in sys.modules)"
-            % str(Path(__file__).resolve().parents[2] / "plugins"))
+    plugins = str(Path(__file__).resolve().parents[2] / "plugins")
+    code = (f"import sys; sys.path.insert(0, {plugins!r}); import subta_learning, subta_learning.dataset, "
+            "subta_learning.cli, subta_learning.oracle; print('torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 
@@ -370,9 +370,8 @@ def test_oracle_plugin_output():
 
 
 def test_plugin_registers_components():
-    from subta.plugins.manager import PluginManager
-
     import subta_learning
+    from subta.plugins.manager import PluginManager
 
     pm = PluginManager(autoload=False, extra=[subta_learning])
     assert {"gnn", "oracle"} <= set(pm.components["intention"])
