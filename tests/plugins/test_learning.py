@@ -410,3 +410,15 @@ def test_generate_runs_real_sessions(tmp_path):
 
     with pytest.raises(UserError, match="other settings"):
         ds.generate([1], 1, out, tasks=["arch"], seed=4, progress=False, sets=["timeout_s=4"])
+
+
+def test_committed_checkpoint_loads():
+    from subta_learning.plugin_params import DEFAULT_CHECKPOINT
+    from subta_learning.train import load_checkpoint
+
+    if not DEFAULT_CHECKPOINT.exists():
+        pytest.skip("no committed checkpoint yet")
+    model, card = load_checkpoint(DEFAULT_CHECKPOINT)
+    assert card["arch"] == "gnn" and card["task_names"] and len(card["action_names"]) == len(ACTIONS)
+    out = model(torch.zeros(1, 60, 2, 7), torch.zeros(1, 60, 4, 7), torch.ones(1, 4, dtype=torch.bool))
+    assert out["task"].shape == (1, len(card["task_names"]))
