@@ -99,7 +99,8 @@ def cmd_intention_evaluate(args) -> int:
 
 
 def _train_args(p) -> None:
-    p.add_argument("--data", required=True, metavar="DIR", help="dataset folder from `subta dataset generate`")
+    p.add_argument("--data", "--dataset", dest="data", required=True, metavar="DIR",
+                   help="dataset folder from `subta dataset generate`")
     p.add_argument("--preset", default="full", help="training preset: full (default) or ci (tiny, seconds)")
     p.add_argument("--epochs", type=int, help="override the preset's epochs")
     p.add_argument("--max-windows", type=int, help="train on a random subset of this many windows")
@@ -116,7 +117,8 @@ def add_parsers(subparsers) -> None:
     ds = d.add_subparsers(dest="dataset_command", required=True)
     g = ds.add_parser("generate", help="run simulated sessions and write them as an episode dataset")
     g.add_argument("--subjects", type=int, default=12, help="number of simulated subjects (default 12)")
-    g.add_argument("--episodes", type=int, default=16, help="episodes per subject (default 16)")
+    g.add_argument("--episodes", "--episodes-per-subject", dest="episodes", type=int, default=16,
+                   help="episodes per subject (default 16)")
     g.add_argument("--tasks", help="comma-separated tasks (default: the study tasks, cycled)")
     g.add_argument("--seed", type=int, default=0, help="seed of the episode seeds (block layouts)")
     g.add_argument("--config", help="session config file (default configs/default.yaml)")
@@ -135,6 +137,8 @@ def add_parsers(subparsers) -> None:
     e = its.add_parser("evaluate", help="leave-one-subject-out macro F1 of every model (paper Table IV)")
     _train_args(e)
     e.add_argument("--models", default="cnn,hier,har,gnn", help="comma-separated models")
+    e.add_argument("--protocol", default="loso", choices=["loso"],
+                   help="cross-validation protocol: loso = leave one subject out (the paper's)")
     e.add_argument("--folds", type=int, default=0, help="only the first N subjects as folds (0: all)")
     e.add_argument("--jobs", type=int, default=1, help="(fold, model) runs trained at once, one process each")
     e.add_argument("--json", metavar="FILE", help="also write all fold results as JSON")

@@ -278,6 +278,18 @@ def _table(rows: list[tuple]) -> None:
             print("  ".join("-" * w for w in widths))
 
 
+def _add_plugin_parsers(sub) -> None:
+    """CLI verbs that built-in plugins bring (dataset, intention, cameras); absent plugins add none."""
+    import importlib
+
+    for module in ("subta_learning.cli", "subta_vision.cli"):
+        try:
+            mod = importlib.import_module(module)
+        except ImportError:
+            continue
+        mod.add_parsers(sub)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="subta", description="Supported bimanual teleoperation for structured assembly.")
     p.add_argument("--debug", action="store_true", help="show tracebacks for errors")
@@ -332,6 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
     from subta.cli.plan import add_parser as add_plan_parser
 
     add_plan_parser(sub)
+    _add_plugin_parsers(sub)
 
     r = sub.add_parser("study", help="many sessions over tasks x modes x seeds, summarised like Table III")
     r.add_argument("config", nargs="?", help="base config (default: configs/<mode>.yaml)")

@@ -131,6 +131,16 @@ def load_config(path: str | Path | None, sets: list[str] = (), overrides: dict |
     return ResolvedConfig(cfg, origins, data)
 
 
+# Which components each mode runs, and which of them it cannot do without.
+MODE_USES = {
+    "m1": ("robot", "operator", "tracker"),
+    "m2": ("robot", "operator", "tracker", "behaviors"),
+    "m3": ("robot", "operator", "tracker", "intention", "planner", "behaviors"),
+}
+MODE_NEEDS = {"m1": (), "m2": ("behaviors",), "m3": ("intention", "planner", "behaviors")}
+_EXAMPLE = {"behaviors": "snap", "planner": "ged", "intention": "oracle"}
+
+
 def resolve_components(rc: ResolvedConfig, manager: Any) -> dict[str, tuple[Any, BaseModel]]:
     """Look up each configured component and validate its params with its own model.
 
@@ -138,14 +148,22 @@ def resolve_components(rc: ResolvedConfig, manager: Any) -> dict[str, tuple[Any,
     """
     cfg = rc.config
     sections: list[tuple[str, str, Any]] = []
+    problems: list[Problem] = []
+    for kind in MODE_NEEDS[cfg.mode]:
+        if getattr(cfg, kind) is None:
+            file, line = rc.origins.locate(("mode",))
+            article = "an" if kind[0] in "aeiou" else "a"
+            problems.append(Problem(f"mode {cfg.mode} needs {article} '{kind}' component", file=file, line=line, field=kind,
+                                    hint=f"extend configs/{cfg.mode}.yaml, or add e.g. `{kind}: {{type: "
+                                    f"{_EXAMPLE[kind]}}}`"))
     for kind in ("robot", "operator", "tracker", "intention", "planner", "behaviors"):
         comp = getattr(cfg, kind)
-        if comp is not None:
+        # The mode decides which support runs: M1 none, M2 behaviors, M3 everything.
+        if comp is not None and kind in MODE_USES[cfg.mode]:
             sections.append((kind, kind, comp))
     for i, comp in enumerate(cfg.observers):
         sections.append((f"observers.{i}", "observer", comp))
     out = {}
-    problems: list[Problem] = []
     for key, kind, comp in sections:
         path = tuple(int(s) if s.isdigit() else s for s in key.split("."))
         file, line = rc.origins.locate((*path, "type"))

@@ -74,3 +74,23 @@ def test_config_show_and_schema(cli, tmp_path):
     assert "task" in schema["properties"] and schema["properties"]["mode"]["enum"] == ["m1", "m2", "m3"]
     task_schema = json.loads((tmp_path / "subta-task.schema.json").read_text())
     assert "goals" in task_schema["required"]
+
+
+def test_mode_decides_which_support_runs(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("task: arch\nmode: m1\nbehaviors: {type: snap}\nplanner: {type: ged}\n")
+    comps = resolve_components(load_config(f), PluginManager())
+    assert "behaviors" not in comps and "planner" not in comps  # M1 is plain teleoperation
+    f.write_text("task: arch\nmode: m2\nbehaviors: {type: snap}\nplanner: {type: ged}\n")
+    comps = resolve_components(load_config(f), PluginManager())
+    assert "behaviors" in comps and "planner" not in comps
+
+
+def test_mode_without_its_components(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("task: arch\nmode: m3\n")
+    with pytest.raises(UserError) as exc:
+        resolve_components(load_config(f), PluginManager())
+    msg = str(exc.value)
+    assert f"{f}:2: field 'intention': mode m3 needs an 'intention' component" in msg
+    assert "mode m3 needs a 'planner' component" in msg
