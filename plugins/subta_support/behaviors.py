@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from subta.contracts import HANDS, RobotCommand, SessionContext, WorldState
+from subta.contracts import ACTIONS, HANDS, RobotCommand, SessionContext, WorldState
 from subta.geometry import Pose, quat_from_matrix, rotation_z
 from subta.metrics import BOX_SYMMETRIES
 from subta.scene.graph import BlockGeometry
@@ -74,6 +74,8 @@ class SnapParams(BaseModel):
     contact_press_m: float = Field(0.002, ge=0, description="Snap to Surface aims this far into the plane to keep contact.")
     grasp_depth_m: float = Field(0.012, description="Grasp point below the block's top face (fingertip depth).")
     use_intention: bool = Field(True, description="M3: gate behavior 1 by the intention estimate when there is one.")
+    pick_threshold: float = Field(0.25, ge=0, le=1, description="M3: a hand intends to pick when the estimator's "
+                                  "top action is pick-up or its pick-up probability is at least this.")
     use_plan: bool = Field(True, description="M3: snap placement to the planner's target pose when there is one.")
 
 
@@ -160,7 +162,12 @@ class SnapBehaviors:
         est = world.intention.get(hand) if isinstance(world.intention, dict) else None
         if not est:
             return True
-        return est.get("action") in PICK_ACTIONS
+        if est.get("action") in PICK_ACTIONS:
+            return True
+        probs = est.get("probs")
+        if probs and len(probs) == len(ACTIONS):
+            return sum(probs[ACTIONS.index(a)] for a in PICK_ACTIONS) >= self.params.pick_threshold
+        return False
 
     def _support_plane(self, world: WorldState, held: str, block_pose: Pose) -> tuple[float, str | None, Any]:
         """Highest plane under the held block: the table (z = 0) or a block's top face."""
