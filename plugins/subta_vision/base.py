@@ -1,0 +1,127 @@
+"""What both vision trackers share: the rig, the frame source, gripper masks, stale bookkeeping."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from subta.contracts import SessionContext, TrackedBlock, Tracker, WorldState
+from subta.geometry import Pose
+from subta_vision.cameras import CameraModel, default_rig, load_calibration
+from subta_vision.markers import _natural
+from subta_vision.params import VisionCommon
+
+__all__ = ["VisionTracker", "gripper_boxes", "points_in_boxes"]
+
+
+def gripper_boxes(robot_obs: Any) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Oriented boxes (4x4 world-from-box, half extents) around each Panda hand and its fingers.
+
+    EE frame: z toward the fingertips, y the finger opening direction (see subta_sim.robot).
+    """
+    out = []
+    if robot_obs is None:
+        return out
+    for hand, pose in robot_obs.ee.items():
+        t = pose.matrix()
+        w = float(robot_obs.gripper_width_m.get(hand, 0.08))
+        # Fingers: outside the opening |y| >= w/2, 2 cm deep, from the tips (z=0) back to the hand.
+        for sign in (-1.0, 1.0):
+            b = np.eye(4)
+            b[:3, 3] = [0.0, sign * (w / 2 + 0.0125), -0.025]
+            out.append((t @ b, np.array([0.016, 0.0125, 0.032])))
+        b = np.eye(4)
+        b[:3, 3] = [0.0, 0.0, -0.10]  # the hand body and flange
+        out.append((t @ b, np.array([0.045, 0.115, 0.05])))
+    return out
+
+
+def points_in_boxes(pts: np.ndarray, boxes: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    inside = np.zeros(len(pts), dtype=bool)
+    for t, half in boxes:
+        local = (pts - t[:3, 3]) @ t[:3, :3]
+        inside |= np.all(np.abs(local) <= half, axis=1)
+    return inside
+
+
+class VisionTracker(Tracker):
+    """Base: builds the cameras and (in simulation) the rendered source at reset."""
+
+    params: VisionCommon
+
+    def __init__(self, params: VisionCommon, source: Any = None):
+        self.params = params
+        self._source_override = source
+        self.timing_s: list[float] = []  # tracker time per update with new frames (rendering excluded)
+
+    # --- setup ----------------------------------------------------------------------
+    def cameras(self) -> list[CameraModel]:
+        p = self.params
+        if p.calibration:
+            return load_calibration(p.calibration)
+        if p.cameras:
+            return list(p.cameras)
+        return default_rig(p.width, p.height, p.fov_deg, p.camera_rate_hz)
+
+    def reset(self, ctx: SessionContext) -> None:
+        self.ctx = ctx
+        self.size = tuple(float(v) for v in ctx.task.size_m)
+        self.half = np.asarray(self.size) / 2
+        self.cams = self.cameras()
+        robot = ctx.robot
+        if self._source_override is not None:
+            self.source = self._source_override
+        else:
+            from subta_vision.sources import RenderScene, SimCameraSource
+
+            if robot is None or not hasattr(robot, "physics_client"):
+                raise RuntimeError("vision trackers need a simulated robot (ctx.robot.physics_client) or a "
+                                   "frame source passed to the tracker")
+            color = tuple(ctx.task.spec.block.color_rgba[:3]) if hasattr(ctx.task, "spec") else (0.8, 0.62, 0.4)
+            self.scene = RenderScene(robot.physics_client, robot.block_body_ids, self.size, self.params.markers,
+                                     color, renderer=self.params.renderer)
+            self.source = SimCameraSource(self.cams, self.scene, self.params.depth_noise, seed=int(ctx.seed))
+        # Names (and, only for the first acquisition, where each named block starts) from the
+        # robot's initial observation; on hardware the task's block count gives b0..b{n-1}.
+        obs = robot.observe() if robot is not None else None
+        names = sorted(obs.blocks, key=_natural) if obs is not None and obs.blocks else \
+            [f"b{i}" for i in range(int(ctx.task.n_blocks))]
+        self.names = names
+        self.initial: dict[str, Pose] = dict(obs.blocks) if obs is not None else {}
+        self.state: dict[str, TrackedBlock] = {}
+        self.n_updates = 0
+
+    # --- per tick ---------------------------------------------------------------------
+    def update(self, world: WorldState) -> dict[str, TrackedBlock]:
+        frames = self.source.capture(world.t_s)
+        if not frames:
+            return dict(self.state)
+        t0 = time.perf_counter()
+        seen = self.process(frames, world)
+        self.timing_s.append(time.perf_counter() - t0)
+        self.n_updates += 1
+        return self._merge(seen)
+
+    def process(self, frames: list, world: WorldState) -> dict[str, TrackedBlock]:
+        raise NotImplementedError
+
+    def _merge(self, seen: dict[str, TrackedBlock]) -> dict[str, TrackedBlock]:
+        out = {}
+        for name in self.names:
+            if name in seen:
+                out[name] = seen[name]
+            elif name in self.state:
+                prev = self.state[name]
+                out[name] = TrackedBlock(prev.pose, prev.confidence * self.params.stale_decay, stale=True)
+            elif name in self.initial:
+                out[name] = TrackedBlock(self.initial[name], 0.0, stale=True)
+        self.state = out
+        return dict(out)
+
+    def close(self) -> None:
+        scene = getattr(self, "scene", None)
+        if scene is not None:
+            scene.close()
+            self.scene = None

@@ -1,0 +1,227 @@
+"""Vision trackers: cameras, depth conversion, marker textures, ArUco and point-cloud tracking."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+PLUGINS = str(Path(__file__).resolve().parents[2] / "plugins")
+try:
+    import subta_vision  # noqa: F401
+except ImportError:  # the editable install does not know the package yet
+    sys.path.insert(0, PLUGINS)
+
+from subta.contracts import RobotObservation, SessionContext, WorldState  # noqa: E402
+from subta.errors import UserError  # noqa: E402
+from subta.geometry import Pose, quat_from_rpy  # noqa: E402
+from subta.metrics import box_angle_deg  # noqa: E402
+from subta_vision.cameras import CameraModel, buffer_from_depth, depth_from_buffer, load_calibration  # noqa: E402
+
+SIZE = (0.15, 0.05, 0.03)
+
+
+def test_import_is_light():
+    code = ("import sys, subta_vision, subta_vision.params, subta_vision.cameras, subta_vision.cli;"
+            "subta_vision.subta_register_components(lambda *a, **k: None);"
+            "bad=[m for m in ('cv2','open3d','pybullet') if m in sys.modules]; print(bad); sys.exit(1 if bad else 0)")
+    r = subprocess.run([sys.executable, "-c", f"import sys; sys.path.insert(0, {PLUGINS!r}); " + code],
+                       capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_depth_buffer_round_trip():
+    near, far = 0.1, 3.0
+    z = np.linspace(0.15, 2.9, 50)
+    buf = buffer_from_depth(z, near, far)
+    assert np.all((buf > 0) & (buf < 1))
+    assert np.allclose(depth_from_buffer(buf, near, far), z, atol=1e-9)
+    assert depth_from_buffer(np.array([0.0, 1.0]), near, far) == pytest.approx([near, far])
+
+
+def test_camera_projection_matches_pybullet_conventions():
+    cam = CameraModel(eye_m=(0.3, -0.2, 0.5), target_m=(0, 0.4, 0), width=64, height=48, fov_deg=60)
+    uv, z = cam.project(np.array(cam.target_m)[None])
+    assert uv[0] == pytest.approx([(64 - 1) / 2, (48 - 1) / 2])
+    assert z[0] == pytest.approx(np.linalg.norm(np.subtract(cam.target_m, cam.eye_m)))
+
+
+def test_bad_calibration_file_names_file_and_field(tmp_path):
+    f = tmp_path / "rig.yaml"
+    f.write_text("cameras:\n  - name: a\n    width: -3\n    eye_m: [0, 0, 1]\n    target_m: [0, 0, 0]\n")
+    with pytest.raises(UserError) as e:
+        load_calibration(f)
+    assert "rig.yaml" in str(e.value) and "cameras[0].width" in str(e.value)
+    f.write_text("cameras: [{name: a, fx: 500}]\n")  # no extrinsics
+    with pytest.raises(UserError, match="rig.yaml"):
+        load_calibration(f)
+    g = tmp_path / "rig.json"
+    g.write_text("{not json")
+    with pytest.raises(UserError, match="rig.json"):
+        load_calibration(g)
+    with pytest.raises(UserError, match="missing.yaml"):
+        load_calibration(tmp_path / "missing.yaml")
+
+
+# --- simulated scenes -------------------------------------------------------------------------------------
+pb = pytest.importorskip("pybullet")
+cv2 = pytest.importorskip("cv2")
+
+
+class _Scene:
+    """A bare pybullet table with blocks moved kinematically, posing as the robot for the trackers."""
+
+    def __init__(self, poses: dict[str, Pose]):
+        self.cid = pb.connect(pb.DIRECT)
+        kw = {"physicsClientId": self.cid}
+        tv = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[0.5, 0.4, 0.01], rgbaColor=[0.55, 0.45, 0.35, 1], **kw)
+        pb.createMultiBody(0, -1, tv, [0, 0.5, -0.01], **kw)
+        half = [s / 2 for s in SIZE]
+        bv = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=[0.8, 0.62, 0.4, 1], **kw)
+        bc = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, **kw)
+        self.bodies = {n: pb.createMultiBody(0.1, bc, bv, list(p.position), list(p.quaternion), **kw)
+                       for n, p in poses.items()}
+
+    physics_client = property(lambda self: self.cid)
+    block_body_ids = property(lambda self: dict(self.bodies))
+
+    def move(self, name: str, pose: Pose) -> None:
+        pb.resetBasePositionAndOrientation(self.bodies[name], list(pose.position), list(pose.quaternion),
+                                           physicsClientId=self.cid)
+
+    def observe(self) -> RobotObservation:
+        blocks = {}
+        for n, b in self.bodies.items():
+            p, q = pb.getBasePositionAndOrientation(b, physicsClientId=self.cid)
+            blocks[n] = Pose(tuple(p), tuple(q))
+        return RobotObservation(ee={}, gripper_width_m={}, joints={}, grasped={}, blocks=blocks)
+
+    def close(self):
+        pb.disconnect(physicsClientId=self.cid)
+
+
+def _ctx(scene) -> SessionContext:
+    task = SimpleNamespace(size_m=SIZE, n_blocks=len(scene.bodies))
+    return SessionContext(task=task, mode="m1", seed=0, rate_hz=20.0, retarget=None, robot=scene)
+
+
+def _small_rig(width=320, height=240):
+    common = {"width": width, "height": height, "fov_deg": 50.0, "rate_hz": 20.0}
+    return [CameraModel(name="l", eye_m=(-0.25, 0.75, 0.33), target_m=(0.0, 0.45, 0.0), **common),
+            CameraModel(name="r", eye_m=(0.25, 0.75, 0.33), target_m=(0.0, 0.45, 0.0), **common),
+            CameraModel(name="t", eye_m=(0.0, 0.2, 0.40), target_m=(0.0, 0.45, 0.0), **common)]
+
+
+def _flat(x, y, yaw=0.0, z=SIZE[2] / 2) -> Pose:
+    return Pose((x, y, z), tuple(quat_from_rpy(0.0, 0.0, yaw)))
+
+
+def test_marker_texture_decodes():
+    from subta_vision.aruco import _make_detector, detect_markers
+    from subta_vision.markers import MarkerLayout
+    from subta_vision.params import ArucoParams
+    from subta_vision.sources import RenderScene, SimCameraSource
+
+    scene = _Scene({"b0": _flat(-0.05, 0.45, 0.3), "b1": _flat(0.06, 0.47, -0.2)})
+    try:
+        rs = RenderScene(scene.cid, scene.bodies, SIZE, MarkerLayout(), renderer="tiny")
+        cam = CameraModel(name="c", eye_m=(0.0, 0.72, 0.30), target_m=(0.0, 0.46, 0.0), width=400, height=300,
+                          fov_deg=50)
+        frame = SimCameraSource([cam], rs).render(cam)
+        _, ids = detect_markers(_make_detector(ArucoParams()), frame.rgb)
+        # Top faces (face 4) of both blocks and their +y sides (face 2) face this camera.
+        assert {4, 10} <= set(ids), ids
+        assert set(ids) <= {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11}
+        d = frame.depth[frame.depth > 0]
+        assert d.min() > 0.25 and d.max() < 0.9
+        rs.close()
+    finally:
+        scene.close()
+
+
+def test_aruco_pose_of_static_block():
+    from subta_vision.aruco import ArucoTracker
+    from subta_vision.params import ArucoParams
+
+    truth = {"b0": _flat(-0.04, 0.44, 0.4), "b1": _flat(0.07, 0.48, -0.3)}
+    scene = _Scene(truth)
+    try:
+        tr = ArucoTracker(ArucoParams(cameras=_small_rig(480, 360), renderer="tiny"))
+        tr.reset(_ctx(scene))
+        out = tr.update(WorldState(tick=0, t_s=0.0, robot=scene.observe()))
+        for n, g in truth.items():
+            assert not out[n].stale and out[n].confidence > 0.3
+            assert np.linalg.norm(out[n].pose.p - g.p) < 0.004
+            assert box_angle_deg(out[n].pose, g) < 3.0
+        tr.close()
+    finally:
+        scene.close()
+
+
+def _run_pointcloud(scene, path, ticks):
+    from subta_vision.params import PointCloudParams
+    from subta_vision.pointcloud import PointCloudTracker
+
+    tr = PointCloudTracker(PointCloudParams(cameras=_small_rig(), renderer="tiny", stride=2))
+    tr.reset(_ctx(scene))
+    worst, swaps = 0.0, 0
+    for k in range(ticks):
+        for n, pose in path(k).items():
+            scene.move(n, pose)
+        obs = scene.observe()
+        out = tr.update(WorldState(tick=k, t_s=k / 20.0, robot=obs))
+        for n, g in obs.blocks.items():
+            err = float(np.linalg.norm(out[n].pose.p - g.p))
+            worst = max(worst, err)
+            others = [float(np.linalg.norm(out[n].pose.p - h.p)) for m, h in obs.blocks.items() if m != n]
+            swaps += int(bool(others) and min(others) < err)
+    tr.close()
+    return worst, swaps
+
+
+def test_pointcloud_keeps_identities_when_blocks_swap_slowly():
+    pytest.importorskip("open3d")
+    a0, b0 = np.array([-0.06, 0.45]), np.array([0.06, 0.45])
+    ticks = 40
+
+    def path(k):
+        th = math.pi * k / (ticks - 1)  # both blocks go half way round a circle: they end swapped
+        c, r = (a0 + b0) / 2, 0.12
+        pa = c + r * np.array([-math.cos(th), math.sin(th)])
+        pb_ = c + r * np.array([math.cos(th), -math.sin(th)])
+        return {"b0": _flat(*pa, th), "b1": _flat(*pb_, th)}
+
+    scene = _Scene(path(0))
+    try:
+        worst, swaps = _run_pointcloud(scene, path, ticks)
+    finally:
+        scene.close()
+    assert swaps == 0
+    assert worst < 0.004
+
+
+def test_pointcloud_follows_a_lifted_block_onto_a_stack():
+    pytest.importorskip("open3d")
+    base = _flat(0.05, 0.46, 0.2)
+    start = np.array([-0.14, 0.40, SIZE[2] / 2])
+    top = np.array([0.05, 0.46, SIZE[2] * 1.5])
+    ticks = 30
+
+    def path(k):
+        s = k / (ticks - 1)
+        p = start + (top - start) * s
+        p[2] += 0.06 * math.sin(math.pi * s)  # lifted, carried over, set down on the other block
+        return {"b0": Pose(tuple(p), tuple(quat_from_rpy(0.0, 0.0, 0.2 * s))), "b1": base}
+
+    scene = _Scene(path(0))
+    try:
+        worst, swaps = _run_pointcloud(scene, path, ticks)
+    finally:
+        scene.close()
+    assert swaps == 0
+    assert worst < 0.006
