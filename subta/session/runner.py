@@ -208,6 +208,10 @@ class Session:
             hook.subta_session_end(world=world, summary=metrics)
             if video is not None:
                 video.close()
+            for comp in (tracker, intention, planner, behaviors, operator):
+                close = getattr(comp, "close", None)
+                if callable(close):
+                    close()
             robot.close()
         return SessionResult(self.out, metrics, reason, tick, time.perf_counter() - wall0, rec.n_events, safety)
 
