@@ -103,6 +103,12 @@ class SyntheticParams(BaseModel):
     tolerance_m: float = Field(
         0.04, gt=0, description="Position error of a placed block the person notices as wrong, m.")
     tolerance_deg: float = Field(15.0, gt=0, description="Orientation error the person notices as wrong, deg.")
+    fallen_deg: float = Field(
+        45.0, gt=0, description="A placed block turned this far from its goal has toppled: the person sees it "
+        "lying the wrong way and picks it up again (like a dropped block), rather than accepting it.")
+    on_block_noise_factor: float = Field(
+        0.6, ge=0, description="Horizontal placement noise when setting a block down on blocks already built, "
+        "relative to placing it on the table: the support's edges are a direct visual reference.")
     correction_p: float = Field(
         0.6, ge=0, le=1, description="Probability that the person corrects a block noticed as wrong.")
     max_corrections: int = Field(1, ge=0, description="Corrections of one block at most.")
@@ -528,13 +534,18 @@ class SyntheticOperator(Operator):
             f *= p.follow_noise_factor
             depth = p.follow_noise_factor
         d = np.zeros(3)
-        d[:2] = rng.normal(0.0, sub.pos_sd_m * f, 2)
+        on_block = bool(_parents(self._goal.graph, step.goal_id)) and \
+            self._goal.graph.nodes[step.goal_id].get("support") == "block"
+        fh = p.on_block_noise_factor if on_block else 1.0
+        d[:2] = rng.normal(0.0, sub.pos_sd_m * f * fh, 2)
         bias = sub.depth_bias_m * (p.relative_bias_factor if self._frame_corrected else 1.0)
-        d[1] += depth * p.noise_scale * (bias + float(rng.normal(0.0, sub.depth_noise_m)))
+        d[1] += depth * p.noise_scale * (bias + fh * float(rng.normal(0.0, sub.depth_noise_m)))
         d[2] = p.release_clearance_m + abs(float(rng.normal(0.0, p.release_height_sd_m * f)))
         yaw = math.radians(float(rng.normal(0.0, sub.yaw_sd_deg * f)))
         tilt = np.radians(rng.normal(0.0, p.tilt_sd_deg * f, 2))
         r = rotation_z(yaw) @ _rot_x(float(tilt[0])) @ _rot_y(float(tilt[1])) @ g.rotation
+        self._event(t, "aim", goal=step.goal_id, dx=float(d[0]), dy=float(d[1]), dz=float(d[2]),
+                    yaw_deg=math.degrees(yaw), followed=bool(step_follow))
         return _pose(r, g.p + d)
 
     def _pref_approach(self, hand: str) -> np.ndarray:
@@ -750,8 +761,9 @@ class SyntheticOperator(Operator):
             bad = err_m > p.tolerance_m or err_deg > p.tolerance_deg
         self._event(t, "placed", hand=hs.name, block=step.block, goal=step.goal_id,
                     error_m=err_m, error_deg=err_deg, noticed=bad)
-        if bp is None or err_m > 2.5 * p.tolerance_m:
-            # Not a small misplacement: the block never got there (dropped, knocked away).
+        if bp is None or err_m > 2.5 * p.tolerance_m or err_deg > p.fallen_deg:
+            # Not a small misplacement: the block never got there (dropped, knocked away) or
+            # it toppled (a leg that fell over, a lintel that slid off its supports).
             self._retry(hs, t, "placement_failed")
             return
         if bad and step.corrections < p.max_corrections and \

@@ -77,6 +77,10 @@ class PybulletParams(BaseModel):
     # --- IK -------------------------------------------------------------------------------
     ik_iterations: int = Field(20, ge=1, description="maxNumIterations of pybullet's IK per command.")
     ik_residual_m: float = Field(1e-4, gt=0, description="residualThreshold of pybullet's IK.")
+    ik_fallback_residual_m: float = Field(
+        0.005, gt=0, description="When pybullet's IK solution had to be clipped at a joint limit and misses the "
+        "target by more than this (m, plus 0.1 m per rad), a joint-limited damped-least-squares solve from the "
+        "current joints is used instead if it gets closer.")
 
     # --- gripper ----------------------------------------------------------------------------
     gripper_force_n: float = Field(40.0, gt=0, description="Finger force when closing (per finger).")

@@ -283,14 +283,31 @@ class PybulletRobot(Robot):
                 pose = self._choose_flip(arm, pose)
                 pos, q = self._limit_target(arm, pose)
                 arm.target_p, arm.target_q = pos, q
-                q_ik, _, at_limit = self._solve_ik(arm, pos, q, arm.q_cmd)
+                # With currentPositions, pybullet reads the IK target in the base's COM frame.
+                lp, lq = p.multiplyTransforms(arm.base_inv_p, arm.base_inv_q, pos.tolist(), q.tolist())
+                sol = p.calculateInverseKinematics(
+                    arm.body, EE_LINK, lp, lq,
+                    lowerLimits=arm.ik_lower, upperLimits=arm.ik_upper, jointRanges=arm.ik_range,
+                    restPoses=arm.ik_rest, currentPositions=arm.ik_seed,
+                    maxNumIterations=prm.ik_iterations, residualThreshold=prm.ik_residual_m,
+                    physicsClientId=cid)
+                q_ik = np.asarray(sol[:7], dtype=float)
                 if not np.all(np.isfinite(q_ik)):
                     self.safety_counts["invalid_target"] += 1
                     q_ik = arm.q_cmd.copy()
                 m = prm.joint_limit_margin_rad
                 q_lim = np.clip(q_ik, arm.lower + m, arm.upper - m)
-                if at_limit or np.any(np.abs(q_lim - q_ik) > 1e-9):
+                if np.any(np.abs(q_lim - q_ik) > 1e-9):
                     self.safety_counts["joint_limit"] += 1
+                    # pybullet's null-space IK, clipped at a limit, can leave the wrist stalled
+                    # and the arm swinging away from the target (seen in wrist turns). Then
+                    # a joint-limited solve from the current joints is used if it gets closer.
+                    r_pb = self._residual(arm, q_lim, pos, q)
+                    if r_pb > prm.ik_fallback_residual_m:
+                        q_dls, r_dls, _ = self._solve_ik(arm, pos, q, arm.q_cmd)
+                        if r_dls < r_pb:
+                            q_lim = q_dls
+                            self.safety_counts["ik_fallback"] = self.safety_counts.get("ik_fallback", 0) + 1
                 dq = q_lim - arm.q_cmd
                 dq_max = prm.max_joint_speed_rad_s * self._period
                 if np.any(np.abs(dq) > dq_max):
@@ -310,6 +327,15 @@ class PybulletRobot(Robot):
                 arm = self._arms[hand]
                 arm.ik_seed = [*arm.q_cmd.tolist(), *arm.ik_seed[7:]]
                 self._apply_arm(arm)
+
+    def _residual(self, arm: _Arm, qj: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> float:
+        """Pose error (m + 0.1 m/rad) of arm joints ``qj`` from the target, on the kinematics twin."""
+        p, kc = self._p, self._kin_cid
+        for i, j in enumerate(ARM_JOINTS):
+            p.resetJointState(arm.twin, j, float(qj[i]), physicsClientId=kc)
+        st = p.getLinkState(arm.twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
+        return float(np.linalg.norm(np.asarray(st[4]) - pos)) + 0.1 * math.radians(
+            quat_angle_deg(np.asarray(st[5], dtype=float), np.asarray(quat, dtype=float)))
 
     def _solve_ik(self, arm: _Arm, pos: Any, quat: Any, seed: np.ndarray) -> tuple[np.ndarray, float, bool]:
         """Joint-limited damped-least-squares IK from ``seed`` on the kinematics twin.
@@ -450,11 +476,20 @@ class PybulletRobot(Robot):
         old = previous
         v_old = self._violation(old)
         if v_old > 1e-9:
-            # Already too close: accept the move only if it does not make things worse.
+            # Already too close: accept the move only if it does not make things worse; else
+            # let each arm make its own move if that alone does not (so one arm can back
+            # away while the other holds, instead of both freezing for good).
             if self._violation(new) <= v_old:
                 return
+            keep = dict(old)
+            for h in self._arms:
+                trial = dict(keep)
+                trial[h] = new[h]
+                v = self._violation(trial)
+                if v <= v_old:
+                    keep, v_old = trial, v
             for h, a in self._arms.items():
-                a.q_cmd = old[h].copy()
+                a.q_cmd = keep[h].copy()
             return
         lo, hi = 0.0, 1.0
         for _ in range(8):
@@ -463,8 +498,26 @@ class PybulletRobot(Robot):
                 lo = mid
             else:
                 hi = mid
+        if lo > 1e-3:
+            for h, a in self._arms.items():
+                a.q_cmd = old[h] + lo * (new[h] - old[h])
+            return
+        # The joint move of both together is blocked right away: let each arm alone go as far
+        # as it can with the other held (one of them is usually moving away).
+        keep = dict(old)
+        for h in self._arms:
+            lo_h, hi_h = 0.0, 1.0
+            for _ in range(6):
+                mid = 0.5 * (lo_h + hi_h)
+                trial = dict(keep)
+                trial[h] = old[h] + mid * (new[h] - old[h])
+                if self._violation(trial) <= 1e-9:
+                    lo_h = mid
+                else:
+                    hi_h = mid
+            keep[h] = old[h] + lo_h * (new[h] - old[h])
         for h, a in self._arms.items():
-            a.q_cmd = old[h] + lo * (new[h] - old[h])
+            a.q_cmd = keep[h].copy()
 
     def _fk(self, arm: _Arm, q: np.ndarray) -> np.ndarray:
         """EE position for arm joints ``q``, from the kinematics-only twin (the physics is untouched)."""
