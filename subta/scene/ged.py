@@ -11,22 +11,25 @@ than networkx's generic search on scene graphs (docs/planner.md has the details)
   edge pair saves part of that;
 * nodes are labelled by (orientation, support) only (blocks are identical), so the
   savings table is built per label pair, not per node pair;
-* the search assigns the nodes of ``current`` in breadth-first order of their
-  connected components (isolated nodes last), so edges are decided as early as possible;
-* the upper bound on what the unassigned rest can still save is the sum of
-  - a label-multiset bound on the nodes,
-  - per assigned node and direction, a label-multiset bound on its undecided edges
-    against the still-free edges of its image (these pools are disjoint), and
-  - a label-multiset bound on edges between two unassigned nodes against edges
-    between two free goal nodes;
-* isolated current nodes are assigned at the end by an exact label-class assignment
-  (exact label matches first, which is optimal because the node cost is a metric,
-  then a small memoised Hungarian on the rest);
-* the incumbent starts from a greedy completion of a ``hint`` mapping (the previous
-  planning call's mapping) so that, in steady state, the search only has to prove it.
+* a cheap root bound (label-multiset bounds on nodes and edges) and a greedy incumbent
+  (completion of a ``hint`` mapping, e.g. the previous planning call's, and greedy runs
+  from each root image) settle the easy cases at once: when the incumbent meets the root
+  bound (e.g. ``current`` is a labelled subgraph of ``goal``) no search runs;
+* otherwise a depth-first branch and bound assigns the nodes of ``current`` (breadth first
+  through their connected components, largest first) to free goal nodes or "deleted".
+  Its bound at every search node is a maximum-weight assignment (scipy's
+  ``linear_sum_assignment``, or a small Hungarian without scipy) of the free current
+  nodes to the free goal nodes with weight = node saving + exact saving of the edges to already assigned nodes (kept
+  incrementally) + half the best matching of the node's edges to free nodes against the
+  goal node's edges to free goal nodes, per direction (a bipartite "star" bound; each
+  free-free edge counted half at both ends). The star matchings depend only on two
+  attribute multisets and are memoised. The assignment itself, completed, is a candidate
+  incumbent; when no free current node has an undecided edge left, it is optimal and the
+  node is a leaf (isolated nodes are never branched on);
+* the search stops as soon as the incumbent meets the best bound at the root.
 
 Costs are flat numbers in :class:`GedCosts`. Nothing here imports more than numpy,
-networkx and pydantic.
+networkx and pydantic (and scipy's ``linear_sum_assignment`` when installed).
 """
 
 from __future__ import annotations
@@ -37,7 +40,13 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import networkx as nx
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
+
+try:  # scipy is not a core dependency: without it a pure-Python Hungarian does the same job (slower)
+    from scipy.optimize import linear_sum_assignment as _scipy_lsa
+except ImportError:  # pragma: no cover - depends on the environment
+    _scipy_lsa = None
 
 __all__ = ["GedCosts", "GedResult", "PreparedGraph", "prepare", "ged", "networkx_costs", "mapping_cost",
            "edge_subst_cost", "node_subst_cost", "clear_cache"]
@@ -163,7 +172,7 @@ def _attr_id(attr: tuple) -> int:
 class PreparedGraph:
     """A scene graph in index form (label ids, adjacency). Prepare a goal once, reuse it."""
 
-    __slots__ = ("graph", "names", "labels", "l", "out", "inn", "edges", "e", "isolated", "n", "n_edges", "_key")
+    __slots__ = ("graph", "names", "labels", "l", "out", "inn", "edges", "e", "isolated", "n", "n_edges", "_key", "aux")
 
     def __init__(self, g: nx.DiGraph):
         self.graph = g
@@ -191,6 +200,7 @@ class PreparedGraph:
         self.n_edges = len(e)
         self.isolated = [not out[i] and not inn[i] for i in range(n)]
         self._key = None
+        self.aux: dict = {}
 
     def key(self) -> tuple:
         """Exact labelled content (names included): the memo key."""
@@ -221,6 +231,7 @@ class _Tables:
 
 
 _TABLES: dict[GedCosts, _Tables] = {}
+_STARS: dict[tuple, dict] = {}  # per (costs, number of attrs): star ids and their matching values
 
 
 def _tables(c: GedCosts) -> _Tables:
@@ -286,6 +297,21 @@ def _hungarian_max(w: list[list[float]]) -> tuple[float, list[int]]:
         if p[j]:
             col[p[j] - 1] = j - 1
     return sum(w[i][col[i]] for i in range(n)), col
+
+
+def _lsa_max(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns of a maximum-weight assignment of ``w`` (any shape)."""
+    if _scipy_lsa is not None:
+        return _scipy_lsa(w, maximize=True)
+    flip = w.shape[0] > w.shape[1]
+    m = w.T if flip else w
+    _v, col = _hungarian_max(m.tolist())
+    r, c = np.arange(len(col)), np.asarray(col, dtype=np.intp)
+    if flip:
+        r, c = c, r
+        order = np.argsort(r)
+        r, c = r[order], c[order]
+    return r, c
 
 
 # --- the solver -------------------------------------------------------------------------------
@@ -523,7 +549,7 @@ class _Solver:
         self.best_val = inc_val
         self.best_phi = inc_phi
         if root_bound > self.best_val + _EPS:
-            self._dfs(0, phi, used, c1, c2, 0.0)
+            self._lap_solve()
         return self.const - self.best_val, self.best_phi
 
     def _greedy(self, hint: Mapping[int, int | None] | None) -> tuple[list[int], float]:
@@ -585,56 +611,204 @@ class _Solver:
             self._isolated_assign(phi, used)
         return phi, val
 
-    def _dfs(self, depth: int, phi: list[int], used: list[bool], c1: list[int], c2: list[int], cur: float) -> None:
+    # --- assignment-bound search (numpy / scipy) -------------------------------------------------
+    #
+    # Bound at a search node: a maximum-weight assignment (scipy's linear_sum_assignment)
+    # of the free current nodes to the free goal nodes (not assigning = deleting, weight 0)
+    # with weight(u, v) = node saving + exact saving of u's edges to already assigned nodes
+    # (kept incrementally in ``f``) + half the best matching of u's edges to free current
+    # nodes against v's edges to free goal nodes, per direction (an edge between two free
+    # nodes is counted half at each end). Star values depend on the two attribute multisets
+    # only and are memoised in a table indexed by star ids.
+
+    def _star_id(self, key: tuple) -> int:
+        st = self.stars
+        k = st["ids"].get(key)
+        if k is None:
+            k = st["ids"][key] = len(st["keys"])
+            st["keys"].append(key)
+            m = st["m"]
+            if k >= m.shape[0]:
+                big = np.full((2 * m.shape[0], 2 * m.shape[0]), np.nan)
+                big[: m.shape[0], : m.shape[0]] = m
+                st["m"] = big
+        return k
+
+    def _star_fill(self, ri: np.ndarray, ci: np.ndarray) -> None:
+        m, keys, se = self.stars["m"], self.stars["keys"], self.se
+        for i, j in {(int(a), int(b)) for a, b in zip(ri.tolist(), ci.tolist(), strict=True)}:
+            x, y = keys[i], keys[j]
+            if not x or not y:
+                m[i, j] = 0.0
+                continue
+            w = np.array([[se[a][b] for b in y] for a in x])
+            r, c = _lsa_max(w)
+            m[i, j] = float(w[r, c].sum())
+
+    def _lap_solve(self) -> None:
+        g1, g2 = self.g1, self.g2
+        n1, n2 = g1.n, g2.n
+        skey = (self.costs, len(_ATTR_LIST))
+        st = _STARS.get(skey)
+        if st is None:
+            st = _STARS[skey] = {"ids": {}, "keys": [], "m": np.full((64, 64), np.nan)}
+        self.stars = st
+        self._star_id(())
+        aux = g2.aux.get(skey)
+        if aux is None:
+            ko = [tuple(sorted(b for _y, b in g2.out[v])) for v in range(n2)]
+            ki = [tuple(sorted(b for _y, b in g2.inn[v])) for v in range(n2)]
+            aux = g2.aux[skey] = (ko, ki, [self._star_id(k) for k in ko], [self._star_id(k) for k in ki], {})
+        self.k2o, self.k2i = list(aux[0]), list(aux[1])
+        self.s2o, self.s2i = np.array(aux[2], dtype=np.intp), np.array(aux[3], dtype=np.intp)
+        self.vec = aux[4]
+        self.k1o = [tuple(sorted(a for _j, a in g1.out[u])) for u in range(n1)]
+        self.k1i = [tuple(sorted(a for _j, a in g1.inn[u])) for u in range(n1)]
+        self.s1o = np.array([self._star_id(k) for k in self.k1o], dtype=np.intp)
+        self.s1i = np.array([self._star_id(k) for k in self.k1i], dtype=np.intp)
+        ls = np.asarray(self.lab_sav, dtype=float)
+        self.nsav = ls[np.ix_(g1.l, g2.l)]
+        phi = [_FREE] * n1
+        used = [False] * n2
+        self._lap_dfs(phi, used, np.zeros((n1, n2)), 0.0)
+
+    def _vec(self, v: int, a: int, out: bool) -> np.ndarray:
+        """Over goal nodes w: saving of a current edge with attr ``a`` matched to v->w (out) or w->v."""
+        key = (v, a, out)
+        r = self.vec.get(key)
+        if r is None:
+            r = np.zeros(self.g2.n)
+            se_a = self.se[a]
+            for w, b in (self.out2[v] if out else self.in2[v]):
+                r[w] = se_a[b]
+            self.vec[key] = r
+        return r
+
+    def _lap_bound(self, phi: list[int], used: list[bool], f: np.ndarray) -> tuple:
+        rows = [u for u in range(len(phi)) if phi[u] == _FREE]
+        cols = [v for v in range(len(used)) if not used[v]]
+        k1o, k1i = self.k1o, self.k1i
+        exact = not any(k1o[u] or k1i[u] for u in rows)
+        if not rows or not cols:
+            return 0.0, rows, cols, [], [], exact
+        ix = np.ix_(rows, cols)
+        w = self.nsav[ix] + f[ix]
+        if not exact and self.full_e > 0:
+            m = self.stars["m"]
+            a1, b1 = self.s1o[rows], self.s2o[cols]
+            a2, b2 = self.s1i[rows], self.s2i[cols]
+            so = m[np.ix_(a1, b1)]
+            si = m[np.ix_(a2, b2)]
+            if np.isnan(so).any():
+                bad = np.nonzero(np.isnan(so))
+                self._star_fill(a1[bad[0]], b1[bad[1]])
+                so = self.stars["m"][np.ix_(a1, b1)]
+            if np.isnan(si).any():
+                bad = np.nonzero(np.isnan(si))
+                self._star_fill(a2[bad[0]], b2[bad[1]])
+                si = self.stars["m"][np.ix_(a2, b2)]
+            w += 0.5 * (so + si)
+        np.maximum(w, 0.0, out=w)
+        r, c = _lsa_max(w)
+        vals = w[r, c]
+        sel = vals > _EPS
+        return float(vals.sum()), rows, cols, r[sel].tolist(), c[sel].tolist(), exact
+
+    def _value(self, phi: list[int]) -> float:
+        ls, l1, l2 = self.lab_sav, self.l1, self.l2
+        val = 0.0
+        for u, v in enumerate(phi):
+            if v >= 0:
+                val += ls[l1[u]][l2[v]]
+        e2map, se = self.e2map, self.se
+        for i, j, a in self.e1:
+            vi, vj = phi[i], phi[j]
+            if vi >= 0 and vj >= 0:
+                b = e2map.get((vi, vj))
+                if b is not None:
+                    val += se[a][b]
+        return val
+
+    @staticmethod
+    def _drop(key: tuple, a: int) -> tuple:
+        i = key.index(a)
+        return key[:i] + key[i + 1:]
+
+    def _lap_dfs(self, phi: list[int], used: list[bool], f: np.ndarray, cur: float) -> None:
         self.expanded += 1
         if self.limit is not None and self.expanded > self.limit:
             self.aborted = True
             return
-        if self.best_val >= self.root_bound - _EPS:  # incumbent meets the root bound: optimal
+        val, rows, cols, r, c, exact = self._lap_bound(phi, used, f)
+        if self.expanded == 1 and cur + val < self.root_bound:
+            self.root_bound = cur + val
+        if cur + val <= self.best_val + _EPS:
             return
-        if depth == self.n_struct:
-            free1 = [u for u in self.order[depth:]]
-            total = cur
-            if free1:
-                total += self._isolated_value(c1, c2)
-            if total > self.best_val + _EPS:
-                self.best_val = total
-                final = list(phi)
-                fused = list(used)
-                self._isolated_assign(final, fused)
-                self.best_phi = final
+        # the assignment's own completion is a candidate (optimal when no free-free edges are left)
+        cand = list(phi)
+        for u in rows:
+            cand[u] = _DEL
+        wsel = {}
+        for i, j in zip(r, c, strict=True):
+            cand[rows[i]] = wsel[rows[i]] = cols[j]
+        cv = self._value(cand)
+        if cv > self.best_val + _EPS:
+            self.best_val, self.best_phi = cv, cand
+        if exact or self.best_val >= cur + val - _EPS or self.best_val >= self.root_bound - _EPS:
             return
-        u = self.order[depth]
-        n2 = self.g2.n
-        cands = []
-        for v in range(n2):
-            if not used[v]:
-                cands.append((self._gain(phi, u, v), v))
-        cands.sort(key=lambda t: -t[0])
-        cands.append((0.0, _DEL))
-        n_free1 = len(phi) - depth - 1
-        n_free2 = sum(c2)
-        lu = self.l1[u]
-        self.assigned.append(u)
-        c1[lu] -= 1
-        for g, v in cands:
+        k1o, k1i, k2o, k2i = self.k1o, self.k1i, self.k2o, self.k2i
+        s1o, s1i, s2o, s2i = self.s1o, self.s1i, self.s2o, self.s2i
+        # branch on the first free node (search order) that still has undecided edges
+        u = next(x for x in self.order if phi[x] == _FREE and (k1o[x] or k1i[x]))
+        fu, nu = f[u], self.nsav[u]
+        first = wsel.get(u, _DEL)
+        kids = sorted(((nu[v] + fu[v], v) for v in cols if v != first), reverse=True)
+        order = [first] + [v for _g, v in kids] + ([_DEL] if first != _DEL else [])
+        # u's edges to free current nodes become decided
+        touched, undo1 = [], []
+        for j, a in self.out1[u]:
+            if phi[j] == _FREE:
+                undo1.append((j, k1o[j], k1i[j], s1o[j], s1i[j]))
+                k1i[j] = self._drop(k1i[j], a)
+                s1i[j] = self._star_id(k1i[j])
+                touched.append((j, a, True))
+        for j, a in self.in1[u]:
+            if phi[j] == _FREE:
+                undo1.append((j, k1o[j], k1i[j], s1o[j], s1i[j]))
+                k1o[j] = self._drop(k1o[j], a)
+                s1o[j] = self._star_id(k1o[j])
+                touched.append((j, a, False))
+        out2, in2 = self.out2, self.in2
+        for v in order:
             phi[u] = v
             if v >= 0:
+                g = float(nu[v] + fu[v])
                 used[v] = True
-                lv = self.l2[v]
-                c2[lv] -= 1
-                nf2 = n_free2 - 1
-            else:
-                nf2 = n_free2
-            ub = cur + g + self._bound(phi, used, c1, c2, n_free1, nf2)
-            if ub > self.best_val + _EPS:
-                self._dfs(depth + 1, phi, used, c1, c2, cur + g)
-            if v >= 0:
+                f2 = f.copy()
+                for j, a, is_out in touched:
+                    f2[j] += self._vec(v, a, is_out)
+                undo2 = []
+                for y, b in out2[v]:
+                    if not used[y]:
+                        undo2.append((y, k2o[y], k2i[y], s2o[y], s2i[y]))
+                        k2i[y] = self._drop(k2i[y], b)
+                        s2i[y] = self._star_id(k2i[y])
+                for y, b in in2[v]:
+                    if not used[y]:
+                        undo2.append((y, k2o[y], k2i[y], s2o[y], s2i[y]))
+                        k2o[y] = self._drop(k2o[y], b)
+                        s2o[y] = self._star_id(k2o[y])
+                self._lap_dfs(phi, used, f2, cur + g)
+                for y, ko, ki, so, si in reversed(undo2):
+                    k2o[y], k2i[y], s2o[y], s2i[y] = ko, ki, so, si
                 used[v] = False
-                c2[lv] += 1
+            else:
+                self._lap_dfs(phi, used, f, cur)
+            if self.aborted or self.best_val >= self.root_bound - _EPS:
+                break
         phi[u] = _FREE
-        c1[lu] += 1
-        self.assigned.pop()
+        for j, ko, ki, so, si in reversed(undo1):
+            k1o[j], k1i[j], s1o[j], s1i[j] = ko, ki, so, si
 
 
 # --- public API -------------------------------------------------------------------------------

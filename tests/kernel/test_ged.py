@@ -192,3 +192,44 @@ def test_large_tasks_are_consistent():
             g1 = state_graph(task, make_case(kind, goal.poses, rng))
             res = ged(g1, goal.graph, cache=False)
             assert path_cost(g1, goal.graph, res.mapping, GedCosts()) == pytest.approx(res.distance)
+
+
+def _random_graph(rng: random.Random, n: int, p: float, prefix: str) -> nx.DiGraph:
+    """A small random scene-like graph: labels and edge attributes from the scene vocabulary."""
+    g = nx.DiGraph()
+    for i in range(n):
+        g.add_node(f"{prefix}{i}", orientation=rng.choice((1, 2, 3)), support=rng.choice(("table", "block")))
+    names = list(g)
+    for a in names:
+        for b in names:
+            if a != b and rng.random() < p:
+                attr = rng.choice([(2, 1, 1, 0), (2, 2, 3, 0), (1, 1, 0, 2), (2, 1, 0, 1), (3, 2, 0, 2)])
+                g.add_edge(a, b, attr=attr, kind="parent" if attr[2] else "neighbor")
+    return g
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10**6), st.integers(0, 2), st.integers(1, 4), st.integers(1, 4))
+def test_random_graphs_equal_brute_force(seed, ci, n1, n2):
+    """Random dense labelled graphs (weak greedy incumbents, so the assignment-bound search runs)."""
+    rng = random.Random(seed)
+    g1, g2 = _random_graph(rng, n1, 0.5, "c"), _random_graph(rng, n2, 0.5, "g")
+    res = ged(g1, g2, COSTS[ci], cache=False)
+    assert res.exact
+    ref = brute_force(g1, g2, COSTS[ci])
+    assert res.distance == pytest.approx(ref, abs=1e-9)
+    assert path_cost(g1, g2, res.mapping, COSTS[ci]) == pytest.approx(ref, abs=1e-9)
+
+
+def test_assignment_search_on_loose_blocks():
+    """Partly built 12-block wall with the rest loose in the band (the hard case): the search
+    must finish, its mapping must cost the distance, and a hint must not change it."""
+    task = LIB.get("wall-12")
+    goal = task.goals[0]
+    rng = random.Random(11)
+    for _ in range(3):
+        g1 = state_graph(task, make_case("partial+loose", goal.poses, rng))
+        res = ged(g1, goal.graph, cache=False)
+        assert res.exact
+        assert path_cost(g1, goal.graph, res.mapping, GedCosts()) == pytest.approx(res.distance)
+        assert ged(g1, goal.graph, hint=res.mapping, cache=False).distance == pytest.approx(res.distance)
