@@ -282,7 +282,7 @@ def _add_plugin_parsers(sub) -> None:
     """CLI verbs that built-in plugins bring (dataset, intention, cameras); absent plugins add none."""
     import importlib
 
-    for module in ("subta_learning.cli", "subta_vision.cli"):
+    for module in ("subta_learning.cli", "subta_vision.cli", "subta_twin.snapshot"):
         try:
             mod = importlib.import_module(module)
         except ImportError:
