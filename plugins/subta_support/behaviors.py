@@ -69,6 +69,10 @@ class SnapParams(BaseModel):
     target_snap_deg: float = Field(35.0, gt=0, description="M3: ... and its orientation is this close (symmetry removed).")
     approach_radius_m: float = Field(0.25, gt=0, description="Behavior 1 considers blocks this close to the hand.")
     snap_done_m: float = Field(0.006, gt=0, description="Snap to Object is done when the EE is this close to the grasp pose.")
+    unsnap_dist_m: float = Field(0.10, gt=0, description="Moving the controller this far sideways from a snap "
+                                 "leaves it (the operator's override, like lifting past delta2).")
+    snap_timeout_s: float = Field(2.5, gt=0, description="A Snap to Object that has not reached the grasp pose by then "
+                                  "gives up (the pose is out of reach or blocked).")
     grasp_timeout_s: float = Field(1.5, gt=0, description="Grasp Object gives up if the fingers have no block by then.")
     lift_m: float = Field(0.05, gt=0, description="Safe lift height of Unsnap Surface.")
     contact_press_m: float = Field(0.002, ge=0, description="Snap to Surface aims this far into the plane to keep contact.")
@@ -245,6 +249,12 @@ class SnapBehaviors:
                 if float(user.p[2]) - hs.snap_hand_z > p.delta2_m:
                     self._go(hs, hand, "free", "controller lifted past delta2 (override)", t)
                     hs.block = None
+                elif float(np.linalg.norm(user.p[:2] - hs.grasp_pose.p[:2])) > p.unsnap_dist_m:
+                    self._go(hs, hand, "free", "controller moved away sideways (override)", t)
+                    hs.block = None
+                elif hs.state == "snap_to_object" and t - hs.since_s > p.snap_timeout_s:
+                    self._go(hs, hand, "free", "grasp pose not reached in time", t)
+                    hs.block = None
                 elif grip and hs.state == "align_with_object":
                     self._go(hs, hand, "grasp_object", "grip pressed", t)
                     self.events.append({"type": "feedback", "hand": hand, "feedback": "haptic_click"})
@@ -319,6 +329,8 @@ class SnapBehaviors:
                     self._go(hs, hand, "release_object", "grip opened", t)
                 elif float(user.p[2]) - hs.snap_hand_z > p.delta2_m:
                     self._go(hs, hand, "approach_surface", "controller lifted past delta2 (override)", t)
+                elif float(np.linalg.norm(user.p[:2] - hs.hold_pose.p[:2])) > p.unsnap_dist_m:
+                    self._go(hs, hand, "approach_surface", "controller moved away sideways (override)", t)
                 else:
                     ee_out[hand] = hs.hold_pose
                     hs.feedback["highlight_plane"] = True

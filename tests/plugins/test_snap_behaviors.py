@@ -143,3 +143,24 @@ def test_m3_without_pick_intention_offers_no_help():
     rig.b.adjust(w, RobotCommand({"left": rig.ee["left"], "right": Pose((0, 0.5, 0.15), DOWN)},
                                  {"left": False, "right": False}))
     assert w.behaviors["right"]["state"] == "approach_object"
+
+
+def test_moving_away_sideways_or_an_unreachable_grasp_releases_the_snap():
+    rig = Rig()
+    rig.tick(Pose((0.0, 0.5, 0.2), DOWN))
+    out, st = rig.tick(Pose((0.0, 0.5, 0.05), DOWN))
+    assert st["state"] == "snap_to_object"
+    _, st = rig.tick(Pose((0.15, 0.5, 0.02), DOWN))  # the person reaches for something else
+    assert st["state"] == "free" and rig.events[-1]["cause"] == "controller moved away sideways (override)"
+    # A grasp pose the arm never reaches: the snap gives up instead of freezing the hand.
+    rig2 = Rig(snap_timeout_s=0.5)
+    rig2.tick(Pose((0.0, 0.5, 0.2), DOWN))
+    rig2.tick(Pose((0.0, 0.5, 0.05), DOWN))
+    stuck = Pose((0.0, 0.5, 0.14), DOWN)
+    for _ in range(12):
+        rig2.ee["right"] = stuck  # the robot does not get there
+        _, st = rig2.tick(Pose((0.0, 0.5, 0.05), DOWN))
+        if st["state"] != "snap_to_object":
+            break
+    assert rig2.states()[-2:] == ["free", "approach_object"] or "grasp pose not reached in time" in \
+        [e["cause"] for e in rig2.events]
