@@ -162,5 +162,5 @@ def test_moving_away_sideways_or_an_unreachable_grasp_releases_the_snap():
         _, st = rig2.tick(Pose((0.0, 0.5, 0.05), DOWN))
         if st["state"] != "snap_to_object":
             break
-    assert rig2.states()[-2:] == ["free", "approach_object"] or "grasp pose not reached in time" in \
-        [e["cause"] for e in rig2.events]
+    assert st["state"] == "free"
+    assert rig2.events[-1]["cause"] == "grasp pose not reached in time"
