@@ -3,7 +3,8 @@
 extends: m2.yaml
 mode: m3
 intention:
-  type: oracle       # ground truth as intention (ablation); `gnn` once a checkpoint exists
+  type: gnn          # the learned estimator (checkpoint plugins/subta_learning/checkpoints/gnn.pt);
+                     # `--set intention.type=oracle` is the ground-truth ablation
 planner:
   type: ged
 behaviors:
