@@ -48,7 +48,7 @@ def test_unknown_component_in_config(tmp_path):
     with pytest.raises(UserError) as exc:
         resolve_components(rc, PluginManager())
     msg = str(exc.value)
-    assert "unknown tracker 'groundtruht' (available: groundtruth" in msg and f"{f}:3" in msg
+    assert "unknown tracker 'groundtruht' (available: aruco, groundtruth, pointcloud)" in msg and f"{f}:3" in msg
 
 
 def test_component_params_checked_by_its_model(tmp_path):
