@@ -75,6 +75,9 @@ class SyntheticParams(BaseModel):
     assembly_yaw_sd_deg: float = Field(4.0, ge=0, description="Sd of the yaw of the whole assembly, deg.")
     middle_band_m: float = Field(
         0.03, ge=0, description="Targets with |world x| below this count as 'in the middle' (handedness decides).")
+    cross_reach_cost: float = Field(
+        1.5, ge=0, description="Extra cost per metre a block lies across the midline on the other arm's side, when "
+        "the person chooses which block a hand fetches (blocks on its own side are taken first).")
     dominant_hand_p: float = Field(
         0.75, ge=0, le=1, description="Probability that a middle target is done with the dominant hand.")
     home_left_m: tuple[float, float, float] = Field(
@@ -622,7 +625,9 @@ class SyntheticOperator(Operator):
             bp = self._blocks[name].p
             if not np.all(np.isfinite(bp)) or bp[2] < -0.02:
                 continue
-            cost = float(np.linalg.norm(bp[:2] - hs.home[:2])) + 0.3 * max(0.0, -sign * float(bp[0]))
+            # Reaching across to the other arm's side is avoided (the arms would meet).
+            cost = float(np.linalg.norm(bp[:2] - hs.home[:2])) + \
+                self.params.cross_reach_cost * max(0.0, -sign * float(bp[0]))
             cost += float(self._rng_plan.normal(0.0, 0.03))
             if cost < best_cost:
                 best, best_cost = name, cost

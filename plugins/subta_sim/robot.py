@@ -416,36 +416,44 @@ class PybulletRobot(Robot):
         return qj, resid, at_limit
 
     def _ik(self, arm: _Arm, pos: Any, q: Any) -> np.ndarray:
-        return self._solve_ik(arm, pos, q, arm.q_cmd)[0]
+        p = self._p
+        lp, lq = p.multiplyTransforms(arm.base_inv_p, arm.base_inv_q, list(pos), list(q))
+        sol = p.calculateInverseKinematics(
+            arm.body, EE_LINK, lp, lq, lowerLimits=arm.ik_lower, upperLimits=arm.ik_upper,
+            jointRanges=arm.ik_range, restPoses=arm.ik_rest, currentPositions=arm.ik_seed,
+            maxNumIterations=self.params.ik_iterations, residualThreshold=self.params.ik_residual_m,
+            physicsClientId=self._cid)
+        return np.asarray(sol[:7], dtype=float)
 
     def _choose_flip(self, arm: _Arm, pose: Pose) -> Pose:
         """Drive the commanded orientation or its 180-degree twin, whichever the wrist can reach.
 
-        The twin is the same EE pose with the last joint turned by half a turn (its axis is
-        the approach axis), so each candidate is solved from the current joints with that
-        joint as it is or turned by pi. The current choice is kept unless it leaves a clear
-        residual (a joint limit is in the way) and the other reaches much better (hysteresis,
-        so the wrist does not swap back and forth).
+        Keeps the current choice unless it would push a joint past its limit and the other
+        does not (hysteresis, so the wrist does not swap back and forth), and never swaps
+        while the gripper is closed.
         """
         q = np.asarray(pose.quaternion, dtype=float)
         if q.shape != (4,) or not np.all(np.isfinite(q)) or not np.all(np.isfinite(pose.position)):
             return pose
-        qn = float(np.linalg.norm(q))
-        if qn < 1e-9:
-            return pose
-        q = q / qn
         turned = quat_multiply(q, _FLIP)
         cands = {arm.flipped: turned if arm.flipped else q, not arm.flipped: q if arm.flipped else turned}
-        pos = np.clip(np.asarray(pose.position, dtype=float), self.params.workspace_min_m, self.params.workspace_max_m)
-        _, keep, _ = self._solve_ik(arm, pos, cands[arm.flipped], arm.q_cmd)
-        if keep > 0.01:
-            seed = arm.q_cmd.copy()
-            j7 = seed[6]
-            seed[6] = j7 - math.pi if j7 - math.pi >= arm.lower[6] else j7 + math.pi
-            _, other, _ = self._solve_ik(arm, pos, cands[not arm.flipped], seed)
-            if other < keep * 0.5:
-                arm.flipped = not arm.flipped
-                self.safety_counts["wrist_flip"] = self.safety_counts.get("wrist_flip", 0) + 1
+        m = self.params.joint_limit_margin_rad
+
+        def violation(qq: np.ndarray) -> float:
+            sol = self._ik(arm, pose.position, qq)
+            if not np.all(np.isfinite(sol)):
+                return math.inf
+            return float(np.sum(np.clip(arm.lower + m - sol, 0, None) + np.clip(sol - arm.upper + m, 0, None)))
+
+        if arm.closed or arm.attached is not None:
+            # Holding (or closing on) a block, the gripper is no longer symmetric: turning it
+            # half a turn would swing a block held off-centre (an end grasp) to the other side
+            # of the approach axis, away from where the reported EE says it is.
+            return Pose(pose.position, tuple(float(v) for v in cands[arm.flipped]))  # type: ignore[arg-type]
+        keep = violation(cands[arm.flipped])
+        if keep > 1e-3 and violation(cands[not arm.flipped]) < keep * 0.5:
+            arm.flipped = not arm.flipped
+            self.safety_counts["wrist_flip"] = self.safety_counts.get("wrist_flip", 0) + 1
         return Pose(pose.position, tuple(float(v) for v in cands[arm.flipped]))  # type: ignore[arg-type]
 
     def _violation(self, qs: dict[str, np.ndarray]) -> float:
