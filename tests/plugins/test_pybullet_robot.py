@@ -246,3 +246,33 @@ def test_two_robots_coexist_and_render(task):
     finally:
         r1.close()
         r2.close()
+
+
+def _yawed_top_down(yaw_deg: float) -> tuple[float, float, float, float]:
+    c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+    rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return tuple(float(v) for v in quat_from_matrix(rz @ np.diag([1.0, -1.0, -1.0])))
+
+
+@pytest.mark.parametrize("closed", [False, True])
+def test_wrist_twin_only_with_open_gripper(task, closed):
+    """Past the last joint's limit the open gripper is driven as its 180-degree twin; a closed
+    gripper is not (a held block would swing to the other side of the approach axis)."""
+    r = PybulletRobot(PybulletParams())
+    r.connect(_ctx(task))
+    try:
+        obs = r.observe()
+        start = np.asarray(obs.ee["right"].p)
+        _hold(r, {"right": Pose(tuple(start), _yawed_top_down(0.0))}, {"right": closed}, 1.0)
+        for yaw in np.linspace(0.0, -170.0, 35):
+            _hold(r, {"right": Pose(tuple(start), _yawed_top_down(float(yaw)))}, {"right": closed}, 0.1)
+        obs = _hold(r, {"right": Pose(tuple(start), _yawed_top_down(-170.0))}, {"right": closed}, 1.5)
+        arm = r._arms["right"]
+        assert arm.flipped is (not closed)
+        lo, hi = r.joint_limits("right")
+        q = np.asarray(obs.joints["right"])
+        assert np.all(q >= lo - 1e-3) and np.all(q <= hi + 1e-3)
+        if not closed:  # the twin reaches the commanded pose, reported in the commanded representative
+            assert quat_angle_deg(np.asarray(obs.ee["right"].q), np.asarray(_yawed_top_down(-170.0))) < 5.0
+    finally:
+        r.close()
