@@ -75,6 +75,11 @@ class PybulletParams(BaseModel):
         240.0, gt=0, description="Maximum motor force/torque of the arm joints (clipped to the URDF effort).")
 
     # --- IK -------------------------------------------------------------------------------
+    ik_redundancy_pull: float = Field(
+        0.0, ge=0, le=1, description="Share of the way the IK seed's redundant elbow rotation (joint 3) is pulled "
+        "back to the rest posture each control period (0: plain warm start).")
+    elbow_out_rad: float = Field(
+        0.0, description="Rest posture of joint 3 turned by this much, mirrored per arm (+: elbows outward).")
     ik_iterations: int = Field(20, ge=1, description="maxNumIterations of pybullet's IK per command.")
     ik_residual_m: float = Field(1e-4, gt=0, description="residualThreshold of pybullet's IK.")
     ik_fallback_residual_m: float = Field(

@@ -168,7 +168,10 @@ class PybulletRobot(Robot):
             arm.ik_upper = [*arm.upper.tolist(), *f_hi]
             arm.ik_range = [hi - lo for lo, hi in zip(arm.ik_lower, arm.ik_upper, strict=True)]
             open_half = prm.gripper_open_width_m / 2
-            arm.ik_rest = [*home_c.tolist(), open_half, open_half]
+            rest = home_c.copy()
+            rest[2] += prm.elbow_out_rad * (1.0 if hand == "left" else -1.0)
+            rest = np.clip(rest, arm.lower + prm.joint_limit_margin_rad, arm.upper - prm.joint_limit_margin_rad)
+            arm.ik_rest = [*rest.tolist(), open_half, open_half]
             for i, j in enumerate(ARM_JOINTS):
                 p.resetJointState(body, j, float(home_c[i]), **kw)
             for j in FINGER_JOINTS:
@@ -325,7 +328,14 @@ class PybulletRobot(Robot):
             self._keep_clear(previous)
             for hand in moved:
                 arm = self._arms[hand]
-                arm.ik_seed = [*arm.q_cmd.tolist(), *arm.ik_seed[7:]]
+                seed = arm.q_cmd.copy()
+                # Null-space bias: the IK is local and warm-started, so the arm's redundant
+                # elbow rotation (joint 3) would drift; pull the seed a little toward the rest
+                # posture every call, so the elbows stay up and apart.
+                k = prm.ik_redundancy_pull
+                if k > 0:
+                    seed[2] += k * (arm.ik_rest[2] - seed[2])
+                arm.ik_seed = [*seed.tolist(), *arm.ik_seed[7:]]
                 self._apply_arm(arm)
 
     def _residual(self, arm: _Arm, qj: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> float:
