@@ -57,3 +57,11 @@ def test_bad_argument_exit_code(cli):
     with pytest.raises(SystemExit) as exc:
         cli("run", "--mode", "m9")
     assert exc.value.code == 2
+
+
+def test_config_reference_is_up_to_date(cli):
+    """docs/configs.md is generated from the models; regenerate it when a key changes."""
+    code, out, _ = cli("config", "reference")
+    assert code == 0
+    assert out == (ROOT / "docs" / "configs.md").read_text(), \
+        "docs/configs.md is stale: run `subta config reference -o docs/configs.md`"
