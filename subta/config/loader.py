@@ -111,13 +111,19 @@ def load_config(path: str | Path | None, sets: list[str] = (), overrides: dict |
         if value is not None:
             data[key] = value
             origins.where[(key,)] = ("command line", None)
-    for expr in sets:
-        keys, value = parse_set(expr)
+    parsed = [(expr, *parse_set(expr)) for expr in sets]
+    # Component type changes first: a new `type:` replaces the section (as with `extends:`),
+    # so `--set tracker.type=aruco` does not inherit the old tracker's params; other
+    # --set values then apply on top, in order.
+    parsed.sort(key=lambda item: 0 if item[1][-1] == "type" else 1)
+    for expr, keys, value in parsed:
         node = data
         for k in keys[:-1]:
             if not isinstance(node.get(k), dict):
                 node[k] = {}
             node = node[k]
+        if keys[-1] == "type" and len(keys) >= 2 and node.get("type") not in (None, value):
+            node.clear()
         node[keys[-1]] = value
         origins.where[tuple(keys)] = (f"--set {expr}", None)
     try:

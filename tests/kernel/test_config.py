@@ -94,3 +94,9 @@ def test_mode_without_its_components(tmp_path):
     msg = str(exc.value)
     assert f"{f}:2: field 'intention': mode m3 needs an 'intention' component" in msg
     assert "mode m3 needs a 'planner' component" in msg
+
+
+def test_set_type_replaces_the_component_section():
+    rc = load_config(None, ["tracker.dropout=0.2", "tracker.type=frozen-example"], {"task": "arch"})
+    # the old tracker's params (pos_noise_m, latency_ticks from m1.yaml) are gone; later --set values stay
+    assert rc.config.tracker.type == "frozen-example" and rc.config.tracker.params() == {"dropout": 0.2}
