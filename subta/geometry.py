@@ -22,6 +22,7 @@ __all__ = [
     "quat_conjugate",
     "quat_to_matrix",
     "quat_angle_deg",
+    "quat_slerp",
     "rotation_z",
     "yaw_of",
 ]
@@ -102,6 +103,21 @@ def quat_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     """Angle of the rotation that takes orientation ``a`` to ``b``."""
     d = abs(float(np.dot(np.asarray(a) / np.linalg.norm(a), np.asarray(b) / np.linalg.norm(b))))
     return math.degrees(2 * math.acos(min(1.0, d)))
+
+
+def quat_slerp(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
+    """Spherical interpolation from orientation ``a`` (t = 0) to ``b`` (t = 1), shortest way."""
+    a = np.asarray(a, dtype=float) / np.linalg.norm(a)
+    b = np.asarray(b, dtype=float) / np.linalg.norm(b)
+    d = float(np.dot(a, b))
+    if d < 0:
+        b, d = -b, -d
+    if d > 0.9995:  # nearly equal: linear interpolation is exact enough and stable
+        q = a + t * (b - a)
+        return q / np.linalg.norm(q)
+    th = math.acos(min(1.0, d))
+    q = (math.sin((1 - t) * th) * a + math.sin(t * th) * b) / math.sin(th)
+    return q / np.linalg.norm(q)
 
 
 def rotation_z(theta: float) -> np.ndarray:

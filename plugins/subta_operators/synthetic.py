@@ -19,7 +19,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from subta.contracts import ACTIONS, HANDS, HandInput, Operator, OperatorOutput, SessionContext, WorldState
-from subta.geometry import Pose, rotation_z
+from subta.geometry import Pose, quat_slerp, rotation_z
 
 from .population import PopulationParams, Subject, sample_subject
 
@@ -182,17 +182,7 @@ def _rot_y(a: float) -> np.ndarray:
     return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
 
 
-def _slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
-    q0 = q0 / np.linalg.norm(q0)
-    q1 = q1 / np.linalg.norm(q1)
-    d = float(np.dot(q0, q1))
-    if d < 0:
-        q1, d = -q1, -d
-    if d > 0.9995:
-        q = q0 + s * (q1 - q0)
-        return q / np.linalg.norm(q)
-    th = math.acos(min(1.0, d))
-    return (math.sin((1 - s) * th) * q0 + math.sin(s * th) * q1) / math.sin(th)
+_slerp = quat_slerp  # shared implementation in subta.geometry
 
 
 def _pose(r: np.ndarray, p: np.ndarray) -> Pose:

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from subta.contracts import HANDS, DeviceNotConnectedError, Robot, RobotCommand, RobotObservation, SessionContext
-from subta.geometry import Pose, quat_angle_deg, quat_from_rpy, quat_multiply
+from subta.geometry import Pose, quat_angle_deg, quat_from_rpy, quat_multiply, quat_slerp
 from subta_sim.layout import place_blocks
 from subta_sim.params import PybulletParams
 
@@ -35,16 +35,7 @@ SAFETY_KEYS = ("invalid_target", "workspace", "ee_speed", "ee_angular_speed", "j
                "ee_speed_joint", "clearance")
 
 
-def _slerp(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
-    d = float(np.dot(a, b))
-    if d < 0:
-        b, d = -b, -d
-    if d > 0.9995:
-        q = a + t * (b - a)
-        return q / np.linalg.norm(q)
-    th = math.acos(min(1.0, d))
-    q = (math.sin((1 - t) * th) * a + math.sin(t * th) * b) / math.sin(th)
-    return q / np.linalg.norm(q)
+_slerp = quat_slerp  # shared implementation in subta.geometry
 
 
 class _Arm:
