@@ -100,3 +100,13 @@ def test_listing_plugins_stays_light():
             "print([m for m in ('torch', 'pybullet', 'open3d', 'cv2', 'rerun') if m in sys.modules])")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout.strip() == "[]"
+
+
+def test_every_hook_is_documented():
+    from subta.plugins import hookspecs
+
+    names = [n for n in dir(hookspecs) if n.startswith("subta_")]
+    assert names, "no hooks found"
+    doc = (ROOT / "docs" / "plugins.md").read_text()
+    for n in names:
+        assert f"`{n}(" in doc, f"hook {n} is not documented in docs/plugins.md"

@@ -123,3 +123,24 @@ def test_replay_of_a_corrupt_recording(tmp_path, cli):
     part.write_bytes(b"not parquet")
     code, _, err = cli("replay", str(first.output_dir), "--output", str(tmp_path / "re"))
     assert code == 2 and "corrupt log part" in err and str(part) in err
+
+
+def test_lifecycle_hooks_reach_a_plugin(tmp_path):
+    """subta_session_start / tick / event / end are called on a registered plugin."""
+    import types
+
+    from subta.plugins import hookimpl
+    from subta.plugins.manager import PluginManager
+
+    calls = {"start": 0, "tick": 0, "event": [], "end": None}
+    mod = types.ModuleType("counting_plugin")
+    mod.subta_session_start = hookimpl(lambda ctx, world: calls.__setitem__("start", calls["start"] + 1))
+    mod.subta_session_tick = hookimpl(lambda world: calls.__setitem__("tick", calls["tick"] + 1))
+    mod.subta_session_event = hookimpl(lambda world, event: calls["event"].append(event["type"]))
+    mod.subta_session_end = hookimpl(lambda world, summary: calls.__setitem__("end", summary))
+    pm = PluginManager()
+    pm.add(mod, name="counting", distribution="(test)")
+    res = run_session(_rc(tmp_path, "mode=m1", timeout=1.0), pm)
+    assert calls["start"] == 1 and calls["tick"] == res.ticks
+    assert calls["event"][0] == "session_start" and calls["event"][-1] == "session_end"
+    assert calls["end"]["end_reason"] == "timeout"
