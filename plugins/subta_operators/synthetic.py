@@ -137,6 +137,9 @@ class SyntheticParams(BaseModel):
     follow_noise_factor: float = Field(
         0.5, ge=0, description="M3: placement noise when following the shown target, relative to their own "
         "(the target is visible, so depth misjudgement is smaller).")
+    snap_wait_s: float = Field(
+        3.0, ge=0, description="M2/M3: longest wait for a surface snap to set the block down before letting go "
+        "anyway, s.")
     snap_release_s: float = Field(
         0.35, ge=0, description="M2/M3: after a surface snap engages, the person lets go this long after "
         "noticing it (they relax instead of fine-positioning), s.")
@@ -854,9 +857,10 @@ class SyntheticOperator(Operator):
             return  # frozen while the system drives the gripper to the grasp pose
         if hs.phase in ("transport", "approach", "place") and self._support_state(hs) == "snap_to_surface":
             # The block snapped onto its surface or target: relax and let go.
+            done = bool(self._support.get(hs.name, {}).get("snap_done"))
             if hs.snap_seen_t is None:
                 hs.snap_seen_t = t + self._reaction()
-            elif t >= hs.snap_seen_t + p.snap_release_s:
+            elif t >= hs.snap_seen_t + p.snap_release_s and (done or t >= hs.snap_seen_t + p.snap_wait_s):
                 hs.snap_seen_t = None
                 hs.seg = None
                 hs.grip = 0.0

@@ -38,7 +38,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from subta.contracts import ACTIONS, HANDS, RobotCommand, SessionContext, WorldState
 from subta.geometry import Pose, quat_from_matrix, rotation_z
-from subta.metrics import BOX_SYMMETRIES
+from subta.metrics import BOX_SYMMETRIES, box_angle_deg
 from subta.scene.graph import BlockGeometry
 
 STATES = (
@@ -67,6 +67,7 @@ class SnapParams(BaseModel):
     target_snap_m: float = Field(0.06, gt=0, description="M3: the held block snaps to the planner's target pose "
                                  "when its centre comes this close.")
     target_snap_deg: float = Field(35.0, gt=0, description="M3: ... and its orientation is this close (symmetry removed).")
+    target_snap_height_m: float = Field(0.08, gt=0, description="M3: ... and it is at most this far above the target.")
     approach_radius_m: float = Field(0.25, gt=0, description="Behavior 1 considers blocks this close to the hand.")
     snap_done_m: float = Field(0.006, gt=0, description="Snap to Object is done when the EE is this close to the grasp pose.")
     unsnap_dist_m: float = Field(0.10, gt=0, description="Moving the controller this far sideways from a snap "
@@ -334,6 +335,9 @@ class SnapBehaviors:
                 else:
                     ee_out[hand] = hs.hold_pose
                     hs.feedback["highlight_plane"] = True
+                    # The block is down once the EE got where the snap drives it (what the
+                    # operator sees in the twin: the block resting on its surface or target).
+                    hs.feedback["snap_done"] = float(np.linalg.norm(ee_now.p - hs.hold_pose.p)) < p.snap_done_m
             if hs.state == "release_object":
                 if hs.hold_pose is not None:
                     ee_out[hand] = hs.hold_pose
@@ -356,16 +360,20 @@ class SnapBehaviors:
         if plan and plan.get("next_target_pose"):
             v = plan["next_target_pose"]
             target = Pose(tuple(v[:3]), tuple(v[3:]))  # type: ignore[arg-type]
-            d = float(np.linalg.norm(block_now.p - target.p))
-            from subta.metrics import box_angle_deg
-
-            if d < p.target_snap_m and box_angle_deg(block_now, target) < p.target_snap_deg:
+            # Horizontal distance decides: a block carried above its target (the person is
+            # still descending) snaps onto it; height only has to be plausible.
+            d = float(np.linalg.norm(block_now.p[:2] - target.p[:2]))
+            dz = float(block_now.p[2] - target.p[2])
+            if d < p.target_snap_m and -0.02 < dz < p.target_snap_height_m and \
+                    box_angle_deg(block_now, target) < p.target_snap_deg:
                 # Of the box's symmetric equivalents, the one nearest the held block (least wrist turn).
                 best = max((target.compose(Pose.from_matrix(s, np.zeros(3))) for s in BOX_SYMMETRIES),
                            key=lambda c: float(np.trace(c.rotation.T @ block_now.rotation)))
                 lowered = Pose(tuple(best.p - np.array([0, 0, p.contact_press_m])), best.quaternion)
-                return lowered, f"held block {d * 100:.1f} cm from the planned target", \
+                return lowered, f"held block {d * 100:.1f} cm (horizontally) from the planned target", \
                     {"highlight_target": v, "highlight_plane": True}
+            if d < 2 * p.target_snap_m:
+                return None  # near the planned target: wait for the target snap, not any plane
         plane_z, support, geo = self._support_plane(world, hs.block or "", block_now)
         g = BlockGeometry(block_now, tuple(self.size))
         gap = g.bottom - plane_z
