@@ -78,6 +78,8 @@ class SnapParams(BaseModel):
     lift_m: float = Field(0.05, gt=0, description="Safe lift height of Unsnap Surface.")
     contact_press_m: float = Field(0.002, ge=0, description="Snap to Surface aims this far into the plane to keep contact.")
     grasp_depth_m: float = Field(0.012, description="Grasp point below the block's top face (fingertip depth).")
+    grasp_end_margin_m: float = Field(0.02, ge=0, description="Snap to Object keeps the grasp at least this far "
+                                      "inside the block's ends (where along the block the operator aims is kept).")
     use_intention: bool = Field(True, description="M3: gate behavior 1 by the intention estimate when there is one.")
     pick_threshold: float = Field(0.25, ge=0, le=1, description="M3: a hand intends to pick when the estimator's "
                                   "top action is pick-up or its pick-up probability is at least this.")
@@ -143,12 +145,18 @@ class SnapBehaviors:
         hs.state = new
         hs.since_s = t
 
-    def _grasp_pose(self, block: Pose, ee_now: Pose) -> Pose:
-        """Top-down grasp at the block's centre, closing across its narrowest horizontal side."""
+    def _grasp_pose(self, block: Pose, ee_now: Pose, aim: Pose | None = None) -> Pose:
+        """Top-down grasp closing across the block's narrowest horizontal side.
+
+        Along the block's other horizontal axis the grasp stays where the operator aims
+        (``aim``, clamped inside the block), so the snap corrects the fine error but keeps
+        the person's intent: an end grasp for standing a block up stays an end grasp.
+        """
         r = block.rotation
         vertical = int(np.argmax(np.abs(r[2, :])))
         horiz = [k for k in range(3) if k != vertical]
         close_axis = min(horiz, key=lambda k: self.size[k])
+        along_axis = max(horiz, key=lambda k: self.size[k])
         y = r[:, close_axis].copy()
         y[2] = 0.0
         y /= np.linalg.norm(y)
@@ -158,7 +166,14 @@ class SnapBehaviors:
         z = np.array([0.0, 0.0, -1.0])
         x = np.cross(y, z)
         top = block.p[2] + float(np.abs(r[2, :]) @ (self.size / 2))
-        pos = np.array([block.p[0], block.p[1], max(top - self.params.grasp_depth_m, 0.008)])
+        centre = np.array([block.p[0], block.p[1], 0.0])
+        if aim is not None:
+            a = r[:, along_axis].copy()
+            a[2] = 0.0
+            a /= np.linalg.norm(a)
+            reach = max(0.0, self.size[along_axis] / 2 - self.params.grasp_end_margin_m)
+            centre = centre + a * float(np.clip((aim.p - block.p) @ a, -reach, reach))
+        pos = np.array([centre[0], centre[1], max(top - self.params.grasp_depth_m, 0.008)])
         return _pose(pos, np.column_stack([x, y, z]))
 
     def _intends_pick(self, world: WorldState, hand: str) -> bool:
@@ -235,7 +250,7 @@ class SnapBehaviors:
                     if cands:
                         hs.block = min(cands)[1]
                         tb = world.blocks[hs.block]
-                    grasp = self._grasp_pose(tb.pose, ee_now)
+                    grasp = self._grasp_pose(tb.pose, ee_now, user)
                     d = float(np.linalg.norm(user.p - grasp.p))
                     if d > p.approach_radius_m * 1.2:
                         self._go(hs, hand, "free", "hand moved away", t)

@@ -52,7 +52,8 @@ def test_approach_then_snap_to_object_drives_to_the_grasp_pose():
     out, st = rig.tick(Pose((0.02, 0.51, 0.05), DOWN))  # 3.6 cm from the grasp point < delta1
     assert st["state"] == "snap_to_object" and st["highlight_block"] == "b0"
     target = out.ee_target["right"]
-    assert np.allclose(target.p[:2], [0.0, 0.5], atol=1e-9)  # centred on the block, whatever the hand does
+    # Centred across the block's width; along its length it stays where the hand aims (2 cm).
+    assert np.allclose(target.p[:2], [0.02, 0.5], atol=1e-9)
     assert target.p[2] == np.float64(0.03 - 0.012)
     assert target.rotation[2, 2] < -0.999  # approach axis down
     assert abs(target.rotation[:, 1] @ np.array([0.0, 1.0, 0.0])) > 0.999  # fingers close across the width
@@ -164,3 +165,11 @@ def test_moving_away_sideways_or_an_unreachable_grasp_releases_the_snap():
             break
     assert st["state"] == "free"
     assert rig2.events[-1]["cause"] == "grasp pose not reached in time"
+
+
+def test_snap_keeps_an_end_grasp_inside_the_block():
+    rig = Rig()
+    rig.tick(Pose((0.07, 0.5, 0.2), DOWN))
+    out, st = rig.tick(Pose((0.09, 0.51, 0.05), DOWN))  # aiming past the end of the 15 cm block
+    assert st["state"] == "snap_to_object"
+    assert np.allclose(out.ee_target["right"].p[:2], [0.075 - 0.02, 0.5], atol=1e-9)
