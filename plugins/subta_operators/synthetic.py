@@ -138,8 +138,8 @@ class SyntheticParams(BaseModel):
         0.5, ge=0, description="M3: placement noise when following the shown target, relative to their own "
         "(the target is visible, so depth misjudgement is smaller).")
     snap_wait_s: float = Field(
-        3.0, ge=0, description="M2/M3: longest wait for a surface snap to set the block down before letting go "
-        "anyway, s.")
+        3.0, ge=0, description="M2/M3: longest wait for a surface snap to set the block down; then the person "
+        "lifts out of the snap and places the block themselves, s.")
     snap_release_s: float = Field(
         0.35, ge=0, description="M2/M3: after a surface snap engages, the person lets go this long after "
         "noticing it (they relax instead of fine-positioning), s.")
@@ -860,7 +860,15 @@ class SyntheticOperator(Operator):
             done = bool(self._support.get(hs.name, {}).get("snap_done"))
             if hs.snap_seen_t is None:
                 hs.snap_seen_t = t + self._reaction()
-            elif t >= hs.snap_seen_t + p.snap_release_s and (done or t >= hs.snap_seen_t + p.snap_wait_s):
+            elif not done and t >= hs.snap_seen_t + p.snap_wait_s and hs.place_ee is not None:
+                # The snap does not set the block down (the arm is held up): the person does not
+                # drop it, they lift the controller (which leaves the snap) and place it themselves.
+                hs.snap_seen_t = None
+                hs.phase = "approach"
+                up = hs.place_ee.p + _UP * (p.preplace_height_m + 0.06)
+                self._move(hs, t, up, hs.place_ee.q)
+                return
+            elif t >= hs.snap_seen_t + p.snap_release_s and done:
                 hs.snap_seen_t = None
                 hs.seg = None
                 hs.grip = 0.0

@@ -64,6 +64,10 @@ class SnapParams(BaseModel):
     delta2_m: float = Field(0.05, gt=0, description="delta2: lifting the controller this far above a snap leaves it "
                             "(Unsnap Surface, and the operator's override).")
     delta3_m: float = Field(0.04, gt=0, description="delta3: held block to plane distance that engages Snap to Surface.")
+    place_speed_m_s: float = Field(0.08, gt=0, description="Snap to Surface (plane) engages only while the hand moves "
+                                   "slower than this horizontally (placing, not carrying past).")
+    level_tol_deg: float = Field(15.0, gt=0, le=45, description="Snap to Surface (plane) engages only when the held "
+                                 "block is within this of a resting orientation (not while it is being turned over).")
     target_snap_m: float = Field(0.06, gt=0, description="M3: the held block snaps to the planner's target pose "
                                  "when its centre comes this close.")
     target_snap_deg: float = Field(35.0, gt=0, description="M3: ... and its orientation is this close (symmetry removed).")
@@ -95,6 +99,9 @@ class HandState:
     snap_hand_z: float = 0.0  # controller (EE-mapped) height when the current snap engaged
     grasp_offset: Pose | None = None  # the held block's pose in the EE frame
     plane_z: float | None = None
+    last_user: Pose | None = None  # the operator's EE-mapped hand pose on the previous tick
+    hand_vel: np.ndarray | None = None  # its velocity, m/s
+    no_resnap: bool = False  # the operator left a surface snap: no new one until the block is let go
     since_s: float = 0.0
     feedback: dict = field(default_factory=dict)
 
@@ -222,6 +229,9 @@ class SnapBehaviors:
             hs = self.hands[hand]
             user = cmd.ee_target[hand]
             grip = cmd.gripper_closed[hand]
+            if hs.last_user is not None:
+                hs.hand_vel = (user.p - hs.last_user.p) * float(self.ctx.rate_hz)
+            hs.last_user = user
             held = obs.grasped.get(hand)
             ee_now = obs.ee[hand]
             hs.feedback = {}
@@ -305,6 +315,7 @@ class SnapBehaviors:
                     and held is None and grip:
                 self._go(hs, hand, "free", "block lost from the fingers", t)
                 hs.block = None
+                hs.no_resnap = False
             if hs.state == "align_with_surface":
                 assert hs.hold_pose is not None
                 if not grip:
@@ -330,7 +341,7 @@ class SnapBehaviors:
             if hs.state == "approach_surface":
                 if not grip:
                     self._go(hs, hand, "release_object", "grip opened", t)
-                elif hs.block is not None and hs.grasp_offset is not None:
+                elif hs.block is not None and hs.grasp_offset is not None and not hs.no_resnap:
                     block_now = user.compose(hs.grasp_offset)  # where the block goes if the EE goes to `user`
                     snap = self._surface_snap(world, hand, hs, block_now, plan)
                     if snap is not None:
@@ -344,8 +355,10 @@ class SnapBehaviors:
                 if not grip:
                     self._go(hs, hand, "release_object", "grip opened", t)
                 elif float(user.p[2]) - hs.snap_hand_z > p.delta2_m:
+                    hs.no_resnap = True
                     self._go(hs, hand, "approach_surface", "controller lifted past delta2 (override)", t)
                 elif float(np.linalg.norm(user.p[:2] - hs.hold_pose.p[:2])) > p.unsnap_dist_m:
+                    hs.no_resnap = True
                     self._go(hs, hand, "approach_surface", "controller moved away sideways (override)", t)
                 else:
                     ee_out[hand] = hs.hold_pose
@@ -364,6 +377,7 @@ class SnapBehaviors:
                     self._go(hs, hand, "free", "block released", t)
                     hs.block = None
                     hs.grasp_offset = None
+                    hs.no_resnap = False
             world.behaviors[hand] = hs.public()
         events, self.events = self.events, []
         world.behaviors["events"] = events
@@ -389,6 +403,17 @@ class SnapBehaviors:
                     {"highlight_target": v, "highlight_plane": True}
             if d < 2 * p.target_snap_m:
                 return None  # near the planned target: wait for the target snap, not any plane
+        # A plane snap is for putting a block down, not for a block carried past low:
+        # the hand must be nearly still horizontally and not rising.
+        vel = hs.hand_vel if hs.hand_vel is not None else np.zeros(3)
+        if float(np.linalg.norm(vel[:2])) > p.place_speed_m_s or vel[2] > 0.02:
+            return None
+        # Only a block held (nearly) level snaps onto a plane: one still being turned over
+        # (lie -> stand) would be set down on the wrong face.
+        r_now = block_now.rotation
+        tilt = math.degrees(math.acos(min(1.0, float(np.max(np.abs(r_now[2, :]))))))
+        if tilt > p.level_tol_deg:
+            return None
         plane_z, support, geo = self._support_plane(world, hs.block or "", block_now)
         g = BlockGeometry(block_now, tuple(self.size))
         gap = g.bottom - plane_z

@@ -124,7 +124,11 @@ class Session:
             for tick in range(1, n_ticks + 1):
                 t = tick * dt
                 prev = world
-                world = WorldState(tick=tick, t_s=t, robot=prev.robot, blocks=prev.blocks)
+                # The operator sees what the twin showed at the end of the last tick: blocks,
+                # robot, intention, plan and each hand's support state and highlights.
+                world = WorldState(tick=tick, t_s=t, robot=prev.robot, blocks=prev.blocks,
+                                   intention=prev.intention, plan=prev.plan,
+                                   behaviors={h: prev.behaviors[h] for h in HANDS if h in prev.behaviors})
                 op = operator.act(world)
                 world.operator = op
                 cmd = RobotCommand(

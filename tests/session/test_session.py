@@ -144,3 +144,18 @@ def test_lifecycle_hooks_reach_a_plugin(tmp_path):
     assert calls["start"] == 1 and calls["tick"] == res.ticks
     assert calls["event"][0] == "session_start" and calls["event"][-1] == "session_end"
     assert calls["end"]["end_reason"] == "timeout"
+
+
+def test_operator_sees_last_ticks_support_state(tmp_path):
+    """The operator acts on the twin of the previous tick: behavior states and the plan reach it."""
+    seen = []
+
+    class Watching(RandomOperator):
+        def act(self, world):
+            seen.append((world.tick, dict(world.behaviors)))
+            return super().act(world)
+
+    rc = _rc(tmp_path, "mode=m2", "behaviors.type=snap", timeout=1.0)
+    run_session(rc, get_manager(), operator_override=Watching(1))
+    assert seen[0][1] == {}  # nothing before the first tick
+    assert all(set(b) == {"left", "right"} and "state" in b["left"] for _, b in seen[1:])
