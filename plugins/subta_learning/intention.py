@@ -29,7 +29,7 @@ class GnnIntention:
         from subta_learning.train import load_checkpoint
 
         self.params = params or GnnIntentionParams()
-        path = Path(self.params.checkpoint)
+        path = DEFAULT_CHECKPOINT if self.params.checkpoint == "builtin" else Path(self.params.checkpoint)
         if not path.exists():
             how = ("`subta dataset generate --output runs/intention-data` then "
                    f"`subta intention train --data runs/intention-data --output {path}`")
