@@ -855,18 +855,22 @@ class SyntheticOperator(Operator):
             return
         if hs.phase in ("reach", "descend") and self._support_state(hs) == "snap_to_object":
             return  # frozen while the system drives the gripper to the grasp pose
-        if hs.phase in ("transport", "approach", "place") and self._support_state(hs) == "snap_to_surface":
+        if hs.phase in ("lift", "hover", "transport", "pause", "approach", "place") and \
+                self._support_state(hs) == "snap_to_surface":
             # The block snapped onto its surface or target: relax and let go.
             done = bool(self._support.get(hs.name, {}).get("snap_done"))
             if hs.snap_seen_t is None:
                 hs.snap_seen_t = t + self._reaction()
-            elif not done and t >= hs.snap_seen_t + p.snap_wait_s and hs.place_ee is not None:
+            elif not done and t >= hs.snap_seen_t + p.snap_wait_s:
                 # The snap does not set the block down (the arm is held up): the person does not
                 # drop it, they lift the controller (which leaves the snap) and place it themselves.
                 hs.snap_seen_t = None
-                hs.phase = "approach"
-                up = hs.place_ee.p + _UP * (p.preplace_height_m + 0.06)
-                self._move(hs, t, up, hs.place_ee.q)
+                if hs.place_ee is not None:
+                    hs.phase = "approach"
+                    self._move(hs, t, hs.place_ee.p + _UP * (p.preplace_height_m + 0.06), hs.place_ee.q)
+                else:
+                    hs.phase = "lift"
+                    self._move(hs, t, hs.p + _UP * 0.08, hs.q)
                 return
             elif t >= hs.snap_seen_t + p.snap_release_s and done:
                 hs.snap_seen_t = None
