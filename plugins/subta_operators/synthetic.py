@@ -140,6 +140,9 @@ class SyntheticParams(BaseModel):
     snap_wait_s: float = Field(
         3.0, ge=0, description="M2/M3: longest wait for a surface snap to set the block down; then the person "
         "lifts out of the snap and places the block themselves, s.")
+    snap_lift_out_m: float = Field(
+        0.10, gt=0, description="M2/M3: how far the person lifts the hand to get out of a snap that does not "
+        "finish, m.")
     snap_release_s: float = Field(
         0.35, ge=0, description="M2/M3: after a surface snap engages, the person lets go this long after "
         "noticing it (they relax instead of fine-positioning), s.")
@@ -865,12 +868,9 @@ class SyntheticOperator(Operator):
                 # The snap does not set the block down (the arm is held up): the person does not
                 # drop it, they lift the controller (which leaves the snap) and place it themselves.
                 hs.snap_seen_t = None
-                if hs.place_ee is not None:
-                    hs.phase = "approach"
-                    self._move(hs, t, hs.place_ee.p + _UP * (p.preplace_height_m + 0.06), hs.place_ee.q)
-                else:
-                    hs.phase = "lift"
-                    self._move(hs, t, hs.p + _UP * 0.08, hs.q)
+                # A clear lift from where the hand is now (well past the snap's release height).
+                hs.phase = "approach" if hs.place_ee is not None else "lift"
+                self._move(hs, t, hs.p + _UP * p.snap_lift_out_m, hs.q)
                 return
             elif t >= hs.snap_seen_t + p.snap_release_s and done:
                 hs.snap_seen_t = None
