@@ -16,17 +16,7 @@ from subta.contracts import HANDS
 from subta.errors import UserError
 from subta.geometry import Pose
 from subta.session.recorder import pose_columns, read_log
-
-_FACES = [(0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5)]
-
-
-def _box(ax, pose: Pose, size: np.ndarray, color, alpha: float, edge: str = "k") -> None:
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-
-    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * size / 2
-    w = pose.p + corners @ pose.rotation.T
-    ax.add_collection3d(Poly3DCollection([[w[j] for j in f] for f in _FACES], facecolor=color, edgecolor=edge,
-                                         linewidth=0.5, alpha=alpha))
+from subta.tasks.render import draw_box
 
 
 def snapshot(session_dir: Path, out: Path, tick: int | None = None) -> Path:
@@ -54,12 +44,12 @@ def snapshot(session_dir: Path, out: Path, tick: int | None = None) -> Path:
         v = [r[c] for c in pose_columns(f"tracked.{n}")]
         if np.any(np.isnan(v)):
             continue
-        _box(ax, Pose(tuple(v[:3]), tuple(v[3:])), size, (0.80, 0.62, 0.40), 0.95)
+        draw_box(ax, Pose(tuple(v[:3]), tuple(v[3:])), size, (0.80, 0.62, 0.40), 0.95)
         ax.text(v[0], v[1], v[2] + 0.03, n, fontsize=7)
     plan = json.loads(r["plan"]) if r.get("plan") else {}
     if plan.get("next_target_pose"):
         t = plan["next_target_pose"]
-        _box(ax, Pose(tuple(t[:3]), tuple(t[3:])), size, (0.9, 0.1, 0.1), 0.35, edge="r")
+        draw_box(ax, Pose(tuple(t[:3]), tuple(t[3:])), size, (0.9, 0.1, 0.1), 0.35, edge="r")
     states = []
     for h, col in zip(HANDS, ("tab:blue", "tab:green"), strict=True):
         v = [r[c] for c in pose_columns(f"{h}.ee")]

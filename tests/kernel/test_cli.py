@@ -14,8 +14,9 @@ def test_tasks_list(cli):
 def test_tasks_show(cli):
     code, out, _ = cli("tasks", "show", "horse")
     assert code == 0
-    assert "leg_front  body" in out.replace("  ", "  ") or "body" in out
-    assert "lie" in out and "perpendicular" in out
+    # The edge from a leg to the body it carries, with its Table I attributes spelled out.
+    row = next(line for line in out.splitlines() if line.split()[:2] == ["leg_front", "body"])
+    assert row.split()[2:] == ["parent", "[2,", "1,", "3,", "0]", "lie", "parallel", "right", "-"]
 
 
 def test_tasks_show_unknown(cli):
