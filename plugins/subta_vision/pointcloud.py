@@ -163,19 +163,21 @@ class PointCloudTracker(VisionTracker):
         pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
         labels = np.asarray(pcd.cluster_dbscan(eps=p.dbscan_eps_m, min_points=p.dbscan_min_points))
         found = []
-        diag = float(np.linalg.norm(self.size))
+        dims = np.sort(np.asarray(self.size))[::-1]
         for lab in range(labels.max() + 1 if len(labels) else 0):
             c = pts[labels == lab]
             if len(c) < p.min_points:
                 continue
             centre = c.mean(axis=0)
-            ext = np.ptp(c, axis=0)
-            if np.linalg.norm(ext) > diag + 0.02:  # more than one block (e.g. a stack): not acquired here
-                continue
             _, vecs = np.linalg.eigh(np.cov((c - centre).T))
             r = vecs[:, ::-1].copy()  # longest spread -> block x
             if np.linalg.det(r) < 0:
                 r[:, 2] = -r[:, 2]
+            # Extents in the cluster's own principal frame (an axis-aligned box of a yawed block is
+            # larger than the block's diagonal).
+            lo, hi = np.percentile((c - centre) @ r, [2, 98], axis=0)
+            if np.any(hi - lo > dims + 0.02):  # more than one block (e.g. a stack): not acquired here
+                continue
             best = None
             for flip in (np.diag([1, 1, 1]), np.diag([1, -1, -1]), np.diag([-1, 1, -1])):
                 init = np.eye(4)
