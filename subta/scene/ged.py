@@ -36,7 +36,6 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from collections.abc import Hashable, Mapping
-from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import networkx as nx
@@ -121,7 +120,11 @@ def networkx_costs(costs: GedCosts) -> dict[str, Any]:
     }
 
 
-@dataclass
+_EPS = 1e-9
+_FREE = -1  # not assigned yet
+_DEL = -2  # assigned to "deleted"
+
+
 class GedResult:
     """Outcome of :func:`ged`.
 
@@ -130,23 +133,98 @@ class GedResult:
     labels are left out; ``mapping`` has every pair), each a dict with ``op`` and
     ``cost``; their costs add up to ``distance``.
     ``inserted``: goal nodes no current node maps to. ``expanded``: search nodes visited.
-    ``exact``: True unless a ``max_expansions`` budget cut the search short.
+    ``exact``: True unless a ``max_expansions`` budget cut the search short (``distance``
+    is then an upper bound).
+
+    ``mapping``, ``edit_path`` and ``inserted`` are built on first access (the solver keeps
+    the optimal assignment in index form); every access after that returns the same object.
     """
 
-    distance: float
-    mapping: dict[Hashable, Hashable | None]
-    edit_path: list[dict[str, Any]]
-    inserted: list[Hashable] = field(default_factory=list)
-    expanded: int = 0
-    exact: bool = True  # False only when max_expansions stopped the search (distance is then an upper bound)
+    __slots__ = ("distance", "expanded", "exact", "_mapping", "_edit_path", "_inserted", "_src")
+
+    def __init__(self, distance: float, mapping: dict[Hashable, Hashable | None] | None = None,
+                 edit_path: list[dict[str, Any]] | None = None, inserted: list[Hashable] | None = None,
+                 expanded: int = 0, exact: bool = True):
+        self.distance = distance
+        self._mapping = mapping
+        self._edit_path = edit_path
+        self._inserted = inserted
+        self.expanded = expanded
+        self.exact = exact
+        self._src = None
+
+    @classmethod
+    def _lazy(cls, distance: float, p1: PreparedGraph, p2: PreparedGraph, phi: list[int], costs: GedCosts,
+              expanded: int, exact: bool) -> GedResult:
+        r = cls(distance, expanded=expanded, exact=exact)
+        r._src = (p1, p2, phi, costs)
+        return r
+
+    @property
+    def mapping(self) -> dict[Hashable, Hashable | None]:
+        if self._mapping is None:
+            if self._src is None:
+                self._mapping = {}
+            else:
+                p1, p2, phi, _c = self._src
+                n2 = p2.names
+                self._mapping = {a: (n2[v] if v >= 0 else None) for a, v in zip(p1.names, phi, strict=True)}
+        return self._mapping
+
+    @mapping.setter
+    def mapping(self, value: dict[Hashable, Hashable | None]) -> None:
+        self._mapping = value
+
+    @property
+    def edit_path(self) -> list[dict[str, Any]]:
+        if self._edit_path is None:
+            self._edit_path = [] if self._src is None else _edit_path(*self._src)
+        return self._edit_path
+
+    @edit_path.setter
+    def edit_path(self, value: list[dict[str, Any]]) -> None:
+        self._edit_path = value
+
+    @property
+    def inserted(self) -> list[Hashable]:
+        if self._inserted is None:
+            if self._src is None:
+                self._inserted = []
+            else:
+                _p1, p2, phi, _c = self._src
+                used = set(phi)
+                self._inserted = [p2.names[v] for v in range(p2.n) if v not in used]
+        return self._inserted
+
+    @inserted.setter
+    def inserted(self, value: list[Hashable]) -> None:
+        self._inserted = value
+
+    def __repr__(self) -> str:
+        return (f"GedResult(distance={self.distance!r}, mapping={self.mapping!r}, exact={self.exact!r}, "
+                f"expanded={self.expanded!r})")
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, GedResult):
+            return NotImplemented
+        return (self.distance, self.mapping, self.edit_path, self.inserted, self.exact) == (
+            other.distance, other.mapping, other.edit_path, other.inserted, other.exact)
+
+    __hash__ = None  # type: ignore[assignment]
 
 
-# Global, append-only registries: node labels (orientation, support) and edge attribute
-# tuples get small integer ids once, so prepared graphs and cost tables can be reused.
+# Global, append-only registries: node labels (orientation, support), edge attribute tuples,
+# "bundles" (the one or two directed edges between a node and one neighbour: (out attr id + 1,
+# in attr id + 1), 0 for absent) and "stars" (sorted tuples of bundle ids) get small integer
+# ids once, so prepared graphs and cost tables can be reused.
 _LABELS: dict[tuple, int] = {}
 _LABEL_LIST: list[tuple] = []
 _ATTRS: dict[tuple, int] = {}
 _ATTR_LIST: list[tuple] = []
+_BUNDLES: dict[tuple[int, int], int] = {}
+_BUNDLE_LIST: list[tuple[int, int]] = []
+_STAR_IDS: dict[tuple, int] = {(): 0}
+_STAR_KEYS: list[tuple] = [()]
 for _o in (1, 2, 3):
     for _s in ("table", "block", "air"):
         _LABELS[(_o, _s)] = len(_LABEL_LIST)
@@ -169,44 +247,159 @@ def _attr_id(attr: tuple) -> int:
     return k
 
 
-class PreparedGraph:
-    """A scene graph in index form (label ids, adjacency). Prepare a goal once, reuse it."""
+def _bundle_id(b: tuple[int, int]) -> int:
+    k = _BUNDLES.get(b)
+    if k is None:
+        k = _BUNDLES[b] = len(_BUNDLE_LIST)
+        _BUNDLE_LIST.append(b)
+    return k
 
-    __slots__ = ("graph", "names", "labels", "l", "out", "inn", "edges", "e", "isolated", "n", "n_edges", "_key", "aux")
+
+def _star_id(key: tuple) -> int:
+    k = _STAR_IDS.get(key)
+    if k is None:
+        k = _STAR_IDS[key] = len(_STAR_KEYS)
+        _STAR_KEYS.append(key)
+    return k
+
+
+class PreparedGraph:
+    """A scene graph in index form (label ids, adjacency). Prepare a goal once, reuse it.
+
+    Everything the solver derives from one graph alone (neighbour bundles, search order,
+    embedding indices) is computed on first use and kept, so a prepared goal pays for it once.
+    """
+
+    __slots__ = ("graph", "names", "l", "out", "inn", "edges", "n", "n_edges", "_key", "_nb", "_struct", "_goal",
+                 "aux")
 
     def __init__(self, g: nx.DiGraph):
         self.graph = g
-        names = self.names = list(g.nodes)
-        index = {n: i for i, n in enumerate(names)}
+        node = g._node
+        names = self.names = list(node)
+        index = {a: i for i, a in enumerate(names)}
         n = self.n = len(names)
-        self.labels = [(d["orientation"], d["support"]) for d in g._node.values()]
-        self.l = [_label_id(lab) for lab in self.labels]
+        labs = _LABELS
+        ls = []
+        for d in node.values():
+            lab = (d["orientation"], d["support"])
+            k = labs.get(lab)
+            ls.append(_label_id(lab) if k is None else k)
+        self.l = ls
         out: list[list[tuple[int, int]]] = [[] for _ in range(n)]
         inn: list[list[tuple[int, int]]] = [[] for _ in range(n)]
         edges: dict[tuple[int, int], int] = {}
-        e = []
+        attrs = _ATTRS
         for a, nbrs in g._adj.items():
             i = index[a]
+            oi = out[i]
             for b, d in nbrs.items():
                 j = index[b]
                 if i == j:
                     raise ValueError("scene graphs have no self-loops")
-                k = _attr_id(tuple(d["attr"]))
+                at = d["attr"]
+                if type(at) is not tuple:
+                    at = tuple(at)
+                k = attrs.get(at)
+                if k is None:
+                    k = _attr_id(at)
                 edges[(i, j)] = k
-                out[i].append((j, k))
+                oi.append((j, k))
                 inn[j].append((i, k))
-                e.append((i, j, k))
-        self.out, self.inn, self.edges, self.e = out, inn, edges, e
-        self.n_edges = len(e)
-        self.isolated = [not out[i] and not inn[i] for i in range(n)]
-        self._key = None
+        self.out, self.inn, self.edges = out, inn, edges
+        self.n_edges = len(edges)
+        self._key = self._nb = self._struct = self._goal = None
         self.aux: dict = {}
+
+    @property
+    def labels(self) -> list[tuple]:
+        return [_LABEL_LIST[k] for k in self.l]
+
+    @property
+    def e(self) -> list[tuple[int, int, int]]:
+        return [(i, j, k) for (i, j), k in self.edges.items()]
+
+    @property
+    def isolated(self) -> list[bool]:
+        return [not o and not i for o, i in zip(self.out, self.inn, strict=True)]
 
     def key(self) -> tuple:
         """Exact labelled content (names included): the memo key."""
         if self._key is None:
-            self._key = (tuple(self.names), tuple(self.l), tuple(sorted(self.e)))
+            self._key = (tuple(self.names), tuple(self.l), tuple(sorted(self.edges.items())))
         return self._key
+
+    def bundles(self) -> tuple[list[list[tuple[int, int]]], list[tuple]]:
+        """Per node: [(neighbour, bundle id)] (one entry per neighbour, both directions in one
+        bundle) and its star key (the sorted bundle ids)."""
+        if self._nb is None:
+            d: list[dict[int, list[int]]] = [{} for _ in range(self.n)]
+            for (i, j), k in self.edges.items():
+                x = d[i].get(j)
+                if x is None:
+                    d[i][j] = [k + 1, 0]
+                else:
+                    x[0] = k + 1
+                y = d[j].get(i)
+                if y is None:
+                    d[j][i] = [0, k + 1]
+                else:
+                    y[1] = k + 1
+            nb = [[(j, _bundle_id((o, i))) for j, (o, i) in di.items()] for di in d]
+            self._nb = (nb, [tuple(sorted(b for _j, b in lst)) for lst in nb])
+        return self._nb
+
+    def structure(self) -> tuple[list[int], int, list]:
+        """Search order: the connected components (largest first), each breadth first from its
+        highest-degree node, then the isolated nodes; ``n_struct`` = number of non-isolated
+        nodes; ``anchor[k]`` for order position k < n_struct: (earlier neighbour, attr id,
+        True if the edge goes from it to this node) or None for a component's first node."""
+        if self._struct is None:
+            out, inn, n = self.out, self.inn, self.n
+            deg = [len(out[i]) + len(inn[i]) for i in range(n)]
+            seen = [False] * n
+            comps = []
+            for start in sorted(range(n), key=deg.__getitem__, reverse=True):
+                if seen[start] or not deg[start]:
+                    continue
+                seen[start] = True
+                comp, anc = [start], [None]
+                k = 0
+                while k < len(comp):
+                    x = comp[k]
+                    k += 1
+                    for y, a in out[x]:
+                        if not seen[y]:
+                            seen[y] = True
+                            comp.append(y)
+                            anc.append((x, a, True))
+                    for y, a in inn[x]:
+                        if not seen[y]:
+                            seen[y] = True
+                            comp.append(y)
+                            anc.append((x, a, False))
+                comps.append((comp, anc))
+            comps.sort(key=lambda c: -len(c[0]))
+            order = [i for c in comps for i in c[0]]
+            anchor = [a for c in comps for a in c[1]]
+            n_struct = len(order)
+            order += [i for i in range(n) if not deg[i]]
+            self._struct = (order, n_struct, anchor)
+        return self._struct
+
+    def goal_index(self) -> tuple[dict, dict, dict]:
+        """As a goal: (successors by (node, attr), predecessors by (node, attr), nodes by label)."""
+        if self._goal is None:
+            succ: dict[tuple[int, int], list[int]] = {}
+            pred: dict[tuple[int, int], list[int]] = {}
+            for (i, j), k in self.edges.items():
+                succ.setdefault((i, k), []).append(j)
+                pred.setdefault((j, k), []).append(i)
+            bylab: dict[int, list[int]] = {}
+            for v, lab in enumerate(self.l):
+                bylab.setdefault(lab, []).append(v)
+            self._goal = (succ, pred, bylab)
+        return self._goal
 
 
 def prepare(g: nx.DiGraph | PreparedGraph) -> PreparedGraph:
@@ -214,30 +407,76 @@ def prepare(g: nx.DiGraph | PreparedGraph) -> PreparedGraph:
 
 
 class _Tables:
-    """Savings tables of one cost setting over the registered labels and attributes."""
+    """Savings tables of one cost setting over the registered labels and attributes, and the
+    memoised star values (best matching of two neighbour-bundle multisets)."""
 
     def __init__(self, c: GedCosts):
+        self.costs = c
         self.full_n = c.node_del + c.node_ins
         self.full_e = c.edge_del + c.edge_ins
         self.part_n = max(0.0, self.full_n - min(c.node_subst_orientation, c.node_subst_support))
-        self.part_e = max(0.0, self.full_e - c.edge_subst)
-        self.n_lab = len(_LABEL_LIST)
-        self.n_attr = len(_ATTR_LIST)
-        self.lab_sav = [[self.full_n - node_subst_cost({"orientation": a[0], "support": a[1]},
-                                                       {"orientation": b[0], "support": b[1]}, c)
-                         for b in _LABEL_LIST] for a in _LABEL_LIST]
-        self.se = [[self.full_e - min(edge_subst_cost(a, b, c), self.full_e) for b in _ATTR_LIST]
-                   for a in _ATTR_LIST]
+        self.stars = np.full((64, 64), np.nan)
+        self.vec: dict = {}  # (id(goal), goal node, bundle) -> savings over goal nodes (see _Solver._vec)
+        self.n_lab = self.n_attr = -1
+        self.refresh()
+
+    def refresh(self) -> None:
+        c = self.costs
+        if self.n_lab != len(_LABEL_LIST):
+            self.n_lab = len(_LABEL_LIST)
+            self.lab_sav = [[self.full_n - node_subst_cost({"orientation": a[0], "support": a[1]},
+                                                           {"orientation": b[0], "support": b[1]}, c)
+                             for b in _LABEL_LIST] for a in _LABEL_LIST]
+            self.lab_np = np.asarray(self.lab_sav, dtype=float)
+        if self.n_attr != len(_ATTR_LIST):
+            self.n_attr = len(_ATTR_LIST)
+            fe = self.full_e
+            self.se = [[fe - min(edge_subst_cost(a, b, c), fe) for b in _ATTR_LIST] for a in _ATTR_LIST]
+            # sx[a + 1][b + 1] = se[a][b]; row / column 0: one side has no edge (saves nothing)
+            self.sx = [[0.0] * (self.n_attr + 1)] + [[0.0] + row for row in self.se]
+
+    def star_matrix(self) -> np.ndarray:
+        m = self.stars
+        if m.shape[0] < len(_STAR_KEYS):
+            size = m.shape[0]
+            while size < len(_STAR_KEYS):
+                size *= 2
+            big = np.full((size, size), np.nan)
+            big[: m.shape[0], : m.shape[0]] = m
+            self.stars = m = big
+        return m
+
+    def bundle_sav(self, p: int, q: int) -> float:
+        a, b = _BUNDLE_LIST[p], _BUNDLE_LIST[q]
+        sx = self.sx
+        return sx[a[0]][b[0]] + sx[a[1]][b[1]]
+
+    def star_fill(self, ri: np.ndarray, ci: np.ndarray) -> None:
+        m = self.star_matrix()
+        for i, j in {(int(a), int(b)) for a, b in zip(ri.tolist(), ci.tolist(), strict=True)}:
+            x, y = _STAR_KEYS[i], _STAR_KEYS[j]
+            if not x or not y:
+                m[i, j] = 0.0
+                continue
+            bs = self.bundle_sav
+            w = [[bs(a, b) for b in y] for a in x]
+            if len(x) == 1 or len(y) == 1:
+                m[i, j] = max(max(r) for r in w)
+                continue
+            if len(x) > len(y):
+                w = [list(col) for col in zip(*w, strict=True)]
+            m[i, j] = _hungarian_max(w)[0]
 
 
 _TABLES: dict[GedCosts, _Tables] = {}
-_STARS: dict[tuple, dict] = {}  # per (costs, number of attrs): star ids and their matching values
 
 
 def _tables(c: GedCosts) -> _Tables:
     t = _TABLES.get(c)
-    if t is None or t.n_lab != len(_LABEL_LIST) or t.n_attr != len(_ATTR_LIST):
+    if t is None:
         t = _TABLES[c] = _Tables(c)
+    elif t.n_lab != len(_LABEL_LIST) or t.n_attr != len(_ATTR_LIST):
+        t.refresh()
     return t
 
 
@@ -317,411 +556,64 @@ def _lsa_max(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # --- the solver -------------------------------------------------------------------------------
 
 
+def _isolated_solve(rows: list[int], cols: list[int], lab_sav: list[list[float]],
+                    full_n: float) -> tuple[float, list[tuple[int, int]]]:
+    """Best node savings pairing current-label list ``rows`` with goal-label list ``cols``.
+
+    Exact label matches first (optimal: the node cost is a weighted Hamming metric, so
+    swapping towards an exact match never loses), then a Hungarian on the rest.
+    Returns the value and pairs (row position, col position) with positive saving."""
+    val = 0.0
+    pairs: list[tuple[int, int]] = []
+    by_lab: dict[int, list[int]] = {}
+    for k, lab in enumerate(cols):
+        by_lab.setdefault(lab, []).append(k)
+    rest_r, taken = [], set()
+    for k, lab in enumerate(rows):
+        lst = by_lab.get(lab)
+        if lst:
+            c = lst.pop()
+            taken.add(c)
+            pairs.append((k, c))
+            val += full_n
+        else:
+            rest_r.append(k)
+    rest_c = [k for k in range(len(cols)) if k not in taken]
+    if rest_r and rest_c:
+        w = [[max(0.0, lab_sav[rows[r]][cols[c]]) for c in rest_c] for r in rest_r]
+        flip = len(rest_r) > len(rest_c)
+        if flip:
+            w = [list(col) for col in zip(*w, strict=True)]
+        v, col = _hungarian_max(w)
+        val += v
+        for i, j in enumerate(col):
+            r, c = (rest_r[j], rest_c[i]) if flip else (rest_r[i], rest_c[j])
+            if lab_sav[rows[r]][cols[c]] > _EPS:
+                pairs.append((r, c))
+    return val, pairs
+
+
 class _Solver:
     def __init__(self, g1: PreparedGraph, g2: PreparedGraph, costs: GedCosts, max_expansions: int | None = None):
         self.g1, self.g2, self.costs = g1, g2, costs
         self.limit = max_expansions
         self.aborted = False
         t = self.t = _tables(costs)
-        self.full_n, self.full_e, self.part_n, self.part_e = t.full_n, t.full_e, t.part_n, t.part_e
-        self.n_lab = t.n_lab
-        self.lab_sav = t.lab_sav
-        self.se = t.se
-        self.l1, self.l2 = g1.l, g2.l
-        self.out1, self.in1, self.out2, self.in2 = g1.out, g1.inn, g2.out, g2.inn
-        self.e1, self.e2 = g1.e, g2.e
-        self.e2map = g2.edges
+        self.full_n, self.full_e = t.full_n, t.full_e
         self.const = (costs.node_del * g1.n + costs.node_ins * g2.n + costs.edge_del * g1.n_edges
                       + costs.edge_ins * g2.n_edges)
-        self.order, self.n_struct = self._order()
-        self.iso_memo: dict[tuple, float] = {}
         self.expanded = 0
 
-    def _order(self) -> tuple[list[int], int]:
-        g1 = self.g1
-        if not g1.n_edges:
-            return list(range(g1.n)), 0
-        nbrs = [{j for j, _ in g1.out[i]} | {j for j, _ in g1.inn[i]} for i in range(g1.n)]
-        seen = [False] * g1.n
-        comps: list[list[int]] = []
-        for start in sorted(range(g1.n), key=lambda i: -len(nbrs[i])):
-            if seen[start] or g1.isolated[start]:
-                continue
-            comp = [start]
-            seen[start] = True
-            k = 0
-            while k < len(comp):
-                x = comp[k]
-                k += 1
-                for y in sorted(nbrs[x], key=lambda i: -len(nbrs[i])):
-                    if not seen[y]:
-                        seen[y] = True
-                        comp.append(y)
-            comps.append(comp)
-        comps.sort(key=len, reverse=True)
-        order = [i for comp in comps for i in comp]
-        n_struct = len(order)
-        order += [i for i in range(g1.n) if g1.isolated[i]]
-        return order, n_struct
-
-    def _gain(self, phi: list[int], u: int, v: int) -> float:
-        """Savings of assigning u -> v given the assigned nodes (node pair + decided edges)."""
-        if v < 0:
-            return 0.0
-        g = self.lab_sav[self.l1[u]][self.l2[v]]
-        e2map, se = self.e2map, self.se
-        for j, a in self.out1[u]:
-            pj = phi[j]
-            if pj >= 0:
-                b = e2map.get((v, pj))
-                if b is not None:
-                    g += se[a][b]
-        for j, a in self.in1[u]:
-            pj = phi[j]
-            if pj >= 0:
-                b = e2map.get((pj, v))
-                if b is not None:
-                    g += se[a][b]
-        return g
-
-    def _pool(self, c1: dict, c2: dict, n1: int, n2: int, full: float, part: float) -> float:
-        """Bound on the savings of matching edge multisets ``c1`` and ``c2`` (attr id -> count).
-
-        ``m`` equal pairs at most save ``full`` each; any other pair saves at most the best
-        saving of an unequal attribute pair present in the two pools."""
-        m = 0
-        for k, x in c1.items():
-            y = c2.get(k)
-            if y:
-                m += x if x < y else y
-        k = n1 if n1 < n2 else n2
-        if k == m or part <= 0.0:
-            return m * full
-        se = self.se
-        best = 0.0
-        for a in c1:
-            row = se[a]
-            for b in c2:
-                if a != b and row[b] > best:
-                    best = row[b]
-        return m * full + (k - m) * best
-
-    def _bound(self, phi: list[int], used: list[bool], c1: list[int], c2: list[int], n_free1: int,
-               n_free2: int) -> float:
-        """Upper bound on the savings the unassigned current nodes can still add."""
-        m = 0
-        for k in range(self.n_lab):
-            x, y = c1[k], c2[k]
-            m += x if x < y else y
-        k = n_free1 if n_free1 < n_free2 else n_free2
-        b = m * self.full_n + (k - m) * self.part_n
-        full_e, part_e = self.full_e, self.part_e
-        # edges between two unassigned current nodes against edges between two free goal nodes
-        pa: dict = {}
-        na = 0
-        for i, j, a in self.e1:
-            if phi[i] == _FREE and phi[j] == _FREE:
-                pa[a] = pa.get(a, 0) + 1
-                na += 1
-        if na:
-            pb: dict = {}
-            nb = 0
-            for x, y, a in self.e2:
-                if not used[x] and not used[y]:
-                    pb[a] = pb.get(a, 0) + 1
-                    nb += 1
-            if nb:
-                b += self._pool(pa, pb, na, nb, full_e, part_e)
-        # per assigned node and direction: its undecided edges against its image's free edges
-        out1, in1, out2, in2 = self.out1, self.in1, self.out2, self.in2
-        for i in self.assigned:
-            v = phi[i]
-            if v < 0:
-                continue
-            for lst1, lst2 in ((out1[i], out2[v]), (in1[i], in2[v])):
-                p1: dict = {}
-                n1 = 0
-                for j, a in lst1:
-                    if phi[j] == _FREE:
-                        p1[a] = p1.get(a, 0) + 1
-                        n1 += 1
-                if not n1:
-                    continue
-                p2: dict = {}
-                n2 = 0
-                for y, a in lst2:
-                    if not used[y]:
-                        p2[a] = p2.get(a, 0) + 1
-                        n2 += 1
-                if n2:
-                    b += self._pool(p1, p2, n1, n2, full_e, part_e)
-        return b
-
-    def _isolated_solve(self, rows: list[int], cols: list[int]) -> tuple[float, list[tuple[int, int]]]:
-        """Best node savings pairing current-label list ``rows`` with goal-label list ``cols``.
-
-        Exact label matches first (optimal: the node cost is a weighted Hamming metric, so
-        swapping towards an exact match never loses), then a Hungarian on the rest.
-        Returns the value and pairs (row position, col position) with positive saving."""
-        val = 0.0
-        pairs: list[tuple[int, int]] = []
-        by_lab: dict[int, list[int]] = {}
-        for k, lab in enumerate(cols):
-            by_lab.setdefault(lab, []).append(k)
-        rest_r, taken = [], set()
-        for k, lab in enumerate(rows):
-            lst = by_lab.get(lab)
-            if lst:
-                c = lst.pop()
-                taken.add(c)
-                pairs.append((k, c))
-                val += self.full_n
-            else:
-                rest_r.append(k)
-        rest_c = [k for k in range(len(cols)) if k not in taken]
-        if rest_r and rest_c:
-            ls = self.lab_sav
-            w = [[max(0.0, ls[rows[r]][cols[c]]) for c in rest_c] for r in rest_r]
-            flip = len(rest_r) > len(rest_c)
-            if flip:
-                w = [list(col) for col in zip(*w, strict=True)]
-            v, col = _hungarian_max(w)
-            val += v
-            for i, j in enumerate(col):
-                r, c = (rest_r[j], rest_c[i]) if flip else (rest_r[i], rest_c[j])
-                if ls[rows[r]][cols[c]] > _EPS:
-                    pairs.append((r, c))
-        return val, pairs
-
-    def _isolated_value(self, c1: list[int], c2: list[int]) -> float:
-        """Exact best node savings of the remaining (isolated) current nodes, by label counts."""
-        key = (tuple(c1), tuple(c2))
-        val = self.iso_memo.get(key)
-        if val is None:
-            rows = [k for k in range(self.n_lab) for _ in range(c1[k])]
-            cols = [k for k in range(self.n_lab) for _ in range(c2[k])]
-            val = self._isolated_solve(rows, cols)[0]
-            self.iso_memo[key] = val
-        return val
-
-    def _isolated_assign(self, phi: list[int], used: list[bool]) -> None:
-        """Materialise an optimal assignment of the unassigned isolated nodes."""
-        rest = [u for u in self.order[self.n_struct:] if phi[u] == _FREE]
-        if not rest:
-            return
-        free = [v for v in range(self.g2.n) if not used[v]]
-        _val, pairs = self._isolated_solve([self.l1[u] for u in rest], [self.l2[v] for v in free])
-        for u in rest:
-            phi[u] = _DEL
-        for r, c in pairs:
-            phi[rest[r]] = free[c]
-            used[free[c]] = True
-
-    def _counts1(self, us: list[int]) -> list[int]:
-        c = [0] * self.n_lab
-        for u in us:
-            c[self.l1[u]] += 1
-        return c
-
-    def _counts2(self, vs: list[int]) -> list[int]:
-        c = [0] * self.n_lab
-        for v in vs:
-            c[self.l2[v]] += 1
-        return c
-
-    # --- search ------------------------------------------------------------------------------
-
-    def solve(self, hint: Mapping[int, int | None] | None) -> tuple[float, list[int]]:
-        g1, g2 = self.g1, self.g2
-        n1, n2 = g1.n, g2.n
-        phi = [_FREE] * n1
-        used = [False] * n2
-        c1 = [0] * self.n_lab
-        c2 = [0] * self.n_lab
-        for u in range(n1):
-            c1[self.l1[u]] += 1
-        for v in range(n2):
-            c2[self.l2[v]] += 1
-        self.assigned: list[int] = []
-        root_bound = self.root_bound = self._bound(phi, used, c1, c2, n1, n2)
-        # incumbent: greedy completion of the hint, greedy runs from each root image
-        inc_phi, inc_val = self._greedy(hint)
-        self.best_val = inc_val
-        self.best_phi = inc_phi
-        if root_bound > self.best_val + _EPS:
-            self._lap_solve()
-        return self.const - self.best_val, self.best_phi
-
-    def _greedy(self, hint: Mapping[int, int | None] | None) -> tuple[list[int], float]:
-        """Incumbent: the hint completed greedily, and greedy runs from every root image."""
-        best_phi, best_val = None, -1.0
-        runs: list[dict[int, int]] = []
-        if hint:
-            runs.append(dict(hint))
-        if self.n_struct:
-            u0 = self.order[0]
-            l0 = self.l1[u0]
-            roots = [v for v in range(self.g2.n) if self.l2[v] == l0] or list(range(self.g2.n))
-            runs.extend({u0: v} for v in roots)
-        if not runs:
-            runs.append({})
-        for seed in runs:
-            phi, val = self._greedy_run(seed)
-            if val > best_val + _EPS:
-                best_phi, best_val = phi, val
-                if best_val >= self.root_bound - _EPS:
-                    break
-        return best_phi, best_val
-
-    def _greedy_run(self, seed: Mapping[int, int | None]) -> tuple[list[int], float]:
-        n2 = self.g2.n
-        phi = [_FREE] * self.g1.n
-        used = [False] * n2
-        out1, in1, out2, in2 = self.out1, self.in1, self.out2, self.in2
-        val = 0.0
-        for u in self.order[: self.n_struct]:
-            choice, gain = _DEL, 0.0
-            h = seed.get(u, _FREE)
-            if h is not None and 0 <= h < n2 and not used[h]:
-                choice, gain = h, self._gain(phi, u, h)
-            else:
-                cand = set()
-                for j, _a in out1[u]:
-                    pj = phi[j]
-                    if pj >= 0:
-                        cand.update(y for y, _b in in2[pj] if not used[y])
-                for j, _a in in1[u]:
-                    pj = phi[j]
-                    if pj >= 0:
-                        cand.update(y for y, _b in out2[pj] if not used[y])
-                if not cand:
-                    cand = [v for v in range(n2) if not used[v]]
-                for v in sorted(cand):
-                    g = self._gain(phi, u, v)
-                    if g > gain + _EPS:
-                        choice, gain = v, g
-            phi[u] = choice
-            if choice >= 0:
-                used[choice] = True
-            val += gain
-        if self.n_struct < self.g1.n:
-            rest1 = self.order[self.n_struct:]
-            free = [v for v in range(n2) if not used[v]]
-            val += self._isolated_value(self._counts1(rest1), self._counts2(free))
-            self._isolated_assign(phi, used)
-        return phi, val
-
-    # --- assignment-bound search (numpy / scipy) -------------------------------------------------
-    #
-    # Bound at a search node: a maximum-weight assignment (scipy's linear_sum_assignment)
-    # of the free current nodes to the free goal nodes (not assigning = deleting, weight 0)
-    # with weight(u, v) = node saving + exact saving of u's edges to already assigned nodes
-    # (kept incrementally in ``f``) + half the best matching of u's edges to free current
-    # nodes against v's edges to free goal nodes, per direction (an edge between two free
-    # nodes is counted half at each end). Star values depend on the two attribute multisets
-    # only and are memoised in a table indexed by star ids.
-
-    def _star_id(self, key: tuple) -> int:
-        st = self.stars
-        k = st["ids"].get(key)
-        if k is None:
-            k = st["ids"][key] = len(st["keys"])
-            st["keys"].append(key)
-            m = st["m"]
-            if k >= m.shape[0]:
-                big = np.full((2 * m.shape[0], 2 * m.shape[0]), np.nan)
-                big[: m.shape[0], : m.shape[0]] = m
-                st["m"] = big
-        return k
-
-    def _star_fill(self, ri: np.ndarray, ci: np.ndarray) -> None:
-        m, keys, se = self.stars["m"], self.stars["keys"], self.se
-        for i, j in {(int(a), int(b)) for a, b in zip(ri.tolist(), ci.tolist(), strict=True)}:
-            x, y = keys[i], keys[j]
-            if not x or not y:
-                m[i, j] = 0.0
-                continue
-            w = np.array([[se[a][b] for b in y] for a in x])
-            r, c = _lsa_max(w)
-            m[i, j] = float(w[r, c].sum())
-
-    def _lap_solve(self) -> None:
-        g1, g2 = self.g1, self.g2
-        n1, n2 = g1.n, g2.n
-        skey = (self.costs, len(_ATTR_LIST))
-        st = _STARS.get(skey)
-        if st is None:
-            st = _STARS[skey] = {"ids": {}, "keys": [], "m": np.full((64, 64), np.nan)}
-        self.stars = st
-        self._star_id(())
-        aux = g2.aux.get(skey)
-        if aux is None:
-            ko = [tuple(sorted(b for _y, b in g2.out[v])) for v in range(n2)]
-            ki = [tuple(sorted(b for _y, b in g2.inn[v])) for v in range(n2)]
-            aux = g2.aux[skey] = (ko, ki, [self._star_id(k) for k in ko], [self._star_id(k) for k in ki], {})
-        self.k2o, self.k2i = list(aux[0]), list(aux[1])
-        self.s2o, self.s2i = np.array(aux[2], dtype=np.intp), np.array(aux[3], dtype=np.intp)
-        self.vec = aux[4]
-        self.k1o = [tuple(sorted(a for _j, a in g1.out[u])) for u in range(n1)]
-        self.k1i = [tuple(sorted(a for _j, a in g1.inn[u])) for u in range(n1)]
-        self.s1o = np.array([self._star_id(k) for k in self.k1o], dtype=np.intp)
-        self.s1i = np.array([self._star_id(k) for k in self.k1i], dtype=np.intp)
-        ls = np.asarray(self.lab_sav, dtype=float)
-        self.nsav = ls[np.ix_(g1.l, g2.l)]
-        phi = [_FREE] * n1
-        used = [False] * n2
-        self._lap_dfs(phi, used, np.zeros((n1, n2)), 0.0)
-
-    def _vec(self, v: int, a: int, out: bool) -> np.ndarray:
-        """Over goal nodes w: saving of a current edge with attr ``a`` matched to v->w (out) or w->v."""
-        key = (v, a, out)
-        r = self.vec.get(key)
-        if r is None:
-            r = np.zeros(self.g2.n)
-            se_a = self.se[a]
-            for w, b in (self.out2[v] if out else self.in2[v]):
-                r[w] = se_a[b]
-            self.vec[key] = r
-        return r
-
-    def _lap_bound(self, phi: list[int], used: list[bool], f: np.ndarray) -> tuple:
-        rows = [u for u in range(len(phi)) if phi[u] == _FREE]
-        cols = [v for v in range(len(used)) if not used[v]]
-        k1o, k1i = self.k1o, self.k1i
-        exact = not any(k1o[u] or k1i[u] for u in rows)
-        if not rows or not cols:
-            return 0.0, rows, cols, [], [], exact
-        ix = np.ix_(rows, cols)
-        w = self.nsav[ix] + f[ix]
-        if not exact and self.full_e > 0:
-            m = self.stars["m"]
-            a1, b1 = self.s1o[rows], self.s2o[cols]
-            a2, b2 = self.s1i[rows], self.s2i[cols]
-            so = m[np.ix_(a1, b1)]
-            si = m[np.ix_(a2, b2)]
-            if np.isnan(so).any():
-                bad = np.nonzero(np.isnan(so))
-                self._star_fill(a1[bad[0]], b1[bad[1]])
-                so = self.stars["m"][np.ix_(a1, b1)]
-            if np.isnan(si).any():
-                bad = np.nonzero(np.isnan(si))
-                self._star_fill(a2[bad[0]], b2[bad[1]])
-                si = self.stars["m"][np.ix_(a2, b2)]
-            w += 0.5 * (so + si)
-        np.maximum(w, 0.0, out=w)
-        r, c = _lsa_max(w)
-        vals = w[r, c]
-        sel = vals > _EPS
-        return float(vals.sum()), rows, cols, r[sel].tolist(), c[sel].tolist(), exact
+    # --- values ----------------------------------------------------------------------------------
 
     def _value(self, phi: list[int]) -> float:
-        ls, l1, l2 = self.lab_sav, self.l1, self.l2
+        ls, l1, l2 = self.t.lab_sav, self.g1.l, self.g2.l
         val = 0.0
         for u, v in enumerate(phi):
             if v >= 0:
                 val += ls[l1[u]][l2[v]]
-        e2map, se = self.e2map, self.se
-        for i, j, a in self.e1:
+        e2map, se = self.g2.edges, self.t.se
+        for (i, j), a in self.g1.edges.items():
             vi, vj = phi[i], phi[j]
             if vi >= 0 and vj >= 0:
                 b = e2map.get((vi, vj))
@@ -729,19 +621,452 @@ class _Solver:
                     val += se[a][b]
         return val
 
+    def _gain(self, phi: list[int], u: int, v: int) -> float:
+        """Savings of assigning u -> v given the assigned nodes (node pair + decided edges)."""
+        g = self.t.lab_sav[self.g1.l[u]][self.g2.l[v]]
+        e2map, se = self.g2.edges, self.t.se
+        for j, a in self.g1.out[u]:
+            pj = phi[j]
+            if pj >= 0:
+                b = e2map.get((v, pj))
+                if b is not None:
+                    g += se[a][b]
+        for j, a in self.g1.inn[u]:
+            pj = phi[j]
+            if pj >= 0:
+                b = e2map.get((pj, v))
+                if b is not None:
+                    g += se[a][b]
+        return g
+
+    def _complete(self, phi: list[int], used: list[bool], nodes: list[int]) -> None:
+        """Greedy: each free node of ``nodes`` in turn to its best free goal node (or deleted)."""
+        n2 = self.g2.n
+        for u in nodes:
+            if phi[u] != _FREE:
+                continue
+            best, bv = _DEL, _EPS
+            for v in range(n2):
+                if not used[v]:
+                    g = self._gain(phi, u, v)
+                    if g > bv:
+                        best, bv = v, g
+            phi[u] = best
+            if best >= 0:
+                used[best] = True
+
+    def _greedy_run(self, phi: list[int], used: list[bool], nodes: list[int], root: int) -> None:
+        """One greedy pass over ``nodes`` (breadth-first order of one component) with the first
+        node at goal node ``root``: each next node to the free goal node next to its assigned
+        neighbours' images (any free goal node if there is none) with the best gain."""
+        out1, in1, out2, in2 = self.g1.out, self.g1.inn, self.g2.out, self.g2.inn
+        n2 = self.g2.n
+        for k, u in enumerate(nodes):
+            if k == 0:
+                phi[u] = root
+                used[root] = True
+                continue
+            cand = set()
+            for j, _a in out1[u]:
+                pj = phi[j]
+                if pj >= 0:
+                    cand.update(y for y, _b in in2[pj] if not used[y])
+            for j, _a in in1[u]:
+                pj = phi[j]
+                if pj >= 0:
+                    cand.update(y for y, _b in out2[pj] if not used[y])
+            if not cand:
+                cand = [v for v in range(n2) if not used[v]]
+            choice, gain = _DEL, _EPS
+            for v in sorted(cand):
+                g = self._gain(phi, u, v)
+                if g > gain:
+                    choice, gain = v, g
+            phi[u] = choice
+            if choice >= 0:
+                used[choice] = True
+
+    def _greedy_components(self, phi: list[int], used: list[bool], nodes: list[int]) -> None:
+        """Greedy incumbent for the components (``nodes``, consecutive in search order) that have
+        no exact embedding: per component, one greedy pass from every free goal node with the
+        first node's label (every free goal node if none has it); the best pass is kept."""
+        order, _ns, anchor = self.g1.structure()
+        at = {u: k for k, u in enumerate(order)}
+        l1, l2 = self.g1.l, self.g2.l
+        start = 0
+        while start < len(nodes):
+            end = start + 1
+            while end < len(nodes) and anchor[at[nodes[end]]] is not None:
+                end += 1
+            comp = nodes[start:end]
+            start = end
+            lab = l1[comp[0]]
+            roots = [v for v in range(self.g2.n) if not used[v] and l2[v] == lab] or \
+                [v for v in range(self.g2.n) if not used[v]]
+            best, best_val = None, -1.0
+            for root in roots:
+                ph, us = list(phi), list(used)
+                self._greedy_run(ph, us, comp, root)
+                val = self._value(ph)
+                if val > best_val + _EPS:
+                    best, best_val = (ph, us), val
+            if best is None:
+                for u in comp:
+                    phi[u] = _DEL
+                continue
+            phi[:], used[:] = best
+
+    def _isolated_assign(self, phi: list[int], used: list[bool], rest: list[int]) -> float:
+        """Optimal assignment of the isolated nodes ``rest`` (by labels) to the free goal nodes."""
+        for u in rest:
+            phi[u] = _DEL
+        free = [v for v in range(self.g2.n) if not used[v]]
+        if not rest or not free:
+            return 0.0
+        l1, l2 = self.g1.l, self.g2.l
+        val, pairs = _isolated_solve([l1[u] for u in rest], [l2[v] for v in free], self.t.lab_sav, self.full_n)
+        for r, c in pairs:
+            phi[rest[r]] = free[c]
+            used[free[c]] = True
+        return val
+
+    # --- fast path: exact labelled embedding ------------------------------------------------------
+
+    def _embed(self) -> tuple[list[int], float, bool]:
+        """Incumbent: each connected component of ``current`` embedded into the goal with equal
+        labels and equal edge attributes (backtracking within the component, bounded), the
+        components that do not embed completed greedily, the isolated nodes assigned
+        optimally by label. Returns (mapping, value, proven): ``proven`` when the value meets
+        the label-multiset bound (then it is optimal and no search is needed)."""
+        g1, g2 = self.g1, self.g2
+        order, ns, anchor = g1.structure()
+        succ2, pred2, bylab2 = g2.goal_index()
+        n1, n2 = g1.n, g2.n
+        l1, l2 = g1.l, g2.l
+        out1, in1, e2 = g1.out, g1.inn, g2.edges
+        phi = [_FREE] * n1
+        used = [False] * n2
+        failed: list[int] = []
+        start = 0
+        while start < ns:
+            end = start + 1
+            while end < ns and anchor[end] is not None:
+                end += 1
+            # component = order[start:end]; depth-first over its positions
+            cand: list = [None] * (end - start)
+            ptr = [0] * (end - start)
+            pos, steps, budget = start, 0, 16 * (end - start) + 32
+            while start <= pos < end:
+                u = order[pos]
+                q = pos - start
+                lst = cand[q]
+                if lst is None:
+                    anc = anchor[pos]
+                    if anc is None:
+                        lst = bylab2.get(l1[u], ())
+                    else:
+                        x, a, fwd = anc
+                        lst = (succ2 if fwd else pred2).get((phi[x], a), ())
+                    cand[q] = lst
+                    k = 0
+                else:
+                    k = ptr[q]
+                    v = phi[u]
+                    if v >= 0:
+                        used[v] = False
+                        phi[u] = _FREE
+                lu = l1[u]
+                found = -1
+                nl = len(lst)
+                while k < nl:
+                    w = lst[k]
+                    k += 1
+                    steps += 1
+                    if used[w] or l2[w] != lu:
+                        continue
+                    for j, a in out1[u]:
+                        pj = phi[j]
+                        if pj >= 0 and e2.get((w, pj)) != a:
+                            break
+                    else:
+                        for j, a in in1[u]:
+                            pj = phi[j]
+                            if pj >= 0 and e2.get((pj, w)) != a:
+                                break
+                        else:
+                            found = w
+                            break
+                if found < 0:
+                    cand[q] = None
+                    pos -= 1
+                    if steps > budget:
+                        break
+                    continue
+                ptr[q] = k
+                phi[u] = found
+                used[found] = True
+                pos += 1
+            if pos < end:  # no embedding found: undo the component
+                for u in order[start:end]:
+                    v = phi[u]
+                    if v >= 0:
+                        used[v] = False
+                    phi[u] = _FREE
+                failed.extend(order[start:end])
+            start = end
+        if failed:
+            self._greedy_components(phi, used, failed)
+            self._isolated_assign(phi, used, order[ns:])
+            return phi, self._value(phi), False
+        val = ns * self.full_n + g1.n_edges * self.full_e
+        if ns < n1:
+            val += self._isolated_assign(phi, used, order[ns:])
+        # bound: label multisets for the nodes, every current edge saved in full
+        if val >= n1 * self.full_n + g1.n_edges * self.full_e - _EPS:
+            return phi, val, True
+        c2 = {lab: len(vs) for lab, vs in bylab2.items()}
+        m = 0
+        for lab in l1:
+            k = c2.get(lab)
+            if k:
+                m += 1
+                c2[lab] = k - 1
+        k = n1 if n1 < n2 else n2
+        ub = m * self.full_n + (k - m) * self.t.part_n + g1.n_edges * self.full_e
+        return phi, val, val >= ub - _EPS
+
+    def _from_hint(self, hint: Mapping[int, int | None]) -> list[int]:
+        phi = [_FREE] * self.g1.n
+        used = [False] * self.g2.n
+        for u, v in hint.items():
+            if v is None:
+                phi[u] = _DEL
+            elif 0 <= v < self.g2.n and not used[v]:
+                phi[u] = v
+                used[v] = True
+        order, ns, _a = self.g1.structure()
+        self._complete(phi, used, order[:ns])
+        self._isolated_assign(phi, used, [u for u in order[ns:] if phi[u] == _FREE])
+        return phi
+
+    def solve(self, hint: Mapping[int, int | None] | None) -> tuple[float, list[int]]:
+        phi, val, proven = self._embed()
+        if not proven and hint:
+            h = self._from_hint(hint)
+            hv = self._value(h)
+            if hv > val + _EPS:
+                phi, val = h, hv
+        self.best_phi, self.best_val = phi, val
+        if not proven:
+            self._search()
+        return self.const - self.best_val, self.best_phi
+
+    # --- assignment-bound search (numpy / scipy) -------------------------------------------------
+    #
+    # Bound at a search node: a maximum-weight assignment (scipy's linear_sum_assignment) of
+    # the free current nodes to the free goal nodes (not assigning = deleting, weight 0) with
+    # weight(u, v) = node saving + exact saving of u's edges to already assigned nodes (kept
+    # incrementally in ``f``) + half the best matching of u's *neighbour bundles* (the one or
+    # two directed edges between u and one free neighbour, taken together) against v's
+    # bundles to free goal nodes. A bundle pair saves se(out, out') + se(in, in'); every edge
+    # between two free nodes is credited half at each end, so the bound is admissible, and
+    # taking both directions of a neighbour relation together is tighter than matching the
+    # out- and in-edges separately. Star values depend on the two bundle multisets only and
+    # are memoised per cost setting.
+
+    def _search(self) -> None:
+        g1, g2, t = self.g1, self.g2, self.t
+        n1, n2 = g1.n, g2.n
+        nb1, k1 = g1.bundles()
+        nb2, k2 = g2.bundles()
+        aux = g2.aux.get("stars")
+        if aux is None:
+            aux = g2.aux["stars"] = [_star_id(k) for k in k2]
+        self.nb1, self.nb2 = nb1, nb2
+        self.k1, self.k2 = list(k1), list(k2)
+        self.s1 = np.array([_star_id(k) for k in k1], dtype=np.intp)
+        self.s2 = np.array(aux, dtype=np.intp)
+        vec = g2.aux.get(self.costs)
+        if vec is None:
+            vec = g2.aux[self.costs] = {}
+        self.vec = vec
+        self.nsav = t.lab_np[np.ix_(g1.l, g2.l)]
+        self.order = g1.structure()[0]
+        self.root_bound = float("inf")
+        self._dfs([_FREE] * n1, [False] * n2, np.zeros((n1, n2)), 0.0)
+
+    def _vec(self, v: int, p: int) -> np.ndarray:
+        """Over goal nodes w: saving of a current bundle ``p`` (of a node j towards a node
+        mapped to v) when j is mapped to w."""
+        key = (v, p)
+        r = self.vec.get(key)
+        if r is None:
+            r = np.zeros(self.g2.n)
+            bs = self.t.bundle_sav
+            for w, q in self.nb2[v]:
+                # nb2[v] holds v's bundle towards w; w's bundle towards v swaps the directions
+                a, b = _BUNDLE_LIST[q]
+                r[w] = bs(p, _bundle_id((b, a)))
+            self.vec[key] = r
+        return r
+
+    def _bound(self, phi: list[int], used: list[bool], f: np.ndarray) -> tuple:
+        rows = [u for u in range(len(phi)) if phi[u] == _FREE]
+        cols = [v for v in range(len(used)) if not used[v]]
+        k1 = self.k1
+        exact = not any(k1[u] for u in rows)
+        if not rows or not cols:
+            return 0.0, rows, cols, None, [], [], exact
+        ix = np.ix_(rows, cols)
+        w0 = self.nsav[ix] + f[ix]
+        w = w0.copy()
+        if not exact and self.full_e > 0:
+            t = self.t
+            m = t.star_matrix()
+            a, b = self.s1[rows], self.s2[cols]
+            sm = m[np.ix_(a, b)]
+            if np.isnan(sm).any():
+                bad = np.nonzero(np.isnan(sm))
+                t.star_fill(a[bad[0]], b[bad[1]])
+                sm = t.stars[np.ix_(a, b)]
+            w += 0.5 * sm
+        np.maximum(w, 0.0, out=w)
+        r, c = _lsa_max(w)
+        vals = w[r, c]
+        sel = vals > _EPS
+        self.w0 = w0
+        return float(vals.sum()), rows, cols, w, r[sel].tolist(), c[sel].tolist(), exact
+
+    # Lagrangian refinement of the assignment bound. The only coupling between the connected
+    # components of the free current nodes is that no goal node is used twice; pricing every
+    # free goal node at lam_v >= 0 gives the bound sum(lam) + sum over components of the best
+    # (savings - prices of the goal nodes used) of that component alone. With lam = the
+    # assignment's column duals, the per-row bound max(0, max_v w(u, v) - lam_v) is exactly
+    # the row dual, so components bounded row by row give the assignment value back; a free
+    # component that is a tree (a loose pair or chain of blocks) is instead solved exactly by
+    # dynamic programming over its edges (injectivity inside it relaxed), which sees that its
+    # blocks need *adjacent* goal nodes to save their edges.
+
+    def _duals(self, w: np.ndarray, r: list[int], c: list[int]) -> np.ndarray:
+        """Smallest column duals v >= 0 of the assignment (r, c) of ``w`` (rows unassigned or
+        deleted have dual 0): v_j >= w_ij - u_i for all i, with u_i = w_i,c(i) - v_c(i)."""
+        n_r, n_c = w.shape
+        un = np.ones(n_r, dtype=bool)
+        un[r] = False
+        v = np.zeros(n_c)
+        if un.any():
+            np.maximum(v, w[un].max(axis=0), out=v)
+        if not r:
+            return v
+        ra, ca = np.asarray(r), np.asarray(c)
+        wa = w[ra]  # rows assigned
+        base = wa[np.arange(len(r)), ca]
+        for _ in range(len(r) + 1):
+            cand = (wa - (base - v[ca])[:, None]).max(axis=0)
+            nv = np.maximum(v, cand)
+            if np.allclose(nv, v, atol=1e-12, rtol=0.0):
+                break
+            v = nv
+        return v
+
+    def _edge_matrix(self, p: int) -> np.ndarray:
+        """Over goal node pairs (v, w): saving of a current bundle ``p`` (of x towards y) when
+        x -> v and y -> w (0 where v and w are not adjacent)."""
+        key = ("E", p)
+        m = self.vec.get(key)
+        if m is None:
+            n2 = self.g2.n
+            m = np.zeros((n2, n2))
+            bs = self.t.bundle_sav
+            for v in range(n2):
+                for w, q in self.nb2[v]:
+                    m[v, w] = bs(p, q)
+            self.vec[key] = m
+        return m
+
+    def _refine(self, phi: list[int], rows: list[int], cols: list[int], w: np.ndarray, r: list[int],
+                c: list[int]) -> float:
+        """The Lagrangian bound (see above) at the assignment's column duals; inf when no free
+        component is a tree."""
+        nb1, k1 = self.nb1, self.k1
+        pos = {u: i for i, u in enumerate(rows)}
+        seen = [False] * len(rows)
+        trees = []
+        for i0, u0 in enumerate(rows):
+            if seen[i0] or not k1[u0]:
+                continue
+            seen[i0] = True
+            comp, links, k = [u0], 0, 0
+            while k < len(comp):
+                x = comp[k]
+                k += 1
+                for y, _p in nb1[x]:
+                    if phi[y] == _FREE:
+                        links += 1
+                        j = pos[y]
+                        if not seen[j]:
+                            seen[j] = True
+                            comp.append(y)
+            if links == 2 * (len(comp) - 1):  # each relation seen from both ends: a tree
+                trees.append(comp)
+        if not trees:
+            return float("inf")
+        lam = self._duals(w, r, c)
+        w0 = self.w0
+        cix = np.ix_(cols, cols)
+        # rows outside the trees: their row duals max(0, max_v w(u, v) - lam_v)
+        total = float(lam.sum() + np.maximum((w - lam).max(axis=1), 0.0).sum())
+        for comp in trees:
+            ids = [pos[x] for x in comp]
+            total -= float(np.maximum((w[ids] - lam).max(axis=1), 0.0).sum())
+            par = {}
+            done = {comp[0]}
+            for x in comp:
+                for y, p in nb1[x]:
+                    if phi[y] == _FREE and y not in done:
+                        done.add(y)
+                        par[y] = (x, p)
+            edges = [(pos[x], pos[par[x][0]], self._edge_matrix(par[x][1])[cix]) for x in comp[1:]]
+            total += self._tree_dp(pos[comp[0]], edges, w0, lam)
+        return total
+
+    @staticmethod
+    def _tree_dp(root: int, edges: list, w0: np.ndarray, lam: np.ndarray) -> float:
+        """Best (savings - prices) of a free tree component on its own (injectivity relaxed
+        except between adjacent blocks). ``edges``: (row, parent row, bundle saving matrix over
+        (parent column, row column)) in breadth-first order."""
+        b = {root: w0[root] - lam}
+        d = {root: 0.0}
+        for x, _px, _m in edges:
+            b[x] = w0[x] - lam
+            d[x] = 0.0
+        for x, px, em in reversed(edges):
+            m = em + b[x][None, :]
+            np.fill_diagonal(m, -np.inf)
+            best_x = max(float(b[x].max()), d[x])  # x elsewhere (no saving on the edge) or deleted
+            b[px] = b[px] + np.maximum(m.max(axis=1), best_x)
+            d[px] = d[px] + best_x
+        return max(float(b[root].max()), d[root], 0.0)
+
     @staticmethod
     def _drop(key: tuple, a: int) -> tuple:
         i = key.index(a)
         return key[:i] + key[i + 1:]
 
-    def _lap_dfs(self, phi: list[int], used: list[bool], f: np.ndarray, cur: float) -> None:
+    def _dfs(self, phi: list[int], used: list[bool], f: np.ndarray, cur: float) -> None:
         self.expanded += 1
         if self.limit is not None and self.expanded > self.limit:
             self.aborted = True
             return
-        val, rows, cols, r, c, exact = self._lap_bound(phi, used, f)
-        if self.expanded == 1 and cur + val < self.root_bound:
+        val, rows, cols, w, r, c, exact = self._bound(phi, used, f)
+        if self.expanded == 1:
             self.root_bound = cur + val
+        if not exact and cur + val > self.best_val + _EPS:
+            ref = self._refine(phi, rows, cols, w, r, c)
+            if ref < val:
+                val = ref
+                if self.expanded == 1:
+                    self.root_bound = cur + val
         if cur + val <= self.best_val + _EPS:
             return
         # the assignment's own completion is a candidate (optimal when no free-free edges are left)
@@ -756,65 +1081,63 @@ class _Solver:
             self.best_val, self.best_phi = cv, cand
         if exact or self.best_val >= cur + val - _EPS or self.best_val >= self.root_bound - _EPS:
             return
-        k1o, k1i, k2o, k2i = self.k1o, self.k1i, self.k2o, self.k2i
-        s1o, s1i, s2o, s2i = self.s1o, self.s1i, self.s2o, self.s2i
+        k1, k2, s1, s2 = self.k1, self.k2, self.s1, self.s2
         # branch on the first free node (search order) that still has undecided edges
-        u = next(x for x in self.order if phi[x] == _FREE and (k1o[x] or k1i[x]))
-        fu, nu = f[u], self.nsav[u]
+        u = next(x for x in self.order if phi[x] == _FREE and k1[x])
+        iu = rows.index(u)
+        wu = w[iu]
         first = wsel.get(u, _DEL)
-        kids = sorted(((nu[v] + fu[v], v) for v in cols if v != first), reverse=True)
+        kids = sorted(((wu[q], v) for q, v in enumerate(cols) if v != first), reverse=True)
         order = [first] + [v for _g, v in kids] + ([_DEL] if first != _DEL else [])
-        # u's edges to free current nodes become decided
+        # u's bundles towards free current nodes become decided
         touched, undo1 = [], []
-        for j, a in self.out1[u]:
+        for j, p in self.nb1[u]:
             if phi[j] == _FREE:
-                undo1.append((j, k1o[j], k1i[j], s1o[j], s1i[j]))
-                k1i[j] = self._drop(k1i[j], a)
-                s1i[j] = self._star_id(k1i[j])
-                touched.append((j, a, True))
-        for j, a in self.in1[u]:
-            if phi[j] == _FREE:
-                undo1.append((j, k1o[j], k1i[j], s1o[j], s1i[j]))
-                k1o[j] = self._drop(k1o[j], a)
-                s1o[j] = self._star_id(k1o[j])
-                touched.append((j, a, False))
-        out2, in2 = self.out2, self.in2
+                # j's bundle towards u: the same edges, directions swapped
+                a, b = _BUNDLE_LIST[p]
+                q = _bundle_id((b, a))
+                undo1.append((j, k1[j], s1[j]))
+                k1[j] = self._drop(k1[j], q)
+                s1[j] = _star_id(k1[j])
+                touched.append((j, q))
+        nb2 = self.nb2
+        fu, nu = f[u], self.nsav[u]
         for v in order:
             phi[u] = v
             if v >= 0:
                 g = float(nu[v] + fu[v])
                 used[v] = True
-                f2 = f.copy()
-                for j, a, is_out in touched:
-                    f2[j] += self._vec(v, a, is_out)
+                if touched:
+                    f2 = f.copy()
+                    for j, q in touched:
+                        f2[j] += self._vec(v, q)
+                else:
+                    f2 = f
                 undo2 = []
-                for y, b in out2[v]:
+                for y, p in nb2[v]:
                     if not used[y]:
-                        undo2.append((y, k2o[y], k2i[y], s2o[y], s2i[y]))
-                        k2i[y] = self._drop(k2i[y], b)
-                        s2i[y] = self._star_id(k2i[y])
-                for y, b in in2[v]:
-                    if not used[y]:
-                        undo2.append((y, k2o[y], k2i[y], s2o[y], s2i[y]))
-                        k2o[y] = self._drop(k2o[y], b)
-                        s2o[y] = self._star_id(k2o[y])
-                self._lap_dfs(phi, used, f2, cur + g)
-                for y, ko, ki, so, si in reversed(undo2):
-                    k2o[y], k2i[y], s2o[y], s2i[y] = ko, ki, so, si
+                        a, b = _BUNDLE_LIST[p]
+                        undo2.append((y, k2[y], s2[y]))
+                        k2[y] = self._drop(k2[y], _bundle_id((b, a)))
+                        s2[y] = _star_id(k2[y])
+                self._dfs(phi, used, f2, cur + g)
+                for y, ko, so in reversed(undo2):
+                    k2[y], s2[y] = ko, so
                 used[v] = False
             else:
-                self._lap_dfs(phi, used, f, cur)
+                self._dfs(phi, used, f, cur)
             if self.aborted or self.best_val >= self.root_bound - _EPS:
                 break
         phi[u] = _FREE
-        for j, ko, ki, so, si in reversed(undo1):
-            k1o[j], k1i[j], s1o[j], s1i[j] = ko, ki, so, si
+        for j, ko, so in reversed(undo1):
+            k1[j], s1[j] = ko, so
 
 
 # --- public API -------------------------------------------------------------------------------
 
 _CACHE: OrderedDict = OrderedDict()
 _CACHE_SIZE = 256
+_DEFAULT_COSTS = GedCosts()
 
 
 def clear_cache() -> None:
@@ -824,7 +1147,7 @@ def clear_cache() -> None:
 def mapping_cost(current: nx.DiGraph | PreparedGraph, goal: nx.DiGraph | PreparedGraph,
                  mapping: Mapping[Hashable, Hashable | None], costs: GedCosts | None = None) -> float:
     """Cost of the edit path induced by a node mapping (current node -> goal node or None)."""
-    costs = costs or GedCosts()
+    costs = costs or _DEFAULT_COSTS
     p1, p2 = prepare(current), prepare(goal)
     return float(sum(op["cost"] for op in _edit_path(p1, p2, _to_index(p1, p2, mapping), costs)))
 
@@ -847,7 +1170,7 @@ def _edit_path(p1: PreparedGraph, p2: PreparedGraph, phi: list[int], costs: GedC
             ops.append({"op": "delete_node", "current": n1[u], "cost": costs.node_del})
             continue
         covered.add(v)
-        a, b = p1.labels[u], p2.labels[v]
+        a, b = _LABEL_LIST[p1.l[u]], _LABEL_LIST[p2.l[v]]
         c = node_subst_cost({"orientation": a[0], "support": a[1]}, {"orientation": b[0], "support": b[1]}, costs)
         if c > 0:
             ops.append({"op": "substitute_node", "current": n1[u], "goal": n2[v], "cost": c,
@@ -893,15 +1216,16 @@ def ged(current: nx.DiGraph | PreparedGraph, goal: nx.DiGraph | PreparedGraph, c
     distance. With a budget the best mapping found is returned and ``exact`` says
     whether it was proven optimal.
     """
-    costs = costs or GedCosts()
-    p1, p2 = prepare(current), prepare(goal)
+    costs = costs or _DEFAULT_COSTS
+    p1 = current if isinstance(current, PreparedGraph) else PreparedGraph(current)
+    p2 = goal if isinstance(goal, PreparedGraph) else PreparedGraph(goal)
     key = None
     if cache:
         key = (p1.key(), p2.key(), costs)
         hit = _CACHE.get(key)
         if hit is not None:
             _CACHE.move_to_end(key)
-            return GedResult(hit.distance, dict(hit.mapping), [dict(o) for o in hit.edit_path], list(hit.inserted), 0)
+            return GedResult._lazy(hit[0], p1, p2, hit[1], costs, 0, True)
     solver = _Solver(p1, p2, costs, max_expansions)
     ihint = None
     if hint:
@@ -909,15 +1233,10 @@ def ged(current: nx.DiGraph | PreparedGraph, goal: nx.DiGraph | PreparedGraph, c
         idx2 = {n: i for i, n in enumerate(p2.names)}
         ihint = {idx1[k]: (idx2.get(v) if v is not None else None) for k, v in hint.items() if k in idx1}
     dist, phi = solver.solve(ihint)
-    path = _edit_path(p1, p2, phi, costs)
-    mapping = {p1.names[u]: (p2.names[v] if v >= 0 else None) for u, v in enumerate(phi)}
-    used = {v for v in phi if v >= 0}
-    res = GedResult(float(round(dist, 12)), mapping, path, [p2.names[v] for v in range(p2.n) if v not in used],
-                    solver.expanded, not solver.aborted)
-    if key is not None and res.exact:
-        _CACHE[key] = res
+    dist = float(round(dist, 12))
+    exact = not solver.aborted
+    if key is not None and exact:
+        _CACHE[key] = (dist, phi)
         if len(_CACHE) > _CACHE_SIZE:
             _CACHE.popitem(last=False)
-        res = GedResult(res.distance, dict(res.mapping), [dict(o) for o in res.edit_path], list(res.inserted),
-                        res.expanded, res.exact)
-    return res
+    return GedResult._lazy(dist, p1, p2, phi, costs, solver.expanded, exact)

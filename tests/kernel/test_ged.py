@@ -20,7 +20,7 @@ from subta.scene.graph import scene_graph
 from subta.tasks.library import GOAL_GRAPH_PARAMS, TaskLibrary
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "plugins"))
-from subta_planning.states import CASE_TYPES, make_case, transform  # noqa: E402
+from subta_planning.states import CASE_TYPES, make_case, transform, with_loose_rest  # noqa: E402
 
 LIB = TaskLibrary()
 SMALL = [(t, g) for t in LIB.all() for g in t.goals if len(g.poses) <= 6]
@@ -233,3 +233,91 @@ def test_assignment_search_on_loose_blocks():
         assert res.exact
         assert path_cost(g1, goal.graph, res.mapping, GedCosts()) == pytest.approx(res.distance)
         assert ged(g1, goal.graph, hint=res.mapping, cache=False).distance == pytest.approx(res.distance)
+
+
+def _search_only(g1, g2, costs: GedCosts) -> float:
+    """The branch and bound alone (no embedding fast path, no incumbent): an independent
+    exact reference for graphs too large for brute force and networkx."""
+    from subta.scene.ged import _DEL, _Solver
+
+    s = _Solver(prepare(g1), prepare(g2), costs)
+    s.best_phi, s.best_val = [_DEL] * s.g1.n, 0.0
+    s._search()
+    return s.const - s.best_val
+
+
+ALL_GOALS = [(t, g) for t in LIB.all() for g in t.goals]
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, len(ALL_GOALS) - 1), st.sampled_from(("partial", "misplaced", "over-complete", "random-drop")),
+       st.integers(0, 10**6), st.integers(0, 2))
+def test_fast_path_equals_search_on_every_task(ti, kind, seed, ci):
+    """Every task (12 and 20 blocks included): the full kernel (embedding fast path, bound
+    check, search) gives the distance of the plain branch and bound, and its mapping costs it."""
+    task, goal = ALL_GOALS[ti]
+    g1 = state_graph(task, transform(make_case(kind, goal.poses, random.Random(seed)), 0.3, (0.1, 0.4, 0.0)))
+    res = ged(g1, prepare(goal.graph), COSTS[ci], cache=False)
+    assert res.exact
+    assert res.distance == pytest.approx(_search_only(g1, goal.graph, COSTS[ci]), abs=1e-9)
+    assert path_cost(g1, goal.graph, res.mapping, COSTS[ci]) == pytest.approx(res.distance, abs=1e-9)
+    assert sum(op["cost"] for op in res.edit_path) == pytest.approx(res.distance, abs=1e-9)
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, len(ALL_GOALS) - 1), st.integers(0, 10**6), st.integers(0, 2))
+def test_loose_states_equal_search(ti, seed, ci):
+    """Partly built with the rest loose (pairs and chains of loose blocks: the Lagrangian tree
+    bound runs) on every task: any number loose up to 5 blocks, up to 6 (12 blocks) or 4 (20) loose."""
+    task, goal = ALL_GOALS[ti]
+    rng = random.Random(seed)
+    n = len(goal.poses)
+    k = rng.randint(0, n) if n <= 5 else rng.randint(n - (6 if n <= 12 else 4), n)
+    g1 = state_graph(task, with_loose_rest(goal.poses, rng, k))
+    res = ged(g1, prepare(goal.graph), COSTS[ci], cache=False)
+    assert res.exact
+    assert res.distance == pytest.approx(_search_only(g1, goal.graph, COSTS[ci]), abs=1e-9)
+    assert path_cost(g1, goal.graph, res.mapping, COSTS[ci]) == pytest.approx(res.distance, abs=1e-9)
+
+
+def _random_forest(rng: random.Random, n: int, prefix: str) -> nx.DiGraph:
+    """Loose blocks: small trees (pairs, chains) of neighbour relations, as in the pick-up band."""
+    g = nx.DiGraph()
+    for i in range(n):
+        g.add_node(f"{prefix}{i}", orientation=rng.choice((1, 2, 2)), support=rng.choice(("table", "block")))
+    names = list(g)
+    for i in range(1, n):
+        if rng.random() < 0.7:
+            a, b = names[rng.randrange(i)], names[i]
+            g.add_edge(a, b, attr=rng.choice([(2, 1, 0, 2), (2, 2, 0, 1), (2, 1, 2, 0)]), kind="neighbor")
+            if rng.random() < 0.8:
+                g.add_edge(b, a, attr=rng.choice([(2, 1, 0, 1), (2, 2, 0, 1), (2, 1, 0, 2)]), kind="neighbor")
+    return g
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10**6), st.integers(0, 2), st.integers(2, 5), st.integers(0, len(SMALL) - 1))
+def test_loose_forests_equal_brute_force(seed, ci, n1, gi):
+    """Forests of loose pairs / chains against small goals and random graphs (tree bound)."""
+    rng = random.Random(seed)
+    g1 = _random_forest(rng, n1, "c")
+    g2 = SMALL[gi][1].graph if rng.random() < 0.5 and len(SMALL[gi][1].poses) <= 5 else _random_graph(rng, 4, 0.4, "g")
+    res = ged(g1, g2, COSTS[ci], cache=False)
+    ref = brute_force(g1, g2, COSTS[ci])
+    assert res.distance == pytest.approx(ref, abs=1e-9)
+    assert _search_only(g1, g2, COSTS[ci]) == pytest.approx(ref, abs=1e-9)
+    assert path_cost(g1, g2, res.mapping, COSTS[ci]) == pytest.approx(ref, abs=1e-9)
+
+
+def test_result_is_built_lazily_and_cached_results_are_independent():
+    task = LIB.get("horse")
+    goal = task.goals[0]
+    g1 = state_graph(task, make_case("misplaced", goal.poses, random.Random(2)))
+    clear_cache()
+    a = ged(g1, goal.graph)
+    b = ged(g1, goal.graph)  # from the cache
+    assert a.distance == b.distance and a.mapping == b.mapping and a.edit_path == b.edit_path
+    a.edit_path.append({"op": "x", "cost": 0.0})
+    a.mapping.clear()
+    assert ged(g1, goal.graph).mapping == b.mapping and len(ged(g1, goal.graph).edit_path) == len(b.edit_path)
+    assert set(b.inserted) == set(goal.graph.nodes) - {v for v in b.mapping.values() if v is not None}
