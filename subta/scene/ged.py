@@ -815,7 +815,12 @@ class _Solver:
                 failed.extend(order[start:end])
             start = end
         if failed:
-            self._greedy_components(phi, used, failed)
+            # small graphs: the root assignment's completion is as good an incumbent, and cheaper
+            if n1 > 8:
+                self._greedy_components(phi, used, failed)
+            else:
+                for u in failed:
+                    phi[u] = _DEL
             self._isolated_assign(phi, used, order[ns:])
             return phi, self._value(phi), False
         val = ns * self.full_n + g1.n_edges * self.full_e
@@ -917,8 +922,12 @@ class _Solver:
         exact = not any(k1[u] for u in rows)
         if not rows or not cols:
             return 0.0, rows, cols, None, [], [], exact
-        ix = np.ix_(rows, cols)
-        w0 = self.nsav[ix] + f[ix]
+        if len(rows) == len(phi) and len(cols) == len(used):
+            ix = None
+            w0 = self.nsav + f
+        else:
+            ix = np.ix_(rows, cols)
+            w0 = self.nsav[ix] + f[ix]
         w = w0.copy()
         if not exact and self.full_e > 0:
             t = self.t
