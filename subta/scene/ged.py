@@ -11,21 +11,27 @@ than networkx's generic search on scene graphs (docs/planner.md has the details)
   edge pair saves part of that;
 * nodes are labelled by (orientation, support) only (blocks are identical), so the
   savings table is built per label pair, not per node pair;
-* a cheap root bound (label-multiset bounds on nodes and edges) and a greedy incumbent
-  (completion of a ``hint`` mapping, e.g. the previous planning call's, and greedy runs
-  from each root image) settle the easy cases at once: when the incumbent meets the root
-  bound (e.g. ``current`` is a labelled subgraph of ``goal``) no search runs;
+* fast path: every connected component of ``current`` is embedded into ``goal`` with
+  equal labels and equal edge attributes (bounded backtracking), the isolated nodes are
+  assigned by label; when that meets the label-multiset bound (every current edge saved in
+  full) it is optimal and no search runs (partial builds, the goal plus far-away blocks).
+  Components that do not embed are completed greedily (graphs over 8 nodes) and the
+  ``hint`` (the previous planning call's mapping) is completed as another incumbent;
 * otherwise a depth-first branch and bound assigns the nodes of ``current`` (breadth first
   through their connected components, largest first) to free goal nodes or "deleted".
   Its bound at every search node is a maximum-weight assignment (scipy's
   ``linear_sum_assignment``, or a small Hungarian without scipy) of the free current
-  nodes to the free goal nodes with weight = node saving + exact saving of the edges to already assigned nodes (kept
-  incrementally) + half the best matching of the node's edges to free nodes against the
-  goal node's edges to free goal nodes, per direction (a bipartite "star" bound; each
-  free-free edge counted half at both ends). The star matchings depend only on two
-  attribute multisets and are memoised. The assignment itself, completed, is a candidate
-  incumbent; when no free current node has an undecided edge left, it is optimal and the
-  node is a leaf (isolated nodes are never branched on);
+  nodes to the free goal nodes with weight = node saving + exact saving of the edges to
+  already assigned nodes (kept incrementally) + half the best matching of the node's
+  *neighbour bundles* (both directed edges to one free neighbour together) against the goal
+  node's bundles to free goal nodes (a bipartite "star" bound; each free-free edge counted
+  half at both ends). Star values depend only on two bundle multisets and are memoised.
+  Where that does not prune, a Lagrangian refinement prices the free goal nodes at the
+  assignment's column duals and bounds every free component that is a tree (loose pairs
+  and chains) by an exact dynamic programme over its edges, which sees that its blocks
+  need adjacent goal nodes. The assignment itself, completed, is a candidate incumbent;
+  when no free current node has an undecided edge left, it is optimal and the node is a
+  leaf (isolated nodes are never branched on);
 * the search stops as soon as the incumbent meets the best bound at the root.
 
 Costs are flat numbers in :class:`GedCosts`. Nothing here imports more than numpy,
@@ -403,7 +409,15 @@ class PreparedGraph:
 
 
 def prepare(g: nx.DiGraph | PreparedGraph) -> PreparedGraph:
-    return g if isinstance(g, PreparedGraph) else PreparedGraph(g)
+    """Convert a graph once, with everything the solver needs of it as a goal (embedding
+    indices, neighbour bundles, star ids) computed up front; the planner prepares its goals
+    at reset. A PreparedGraph is returned as it is."""
+    if isinstance(g, PreparedGraph):
+        return g
+    p = PreparedGraph(g)
+    p.goal_index()
+    p.aux["stars"] = [_star_id(k) for k in p.bundles()[1]]
+    return p
 
 
 class _Tables:
