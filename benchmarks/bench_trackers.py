@@ -6,12 +6,19 @@ in the loop (``tracker: {type: aruco|pointcloud}``), every tick compared with th
 Tracker time is per update with new frames (rendering excluded).
 
     .venv/bin/python benchmarks/bench_trackers.py --seeds 3 --frames 4 --session-s 6 [--images docs/img]
+        [--set camera_rate_hz=10] [--baseline GITREV]
+
+``--baseline REV`` also runs the trackers of that git revision on the very same frames, timed in
+alternating order, so a speed-up is measured under the same machine load.
 """
 
 from __future__ import annotations
 
 import argparse
+import re
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -30,6 +37,7 @@ from subta.metrics import box_angle_deg  # noqa: E402
 class Stats:
     def __init__(self):
         self.pos, self.ang, self.ms, self.frames, self.full, self.swaps = [], [], [], 0, 0, 0
+        self.base_ms: list[float] = []  # the baseline tracker's time on the same frames (--baseline)
 
     def add(self, out, truth):
         self.frames += 1
@@ -50,24 +58,91 @@ class Stats:
         p = np.asarray(self.pos) if self.pos else np.array([np.nan])
         a = np.asarray(self.ang) if self.ang else np.array([np.nan])
         ms = np.asarray(self.ms) * 1000 if self.ms else np.array([np.nan])
-        return (name, f"{np.median(p):.2f}", f"{np.percentile(p, 90):.2f}", f"{np.median(a):.2f}",
-                f"{np.percentile(a, 90):.2f}", str(self.swaps), f"{self.full}/{self.frames}",
-                f"{np.median(ms):.1f}", f"{np.percentile(ms, 90):.1f}")
+        row = (name, f"{np.median(p):.2f}", f"{np.percentile(p, 90):.2f}", f"{np.median(a):.2f}",
+               f"{np.percentile(a, 90):.2f}", str(self.swaps), f"{self.full}/{self.frames}",
+               f"{np.median(ms):.1f}", f"{np.percentile(ms, 90):.1f}")
+        if self.base_ms:
+            b = np.asarray(self.base_ms) * 1000
+            row += (f"{np.median(b):.1f}", f"{np.percentile(b, 90):.1f}")
+        return row
 
 
-def _tracker(kind, renderer):
+def _tracker(kind, renderer, extra=None):
     if kind == "aruco":
         from subta_vision.aruco import ArucoTracker
         from subta_vision.params import ArucoParams
 
-        return ArucoTracker(ArucoParams(renderer=renderer))
+        return ArucoTracker(ArucoParams(renderer=renderer, **(extra or {})))
     from subta_vision.params import PointCloudParams
     from subta_vision.pointcloud import PointCloudTracker
 
-    return PointCloudTracker(PointCloudParams(renderer=renderer))
+    return PointCloudTracker(PointCloudParams(renderer=renderer, **(extra or {})))
 
 
-def scripted(kind, task_name, seeds, frames, renderer, images=None):
+_BASELINE: dict = {}
+
+
+def load_baseline(rev: str):
+    """The subta_vision package as of git revision ``rev``, importable as ``subta_vision_base``."""
+    if "mod" in _BASELINE:
+        return _BASELINE["mod"]
+    tmp = Path(tempfile.mkdtemp(prefix="subta_vision_base_"))
+    tar = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "plugins/subta_vision"], check=True,
+                         capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(tmp)], input=tar, check=True)
+    src = tmp / "plugins" / "subta_vision"
+    dst = tmp / "subta_vision_base"
+    src.rename(dst)
+    for py in dst.glob("*.py"):
+        py.write_text(re.sub(r"\bsubta_vision\b", "subta_vision_base", py.read_text()))
+    sys.path.insert(0, str(tmp))
+    import importlib
+
+    _BASELINE["mod"] = importlib.import_module("subta_vision_base")
+    _BASELINE["rev"] = rev
+    return _BASELINE["mod"]
+
+
+def _shadow(tr, kind, renderer):
+    """Run the baseline tracker (--baseline) on the same frames as ``tr``, timing both, in alternating
+    order (the machine's load hits both alike)."""
+    import importlib
+
+    importlib.import_module("subta_vision_base.params")
+    mod = importlib.import_module(f"subta_vision_base.{kind}")
+    params = importlib.import_module("subta_vision_base.params")
+    cls = mod.ArucoTracker if kind == "aruco" else mod.PointCloudTracker
+    pcls = params.ArucoParams if kind == "aruco" else params.PointCloudParams
+    orig_reset, orig_process = tr.reset, tr.process
+    tr.base_timing_s, tr.own_timing_s = [], []  # timing_s would hold both
+    holder = {}
+
+    def reset(ctx):
+        orig_reset(ctx)
+        holder["base"] = cls(pcls(renderer=renderer), source=tr.source)
+        holder["base"].reset(ctx)
+
+    def process(frames, world):
+        order = (0, 1) if len(tr.base_timing_s) % 2 == 0 else (1, 0)
+        for which in order:
+            if which == 0:
+                t0 = time.perf_counter()
+                out = orig_process(frames, world)
+                tr.own_timing_s.append(time.perf_counter() - t0)
+            else:
+                base = holder["base"]
+                t0 = time.perf_counter()
+                seen = base.process(frames, world)
+                tr.base_timing_s.append(time.perf_counter() - t0)
+                base.n_updates += 1
+                base._merge(seen)
+        return out
+
+    tr.reset, tr.process = reset, process
+    return tr
+
+
+def scripted(kind, task_name, seeds, frames, renderer, images=None, extra=None, baseline=False):
     from subta_sim.params import PybulletParams
     from subta_sim.robot import PybulletRobot
     from subta.tasks.library import TaskLibrary
@@ -79,14 +154,17 @@ def scripted(kind, task_name, seeds, frames, renderer, images=None):
         ctx = SessionContext(task=task, mode="m1", seed=seed, rate_hz=20.0, retarget=None)
         robot.connect(ctx)
         ctx.robot = robot
-        tr = _tracker(kind, renderer)
+        tr = _tracker(kind, renderer, extra)
+        if baseline:
+            _shadow(tr, kind, renderer)
         tr.reset(ctx)
         for k in range(frames):
             obs = robot.observe()
             out = tr.update(WorldState(tick=k, t_s=k / 20.0, robot=obs))
             st.add(out, obs.blocks)
             robot.step(0.05)
-        st.ms += tr.timing_s[1:]  # the first update acquires every block from scratch
+        st.ms += getattr(tr, "own_timing_s", tr.timing_s)[1:]  # the first update acquires every block
+        st.base_ms += getattr(tr, "base_timing_s", [])[1:]
         if images and seed == 0:
             _pictures(kind, tr, robot, Path(images))
         tr.close()
@@ -94,17 +172,20 @@ def scripted(kind, task_name, seeds, frames, renderer, images=None):
     return st
 
 
-def session(kind, task_name, seconds, renderer):
+def session(kind, task_name, seconds, renderer, extra=None, baseline=False):
     from subta.config.loader import load_config
     from subta.plugins.manager import PluginManager
     from subta.session.runner import Session
 
     mgr = PluginManager(extra=[] if _registered() else ["subta_vision"])
     rc = load_config(None, [], {"task": task_name, "seed": 0, "output": "/tmp/subta_bench_trackers",
-                                "tracker": {"type": kind, "renderer": renderer}, "timeout_s": seconds})
+                                "tracker": {"type": kind, "renderer": renderer, **(extra or {})},
+                                "timeout_s": seconds})
     s = Session(rc, mgr)
     st = Stats()
     tracker = s.built["tracker"]
+    if baseline:
+        _shadow(tracker, kind, renderer)
     orig = tracker.update
 
     def update(world):
@@ -116,9 +197,18 @@ def session(kind, task_name, seconds, renderer):
     tracker.update = update
     t0 = time.perf_counter()
     s.run()
-    st.ms = tracker.timing_s[1:]
+    st.ms = getattr(tracker, "own_timing_s", tracker.timing_s)[1:]
+    st.base_ms = getattr(tracker, "base_timing_s", [])[1:]
     st.wall = time.perf_counter() - t0
+    st.render_s = float(getattr(tracker.source, "render_s", 0.0))
+    st.track_s = float(sum(getattr(tracker, "own_timing_s", tracker.timing_s)))
     return st
+
+
+def _fields(kind):
+    from subta_vision.params import ArucoParams, PointCloudParams
+
+    return (ArucoParams if kind == "aruco" else PointCloudParams).model_fields
 
 
 def _registered():
@@ -175,13 +265,29 @@ def main(argv=None):
     ap.add_argument("--renderer", default="tiny", choices=["auto", "egl", "tiny"])
     ap.add_argument("--trackers", nargs="+", default=["pointcloud", "aruco"])
     ap.add_argument("--images", default=None, help="folder for the pictures (vision_*.png)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="tracker parameter for both trackers (YAML value), e.g. --set camera_rate_hz=10")
+    ap.add_argument("--baseline", default=None, metavar="GITREV",
+                    help="also time subta_vision as of this git revision on the same frames (alternating)")
     a = ap.parse_args(argv)
+    import yaml
+
+    if a.baseline:
+        load_baseline(a.baseline)
+    extra = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in a.set)}
     rows = [("tracker / run", "pos med mm", "pos p90 mm", "ang med deg", "ang p90 deg", "id swaps",
              "frames all tracked", "ms med", "ms p90")]
+    if a.baseline:
+        rows[0] += (f"{a.baseline[:7]} ms med", f"{a.baseline[:7]} ms p90")
     for kind in a.trackers:
-        rows.append(scripted(kind, a.task, a.seeds, a.frames, a.renderer, a.images).row(f"{kind} scripted"))
+        ex = {k: v for k, v in extra.items() if k in _fields(kind)}
+        bl = bool(a.baseline)
+        rows.append(scripted(kind, a.task, a.seeds, a.frames, a.renderer, a.images, ex, bl).row(f"{kind} scripted"))
         if a.session_s > 0:
-            rows.append(session(kind, a.task, a.session_s, a.renderer).row(f"{kind} session {a.session_s:g}s"))
+            st = session(kind, a.task, a.session_s, a.renderer, ex, bl)
+            rows.append(st.row(f"{kind} session {a.session_s:g}s"))
+            print(f"{kind} session: {a.session_s:g} s simulated in {st.wall:.0f} s wall "
+                  f"(rendering {st.render_s:.0f} s, tracker {st.track_s:.1f} s)", flush=True)
     print("| " + " | ".join(rows[0]) + " |")
     print("|" + "---|" * len(rows[0]))
     for r in rows[1:]:

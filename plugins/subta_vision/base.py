@@ -41,8 +41,11 @@ def gripper_boxes(robot_obs: Any) -> list[tuple[np.ndarray, np.ndarray]]:
 def points_in_boxes(pts: np.ndarray, boxes: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
     inside = np.zeros(len(pts), dtype=bool)
     for t, half in boxes:
-        local = (pts - t[:3, 3]) @ t[:3, :3]
-        inside |= np.all(np.abs(local) <= half, axis=1)
+        d = pts - t[:3, 3]
+        r2 = float(half @ half)
+        near = np.flatnonzero(np.einsum("ni,ni->n", d, d) <= r2)  # bounding sphere first
+        if len(near):
+            inside[near] |= np.all(np.abs(d[near] @ t[:3, :3]) <= half, axis=1)
     return inside
 
 
@@ -92,17 +95,49 @@ class VisionTracker(Tracker):
         self.initial: dict[str, Pose] = dict(obs.blocks) if obs is not None else {}
         self.state: dict[str, TrackedBlock] = {}
         self.n_updates = 0
+        self.prev_ee: dict[str, np.ndarray] = {}
+        self.velocity: dict[str, np.ndarray] = {}  # per block, one update's motion (pointcloud keeps it)
 
     # --- per tick ---------------------------------------------------------------------
     def update(self, world: WorldState) -> dict[str, TrackedBlock]:
         frames = self.source.capture(world.t_s)
         if not frames:
+            self._carry(world)
             return dict(self.state)
         t0 = time.perf_counter()
         seen = self.process(frames, world)
         self.timing_s.append(time.perf_counter() - t0)
         self.n_updates += 1
         return self._merge(seen)
+
+    def _predict(self, world: WorldState) -> dict[str, np.ndarray]:
+        """Where each block with a state should be now: moved with the hand that reports holding it
+        (the robot's EE poses and grasp state, not block ground truth), else by its last velocity."""
+        pred = {}
+        ee = {h: pose.matrix() for h, pose in world.robot.ee.items()} if world.robot is not None else {}
+        held = {b: h for h, b in (world.robot.grasped.items() if world.robot is not None else []) if b}
+        for name, tb in self.state.items():
+            t = tb.pose.matrix()
+            h = held.get(name)
+            if h is not None and h in self.prev_ee and h in ee:
+                t = ee[h] @ np.linalg.inv(self.prev_ee[h]) @ t
+            elif name in self.velocity and not tb.stale:
+                t = self.velocity[name] @ t  # constant velocity (one update's motion)
+            pred[name] = t
+        self.prev_ee = ee
+        return pred
+
+    def _carry(self, world: WorldState) -> None:
+        """Between camera frames: a block the robot reports holding moves with that hand."""
+        if world.robot is None or not self.state:
+            return
+        ee = {h: pose.matrix() for h, pose in world.robot.ee.items()}
+        for h, b in world.robot.grasped.items():
+            if b and b in self.state and h in self.prev_ee and h in ee:
+                tb = self.state[b]
+                t = ee[h] @ np.linalg.inv(self.prev_ee[h]) @ tb.pose.matrix()
+                self.state[b] = TrackedBlock(Pose.from_matrix(t[:3, :3], t[:3, 3]), tb.confidence, tb.stale)
+        self.prev_ee = ee
 
     def process(self, frames: list, world: WorldState) -> dict[str, TrackedBlock]:
         raise NotImplementedError

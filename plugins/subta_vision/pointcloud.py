@@ -56,16 +56,113 @@ def box_distance(pts_local: np.ndarray, half: np.ndarray) -> np.ndarray:
 
 
 def backproject(depth: np.ndarray, rays_w: np.ndarray, origin: np.ndarray, stride: int,
-                plane: np.ndarray | None = None, min_height: float = 0.0, max_height: float = 0.5) -> np.ndarray:
+                plane: np.ndarray | None = None, min_height: float = 0.0, max_height: float = 0.5,
+                mask: np.ndarray | None = None) -> np.ndarray:
     """World points of the valid depth pixels (every stride-th); with ``plane`` (n, d), only the points
-    between min_height and max_height above it (tested before the points are built: cheap)."""
+    between min_height and max_height above it (tested before the points are built: cheap); with
+    ``mask`` (the strided grid's shape), only the pixels it marks."""
     z = depth[::stride, ::stride]
-    if plane is None:
-        ok = z > 0
-        return origin + rays_w[ok] * z[ok][:, None]
-    h = (rays_w @ plane[:3]) * z + (origin @ plane[:3] + plane[3])
-    ok = (z > 0) & (h > min_height) & (h < max_height)
-    return origin + rays_w[ok] * z[ok][:, None]
+    ok = z > 0
+    if mask is not None:
+        ok &= mask
+    z, rays = z[ok], rays_w[ok]
+    if plane is not None:
+        h = (rays @ plane[:3]) * z + (origin @ plane[:3] + plane[3])
+        keep = (h > min_height) & (h < max_height)
+        z, rays = z[keep], rays[keep]
+    return origin + rays * z[:, None]
+
+
+def _rodrigues(w: np.ndarray) -> np.ndarray:
+    th = float(np.linalg.norm(w))
+    if th < 1e-12:
+        return np.eye(3)
+    k = w / th
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + np.sin(th) * kx + (1 - np.cos(th)) * (kx @ kx)
+
+
+_DAMP = np.array([0.01, 0.01, 0.01, 1.0, 1.0, 1.0])
+
+
+def box_icp(pts: np.ndarray, init: np.ndarray, half: np.ndarray, stages: list[tuple[float, int]],
+            inlier_m: float = 0.008, coarse: int = 0, coarse_fit: float = 0.8, tol_m: float = 5e-5,
+            tol_rad: float = 2e-4, damping: float = 1e-4) -> tuple[np.ndarray, float, float, int, int]:
+    """Point-to-plane ICP of one block against its exact box surface (Gauss-Newton, Tukey weights).
+
+    ``pts`` (N, 3) world points, ``init`` the 4x4 world-from-block start pose, ``stages`` (Tukey
+    cut-off in m, at most this many iterations), coarse to fine; a stage ends once the step is
+    below ``tol_m`` and ``tol_rad``. The first ``coarse`` stages run only when fewer than ``coarse_fit`` of
+    the points lie within the last cut-off of the start pose (a block that has not moved skips
+    them). A point's correspondence is the plane of the face it is nearest to (the axis where
+    |q| - half is largest, q in the block frame): residual |q_a| - half_a. The 6x6 step is damped
+    toward the current pose, so a single visible face cannot slide along itself. Returns the pose,
+    the fraction and RMSE of the points within ``inlier_m`` of the surface, their count and the
+    number of iterations.
+    """
+    rot, pos = init[:3, :3].copy(), init[:3, 3].copy()
+    n = len(pts)
+    rows = np.arange(n)
+    if coarse and stages:
+        q = (pts - pos) @ rot
+        if np.mean(box_distance(q, half) < stages[-1][0]) >= coarse_fit:
+            stages = stages[coarse:]
+    iters = 0
+    for k, n_it in stages:
+        for _ in range(n_it):
+            d = pts - pos
+            q = d @ rot  # block frame
+            excess = np.abs(q) - half
+            a = excess.argmax(axis=1)
+            r = excess[rows, a]
+            w = np.maximum(1.0 - (r / k) ** 2, 0.0) ** 2
+            # World normal of the chosen face: sign(q_a) times column a of rot.
+            n_w = rot.T[a] * np.sign(q[rows, a])[:, None]
+            jac = np.empty((n, 6))
+            jac[:, 0] = d[:, 1] * n_w[:, 2] - d[:, 2] * n_w[:, 1]  # d x n: rotation about the centre
+            jac[:, 1] = d[:, 2] * n_w[:, 0] - d[:, 0] * n_w[:, 2]
+            jac[:, 2] = d[:, 0] * n_w[:, 1] - d[:, 1] * n_w[:, 0]
+            jac[:, 3:] = n_w
+            wj = jac * w[:, None]
+            h = wj.T @ jac + np.diag(damping * max(float(w.sum()), 1.0) * _DAMP)
+            step = -np.linalg.solve(h, wj.T @ r)
+            iters += 1
+            # Data moved by D(p) = R_d (p - c) + c + v matches the model, so the block moves by D^-1.
+            rd = _rodrigues(step[:3])
+            pos = pos - rd.T @ step[3:]
+            rot = rd.T @ rot
+            if np.abs(step[3:]).max() < tol_m and np.abs(step[:3]).max() < tol_rad:
+                break
+    dist = box_distance((pts - pos) @ rot, half)
+    inl = dist < inlier_m
+    n_in = int(inl.sum())
+    rmse = float(np.sqrt(np.mean(dist[inl] ** 2))) if n_in else float("inf")
+    t = np.eye(4)
+    t[:3, :3], t[:3, 3] = rot, pos
+    return t, n_in / max(n, 1), rmse, n_in, iters
+
+
+_CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+
+
+def _roi_mask(shape: tuple[int, int], stride: int, poses: list[np.ndarray], half_out: np.ndarray,
+              t_cw: np.ndarray, k: np.ndarray) -> np.ndarray | None:
+    """Strided-grid mask of the image regions the (inflated) predicted blocks project to (the convex
+    hull of each box's 8 projected corners); None: some block reaches behind the camera (use all)."""
+    import cv2
+
+    mask = np.zeros(shape, dtype=np.uint8)
+    local = _CORNERS * half_out
+    for t in poses:
+        xc = (local @ t[:3, :3].T + t[:3, 3]) @ t_cw[:3, :3].T + t_cw[:3, 3]
+        if np.any(xc[:, 2] < 0.05):
+            return None
+        uv = np.stack([k[0, 0] * xc[:, 0] / xc[:, 2] + k[0, 2], k[1, 1] * xc[:, 1] / xc[:, 2] + k[1, 2]], 1)
+        uv = np.clip(uv / stride, -4 * max(shape), 4 * max(shape))
+        hull = cv2.convexHull(np.round(uv).astype(np.int32))
+        cv2.fillConvexPoly(mask, hull, 1)
+    # Grow by a pixel: the hull of rounded corners can miss the rim.
+    return cv2.dilate(mask, np.ones((3, 3), np.uint8)).astype(bool)
 
 
 class PointCloudTracker(VisionTracker):
@@ -85,27 +182,33 @@ class PointCloudTracker(VisionTracker):
         self.estimation = reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=p.max_corr_m / 2))
         self.criteria = reg.ICPConvergenceCriteria(relative_fitness=1e-6, relative_rmse=1e-6,
                                                    max_iteration=p.icp_iterations)
-        self._rays = {}
+        self._rays, self._proj = {}, {}
         for cam in self.cams:
             t = cam.T_wc
             self._rays[cam.name] = (cam.rays(p.stride) @ t[:3, :3].T, t[:3, 3].copy())
+            self._proj[cam.name] = (cam.K, np.linalg.inv(t))
         self.plane = np.array([0.0, 0.0, 1.0, 0.0])  # n . x + d = 0, n up
         self._plane_fitted = p.table_plane == "known"
-        self.prev_ee: dict[str, np.ndarray] = {}
-        self.velocity: dict[str, np.ndarray] = {}
         self.last_cloud = np.zeros((0, 3))
         self.last_owner = np.zeros(0, dtype=int)
 
     # --- cloud ------------------------------------------------------------------------
-    def _cloud(self, frames, world: WorldState) -> np.ndarray:
+    def _cloud(self, frames, world: WorldState, around: list[np.ndarray] | None = None) -> np.ndarray:
+        """Fused cloud above the table, gripper boxes removed. ``around``: only the pixels whose image
+        rectangles hold these (inflated) block poses - tracking needs no more - and no voxel grid."""
         p = self.params
         parts = []
+        plane_known = self._plane_fitted
         for f in frames:
             if f.depth is None:
                 continue
             rays_w, origin = self._rays[f.camera.name]
             plane = self.plane if self._plane_fitted else None
-            parts.append(backproject(f.depth, rays_w, origin, p.stride, plane, p.table_clearance_m))
+            mask = None
+            if around is not None:
+                k, t_cw = self._proj[f.camera.name]
+                mask = _roi_mask(rays_w.shape[:2], p.stride, around, self.half + p.roi_margin_m, t_cw, k)
+            parts.append(backproject(f.depth, rays_w, origin, p.stride, plane, p.table_clearance_m, mask=mask))
         pts = np.concatenate(parts) if parts else np.zeros((0, 3))
         if not self._plane_fitted and len(pts) > 500:
             pcd = self.o3d.geometry.PointCloud(self.o3d.utility.Vector3dVector(pts))
@@ -115,12 +218,12 @@ class PointCloudTracker(VisionTracker):
                 plane = -plane
             self.plane = plane / np.linalg.norm(plane[:3])
             self._plane_fitted = True
-        height = pts @ self.plane[:3] + self.plane[3]
-        keep = (height > p.table_clearance_m) & (height < 0.5)
-        pts = pts[keep]
+        if not plane_known:  # the plane was fitted just now: the points are not filtered yet
+            height = pts @ self.plane[:3] + self.plane[3]
+            pts = pts[(height > p.table_clearance_m) & (height < 0.5)]
         if p.robot_mask and world.robot is not None and len(pts):
             pts = pts[~points_in_boxes(pts, gripper_boxes(world.robot))]
-        if p.voxel_m > 0 and len(pts):
+        if p.voxel_m > 0 and len(pts) and around is None:
             pcd = self.o3d.geometry.PointCloud(self.o3d.utility.Vector3dVector(pts))
             pts = np.asarray(pcd.voxel_down_sample(p.voxel_m).points)
         return pts
@@ -138,21 +241,6 @@ class PointCloudTracker(VisionTracker):
         t = init @ np.linalg.inv(np.asarray(res.transformation))
         n_in = int(round(res.fitness * len(pts_w)))
         return t, float(res.fitness), float(res.inlier_rmse), n_in
-
-    def _predict(self, world: WorldState) -> dict[str, np.ndarray]:
-        pred = {}
-        ee = {h: pose.matrix() for h, pose in world.robot.ee.items()} if world.robot is not None else {}
-        held = {b: h for h, b in (world.robot.grasped.items() if world.robot is not None else []) if b}
-        for name, tb in self.state.items():
-            t = tb.pose.matrix()
-            h = held.get(name)
-            if h is not None and h in self.prev_ee and h in ee:
-                t = ee[h] @ np.linalg.inv(self.prev_ee[h]) @ t
-            elif name in self.velocity and not tb.stale:
-                t = self.velocity[name] @ t  # constant velocity (one update's motion)
-            pred[name] = t
-        self.prev_ee = ee
-        return pred
 
     def _acquire(self, pts: np.ndarray) -> list[tuple[np.ndarray, float, float, int]]:
         """Block poses found in unexplained points: DBSCAN clusters, a PCA box each, then ICP."""
@@ -192,33 +280,77 @@ class PointCloudTracker(VisionTracker):
                 found.append(best)
         return found
 
+    def _owners(self, pts: np.ndarray, poses: list[np.ndarray]) -> np.ndarray:
+        """Index of the pose whose box surface is nearest each point (within crop_margin_m), else -1."""
+        owner = np.full(len(pts), -1)
+        if not poses or not len(pts):
+            return owner
+        dist = np.full((len(pts), len(poses)), np.inf)
+        reach = float(np.linalg.norm(self.half)) + self.params.crop_margin_m
+        for j, t in enumerate(poses):
+            d = pts - t[:3, 3]
+            near = np.flatnonzero(np.einsum("ni,ni->n", d, d) < reach * reach)  # bounding sphere first
+            dist[near, j] = box_distance(d[near] @ t[:3, :3], self.half)
+        j_best = dist.argmin(axis=1)
+        near = dist[np.arange(len(pts)), j_best] < self.params.crop_margin_m
+        owner[near] = j_best[near]
+        return owner
+
+    def _track(self, pts: np.ndarray, owner: np.ndarray, names: list[str], pred: dict[str, np.ndarray]):
+        """One ICP per block with enough owned points, from its predicted pose; gated fits."""
+        p = self.params
+        groups, ok = [], []
+        for j, n in enumerate(names):
+            own = pts[owner == j]
+            if len(own) < p.min_points:
+                continue
+            if len(own) > p.max_points_per_block:  # evenly thinned: ICP cost is per point
+                own = own[np.linspace(0, len(own) - 1, p.max_points_per_block).astype(int)]
+            groups.append(own)
+            ok.append(n)
+        if not ok:
+            return {}
+        init = [pred[n] for n in ok]
+        mc = p.max_corr_m
+        if p.icp == "box":
+            stages = [(2.0 * mc, 4), (mc, 4), (0.75 * mc, p.icp_iterations)]
+            res = [box_icp(own, t0, self.half, stages, mc, coarse=2)[:4] for own, t0 in zip(groups, init, strict=True)]
+        else:
+            res = []
+            for own, t0 in zip(groups, init, strict=True):
+                # Coarse then fine: the coarse pass catches motion the prediction missed.
+                t, *_r = self._icp(own, t0, 2.0 * mc, iters=max(3, p.icp_iterations // 2))
+                res.append(self._icp(own, t, mc))
+        poses = [r[0] for r in res]
+        fit = [r[1] for r in res]
+        rmse_fit = [r[2] for r in res]
+        n_in = [r[3] for r in res]
+        seen = {}
+        for k, n in enumerate(ok):
+            t = poses[k]
+            jump = np.linalg.norm(t[:3, 3] - pred[n][:3, 3])
+            if n_in[k] < p.min_points or rmse_fit[k] > p.max_rmse_m or jump > p.max_jump_m or \
+                    not np.all(np.isfinite(t)):
+                continue
+            conf = float(min(1.0, n_in[k] / (4.0 * p.min_points)) * fit[k])
+            seen[n] = TrackedBlock(Pose.from_matrix(t[:3, :3], t[:3, 3]), conf, stale=False)
+        return seen
+
     def process(self, frames, world: WorldState) -> dict[str, TrackedBlock]:
         p = self.params
-        pts = self._cloud(frames, world)
         pred = self._predict(world)
+        first = not self.state
         seen: dict[str, TrackedBlock] = {}
         names = [n for n in self.names if n in pred and self.state[n].confidence > 0]
-        owner = np.full(len(pts), -1)
-        if names and len(pts):
-            dist = np.empty((len(pts), len(names)))
-            for j, n in enumerate(names):
-                t = pred[n]
-                dist[:, j] = box_distance((pts - t[:3, 3]) @ t[:3, :3], self.half)
-            j_best = dist.argmin(axis=1)
-            near = dist[np.arange(len(pts)), j_best] < p.crop_margin_m
-            owner[near] = j_best[near]
-            for j, n in enumerate(names):
-                own = pts[owner == j]
-                if len(own) < p.min_points:
-                    continue
-                # Coarse then fine: the coarse pass catches motion the prediction missed.
-                t, *_r = self._icp(own, pred[n], 2.0 * p.max_corr_m, iters=max(3, p.icp_iterations // 2))
-                t, fit, rmse, n_in = self._icp(own, t, p.max_corr_m)
-                jump = np.linalg.norm(t[:3, 3] - pred[n][:3, 3])
-                if n_in < p.min_points or rmse > p.max_rmse_m or jump > p.max_jump_m:
-                    continue
-                conf = float(min(1.0, n_in / (4.0 * p.min_points)) * fit)
-                seen[n] = TrackedBlock(Pose.from_matrix(t[:3, :3], t[:3, 3]), conf, stale=False)
+        pts, owner = np.zeros((0, 3)), np.zeros(0, dtype=int)
+        if names:
+            # Tracking needs only the pixels around the predicted blocks: the crop is made in the
+            # images, before any point is built.
+            pts = self._cloud(frames, world, around=[pred[n] for n in names])
+            owner = self._owners(pts, [pred[n] for n in names])
+            seen = self._track(pts, owner, names, pred)
+            lut = np.array([self.names.index(n) for n in names] + [-1])
+            owner = lut[owner]
         # Moved predictions of held blocks count even when the fingers hide them.
         for n in names:
             if n not in seen and not np.allclose(pred[n], self.state[n].pose.matrix()):
@@ -226,9 +358,13 @@ class PointCloudTracker(VisionTracker):
                 self.state[n] = TrackedBlock(Pose.from_matrix(pred[n][:3, :3], pred[n][:3, 3]), prev.confidence,
                                              prev.stale)
         missing = [n for n in self.names if n not in seen]
-        first = not self.state
         if missing and (first or self.n_updates % p.reacquire_every == 0):
+            # Re-acquisition looks at the whole cloud: the points no block tracked now explains.
+            pts = self._cloud(frames, world)
+            owner = self._owners(pts, [seen[n].pose.matrix() for n in seen])
             free = pts[owner < 0]
+            lut = np.array([self.names.index(n) for n in seen] + [-1])
+            owner = lut[owner]  # -1 stays -1 (the last entry)
             found = self._acquire(free)
             refs = {n: (self.state[n].pose.p if n in self.state and self.state[n].confidence > 0
                         else self.initial[n].p if n in self.initial else None) for n in missing}
