@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 __all__ = ["PybulletParams", "PANDA_HOME"]
@@ -80,6 +82,19 @@ class PybulletParams(BaseModel):
         "back to the rest posture each control period (0: plain warm start).")
     elbow_out_rad: float = Field(
         0.0, description="Rest posture of joint 3 turned by this much, mirrored per arm (+: elbows outward).")
+    ik_solver: Literal["dls", "pybullet"] = Field(
+        "dls", description="dls: joint-limited damped least squares from the last joint command with a null-space "
+        "pull toward the rest posture (see ik_nullspace_gain, ik_azimuth_rest); pybullet: pybullet's "
+        "calculateInverseKinematics with null-space arrays, clipped, with a DLS fallback.")
+    ik_nullspace_gain: float = Field(
+        0.3, ge=0, le=1, description="dls: share of the way toward the rest posture taken in the null space per "
+        "iteration (keeps the redundant elbow rotation from drifting).")
+    ik_nullspace_joints: tuple[int, ...] = Field(
+        (1, 3), description="dls: joints (1-7, as in the Panda's panda_joint1..7) pulled toward the rest posture in "
+        "the null space; the others only follow the task. 1 and 3 set the elbow's swivel.")
+    ik_azimuth_rest: bool = Field(
+        True, description="dls: turn the rest posture's base joint toward the target, so the elbow stays in the "
+        "vertical plane through base and target instead of swinging toward the other arm.")
     ik_iterations: int = Field(20, ge=1, description="maxNumIterations of pybullet's IK per command.")
     ik_residual_m: float = Field(1e-4, gt=0, description="residualThreshold of pybullet's IK.")
     ik_fallback_residual_m: float = Field(

@@ -64,6 +64,7 @@ class _Arm:
         self.base_inv_p: Any = (0.0, 0.0, 0.0)
         self.base_inv_q: Any = (0.0, 0.0, 0.0, 1.0)
         self.base_rot = np.eye(3)  # pybullet's Jacobians are in the base (COM) frame
+        self.base_pos = np.zeros(3)
         # The parallel gripper looks the same turned 180 degrees about its approach axis.
         # When the commanded orientation is only reachable turned, the arm drives the turned
         # one and reports the EE in the commanded representative (see _choose_flip).
@@ -144,6 +145,7 @@ class PybulletRobot(Robot):
             com_p, com_q = p.getBasePositionAndOrientation(body, **kw)
             arm.base_inv_p, arm.base_inv_q = p.invertTransform(com_p, com_q)
             arm.base_rot = np.asarray(p.getMatrixFromQuaternion(com_q, **kw), dtype=float).reshape(3, 3)
+            arm.base_pos = np.asarray(base, dtype=float)
             for i, j in enumerate(ARM_JOINTS):
                 info = p.getJointInfo(body, j, **kw)
                 arm.lower[i], arm.upper[i] = info[8], info[9]
@@ -277,31 +279,12 @@ class PybulletRobot(Robot):
                 pose = self._choose_flip(arm, pose)
                 pos, q = self._limit_target(arm, pose)
                 arm.target_p, arm.target_q = pos, q
-                # With currentPositions, pybullet reads the IK target in the base's COM frame.
-                lp, lq = p.multiplyTransforms(arm.base_inv_p, arm.base_inv_q, pos.tolist(), q.tolist())
-                sol = p.calculateInverseKinematics(
-                    arm.body, EE_LINK, lp, lq,
-                    lowerLimits=arm.ik_lower, upperLimits=arm.ik_upper, jointRanges=arm.ik_range,
-                    restPoses=arm.ik_rest, currentPositions=arm.ik_seed,
-                    maxNumIterations=prm.ik_iterations, residualThreshold=prm.ik_residual_m,
-                    physicsClientId=cid)
-                q_ik = np.asarray(sol[:7], dtype=float)
-                if not np.all(np.isfinite(q_ik)):
-                    self.safety_counts["invalid_target"] += 1
-                    q_ik = arm.q_cmd.copy()
-                m = prm.joint_limit_margin_rad
-                q_lim = np.clip(q_ik, arm.lower + m, arm.upper - m)
-                if np.any(np.abs(q_lim - q_ik) > 1e-9):
-                    self.safety_counts["joint_limit"] += 1
-                    # pybullet's null-space IK, clipped at a limit, can leave the wrist stalled
-                    # and the arm swinging away from the target (seen in wrist turns). Then
-                    # a joint-limited solve from the current joints is used if it gets closer.
-                    r_pb = self._residual(arm, q_lim, pos, q)
-                    if r_pb > prm.ik_fallback_residual_m:
-                        q_dls, r_dls, _ = self._solve_ik(arm, pos, q, arm.q_cmd)
-                        if r_dls < r_pb:
-                            q_lim = q_dls
-                            self.safety_counts["ik_fallback"] = self.safety_counts.get("ik_fallback", 0) + 1
+                if prm.ik_solver == "dls":
+                    q_lim, _r, at_limit = self._solve_ik(arm, pos, q, arm.q_cmd, rest=self._rest_for(arm, pos))
+                    if at_limit:
+                        self.safety_counts["joint_limit"] += 1
+                else:
+                    q_lim = self._pybullet_ik(arm, pos, q)
                 dq = q_lim - arm.q_cmd
                 dq_max = prm.max_joint_speed_rad_s * self._period
                 if np.any(np.abs(dq) > dq_max):
@@ -329,6 +312,47 @@ class PybulletRobot(Robot):
                 arm.ik_seed = [*seed.tolist(), *arm.ik_seed[7:]]
                 self._apply_arm(arm)
 
+    def _rest_for(self, arm: _Arm, pos: np.ndarray) -> np.ndarray:
+        """Null-space rest posture for a target at ``pos``: the home posture with the base
+        joint turned toward the target (so the elbow stays up, in the vertical plane
+        through base and target, instead of swinging sideways toward the other arm)."""
+        rest = np.asarray(arm.ik_rest[:7], dtype=float).copy()
+        if self.params.ik_azimuth_rest:
+            local = arm.base_rot.T @ (np.asarray(pos, dtype=float) - arm.base_pos)
+            if math.hypot(local[0], local[1]) > 0.05:
+                rest[0] = math.atan2(local[1], local[0])
+        m = self.params.joint_limit_margin_rad
+        return np.clip(rest, arm.lower + m, arm.upper - m)
+
+    def _pybullet_ik(self, arm: _Arm, pos: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """pybullet's null-space IK (warm-started), clipped to the limits, with a DLS fallback."""
+        p, prm = self._p, self.params
+        lp, lq = p.multiplyTransforms(arm.base_inv_p, arm.base_inv_q, pos.tolist(), q.tolist())
+        sol = p.calculateInverseKinematics(
+            arm.body, EE_LINK, lp, lq,
+            lowerLimits=arm.ik_lower, upperLimits=arm.ik_upper, jointRanges=arm.ik_range,
+            restPoses=arm.ik_rest, currentPositions=arm.ik_seed,
+            maxNumIterations=prm.ik_iterations, residualThreshold=prm.ik_residual_m,
+            physicsClientId=self._cid)
+        q_ik = np.asarray(sol[:7], dtype=float)
+        if not np.all(np.isfinite(q_ik)):
+            self.safety_counts["invalid_target"] += 1
+            q_ik = arm.q_cmd.copy()
+        m = prm.joint_limit_margin_rad
+        q_lim = np.clip(q_ik, arm.lower + m, arm.upper - m)
+        if np.any(np.abs(q_lim - q_ik) > 1e-9):
+            self.safety_counts["joint_limit"] += 1
+            # pybullet's null-space IK, clipped at a limit, can leave the wrist stalled
+            # and the arm swinging away from the target (seen in wrist turns). Then
+            # a joint-limited solve from the current joints is used if it gets closer.
+            r_pb = self._residual(arm, q_lim, pos, q)
+            if r_pb > prm.ik_fallback_residual_m:
+                q_dls, r_dls, _ = self._solve_ik(arm, pos, q, arm.q_cmd)
+                if r_dls < r_pb:
+                    q_lim = q_dls
+                    self.safety_counts["ik_fallback"] = self.safety_counts.get("ik_fallback", 0) + 1
+        return q_lim
+
     def _residual(self, arm: _Arm, qj: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> float:
         """Pose error (m + 0.1 m/rad) of arm joints ``qj`` from the target, on the kinematics twin."""
         p, kc = self._p, self._kin_cid
@@ -338,7 +362,8 @@ class PybulletRobot(Robot):
         return float(np.linalg.norm(np.asarray(st[4]) - pos)) + 0.1 * math.radians(
             quat_angle_deg(np.asarray(st[5], dtype=float), np.asarray(quat, dtype=float)))
 
-    def _solve_ik(self, arm: _Arm, pos: Any, quat: Any, seed: np.ndarray) -> tuple[np.ndarray, float, bool]:
+    def _solve_ik(self, arm: _Arm, pos: Any, quat: Any, seed: np.ndarray,
+                  rest: np.ndarray | None = None) -> tuple[np.ndarray, float, bool]:
         """Joint-limited damped-least-squares IK from ``seed`` on the kinematics twin.
 
         Returns the joints, the residual (position error in m plus 0.1 m per radian of
@@ -354,7 +379,10 @@ class PybulletRobot(Robot):
         qj = np.clip(np.asarray(seed, dtype=float)[:7], lo, hi)
         r_t = np.asarray(p.getMatrixFromQuaternion(list(quat)), dtype=float).reshape(3, 3)
         pos = np.asarray(pos, dtype=float)
-        rest = np.asarray(arm.ik_rest[:7], dtype=float)
+        rest = np.asarray(arm.ik_rest[:7], dtype=float) if rest is None else np.asarray(rest, dtype=float)
+        gain = np.zeros(7)
+        for j in prm.ik_nullspace_joints:
+            gain[j - 1] = prm.ik_nullspace_gain
         fingers = [float(v) for v in arm.ik_rest[7:9]]
         zeros = [0.0] * 9
         w_rot = 0.1  # m per rad
@@ -395,7 +423,7 @@ class PybulletRobot(Robot):
                 pinv = jf.T @ np.linalg.inv(jf @ jf.T + lam2 * np.eye(6))
                 d = pinv @ err
                 # Pull toward the rest posture in the null space (keeps the elbow up).
-                d += (np.eye(int(free.sum())) - pinv @ jf) @ (0.1 * (rest[free] - qj[free]))
+                d += (np.eye(int(free.sum())) - pinv @ jf) @ (gain[free] * (rest[free] - qj[free]))
                 dq = np.zeros(7)
                 dq[free] = d
                 blocked = free & (((qj + dq) < lo) & (dq < 0) & (qj <= lo + 1e-6) |
@@ -497,6 +525,17 @@ class PybulletRobot(Robot):
                 v = self._violation(trial)
                 if v <= v_old:
                     keep, v_old = trial, v
+                    continue
+                # Its own move makes things worse: back the hand straight up and away from
+                # the table and the other arm instead (a person would lift out too), so an
+                # arm that got too close is never held there for good.
+                esc = self._escape(h, keep)
+                if esc is not None:
+                    trial[h] = esc
+                    v = self._violation(trial)
+                    if v < v_old:
+                        keep, v_old = trial, v
+                        self.safety_counts["clearance_escape"] = self.safety_counts.get("clearance_escape", 0) + 1
             for h, a in self._arms.items():
                 a.q_cmd = keep[h].copy()
             return
@@ -525,8 +564,35 @@ class PybulletRobot(Robot):
                 else:
                     hi_h = mid
             keep[h] = old[h] + lo_h * (new[h] - old[h])
+            if lo_h < 1e-3:
+                # Stuck against the table or the other arm (the way to the target leads
+                # through it): back up and away instead, if that stays clear.
+                esc = self._escape(h, keep)
+                if esc is not None:
+                    trial = dict(keep)
+                    trial[h] = esc
+                    if self._violation(trial) <= 1e-9:
+                        keep = trial
+                        self.safety_counts["clearance_escape"] = self.safety_counts.get("clearance_escape", 0) + 1
         for h, a in self._arms.items():
             a.q_cmd = keep[h].copy()
+
+    def _escape(self, hand: str, qs: dict[str, np.ndarray]) -> np.ndarray | None:
+        """Joints that move ``hand``'s EE 1.5 cm up and away from the other arm, same orientation."""
+        p, kc = self._p, self._kin_cid
+        arm = self._arms[hand]
+        q = qs[hand]
+        for i, j in enumerate(ARM_JOINTS):
+            p.resetJointState(arm.twin, j, float(q[i]), physicsClientId=kc)
+        st = p.getLinkState(arm.twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
+        pos = np.asarray(st[4], dtype=float)
+        other = self._arms["right" if hand == "left" else "left"]
+        away = pos - other.base_pos
+        away[2] = 0.0
+        n = float(np.linalg.norm(away))
+        step = np.array([0.0, 0.0, 0.015]) + (0.01 * away / n if n > 1e-6 else 0.0)
+        sol, _r, _lim = self._solve_ik(arm, pos + step, np.asarray(st[5], dtype=float), q, rest=self._rest_for(arm, pos))
+        return sol
 
     def _fk(self, arm: _Arm, q: np.ndarray) -> np.ndarray:
         """EE position for arm joints ``q``, from the kinematics-only twin (the physics is untouched)."""
