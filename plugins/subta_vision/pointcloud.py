@@ -242,8 +242,10 @@ class PointCloudTracker(VisionTracker):
         n_in = int(round(res.fitness * len(pts_w)))
         return t, float(res.fitness), float(res.inlier_rmse), n_in
 
-    def _acquire(self, pts: np.ndarray) -> list[tuple[np.ndarray, float, float, int]]:
-        """Block poses found in unexplained points: DBSCAN clusters, a PCA box each, then ICP."""
+    def _acquire(self, pts: np.ndarray, depth: int = 0) -> list[tuple[np.ndarray, float, float, int]]:
+        """Block poses found in unexplained points: DBSCAN clusters, a PCA box each, then ICP. From a
+        cluster bigger than one block (a stack, touching blocks) blocks are peeled off from the top
+        (:meth:`_peel`) while one fits; what is left is searched once more."""
         p = self.params
         if len(pts) < p.min_points:
             return []
@@ -258,27 +260,100 @@ class PointCloudTracker(VisionTracker):
                 continue
             centre = c.mean(axis=0)
             _, vecs = np.linalg.eigh(np.cov((c - centre).T))
-            r = vecs[:, ::-1].copy()  # longest spread -> block x
-            if np.linalg.det(r) < 0:
-                r[:, 2] = -r[:, 2]
+            r = vecs[:, ::-1].copy()  # principal axes, longest spread first
             # Extents in the cluster's own principal frame (an axis-aligned box of a yawed block is
             # larger than the block's diagonal).
             lo, hi = np.percentile((c - centre) @ r, [2, 98], axis=0)
-            if np.any(hi - lo > dims + 0.02):  # more than one block (e.g. a stack): not acquired here
+            if np.any(hi - lo > dims + 0.02):  # more than one block: peel them off from the top
+                rest = c
+                for _ in range(6):
+                    top = self._peel(rest) if len(rest) >= p.min_points else None
+                    if top is None:
+                        break
+                    found.append(top)
+                    t = top[0]
+                    # A tight margin: the block below keeps its side faces under the peeled one.
+                    rest = rest[box_distance((rest - t[:3, 3]) @ t[:3, :3], self.half) > 0.006]
+                if depth < 1 and len(rest) >= p.min_points:
+                    found += self._acquire(rest, depth + 1)
                 continue
             best = None
             for flip in (np.diag([1, 1, 1]), np.diag([1, -1, -1]), np.diag([-1, 1, -1])):
                 init = np.eye(4)
-                init[:3, :3] = r @ flip
-                # The visible surface is biased toward the cameras: start the centre half a height lower.
-                init[:3, 3] = centre - init[:3, 2] * 0.0
-                t, fit, rmse, n_in = self._icp(c, init, 0.02, iters=30)
-                t, fit, rmse, n_in = self._icp(c, t, p.max_corr_m)
-                if best is None or (fit, -rmse) > (best[1], -best[2]):
-                    best = (t, fit, rmse, n_in)
-            if best is not None and best[1] > 0.6 and best[2] < p.max_rmse_m:
+                init[:3, :3] = self._block_axes(r @ flip)
+                init[:3, 3] = centre
+                best = self._better(best, self._fit_from(c, init))
+            if best is not None and best[1] > 0.6 and best[2] < p.max_rmse_m and self._plausible(best[0]):
                 found.append(best)
         return found
+
+    def _plausible(self, t: np.ndarray) -> bool:
+        """A block rests above the table: its lowest corner at most 5 mm below the table plane."""
+        corners = (np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * self.half) \
+            @ t[:3, :3].T + t[:3, 3]
+        return float((corners @ self.plane[:3] + self.plane[3]).min()) > -0.005
+
+    def _block_axes(self, r: np.ndarray) -> np.ndarray:
+        """Rotation whose block axes (longest dimension first) follow the columns of ``r``, right-handed."""
+        out = np.empty((3, 3))
+        out[:, np.argsort(-np.asarray(self.size), kind="stable")] = r
+        if np.linalg.det(out) < 0:
+            out[:, int(np.argmin(self.size))] *= -1
+        return out
+
+    def _fit_from(self, c: np.ndarray, init: np.ndarray):
+        t, *_r = self._icp(c, init, 0.02, iters=30)
+        return self._icp(c, t, self.params.max_corr_m)
+
+    @staticmethod
+    def _better(best, cand):
+        return cand if best is None or (cand[1], -cand[2]) > (best[1], -best[2]) else best
+
+    def _peel(self, c: np.ndarray):
+        """The top block of a cluster bigger than one block. The highest layer of points is taken as
+        a top face - all of it (pieces of one face split by a block lying across it) and its biggest
+        connected piece (one of several blocks of the same height) - its centre and principal
+        direction give the yaw, its height the centre; each of the three resting orientations is
+        fitted by ICP on the points near that hypothesis. The plausible fit explaining the most
+        points, or None."""
+        p = self.params
+        size = np.asarray(self.size)
+        reach = float(np.linalg.norm(self.half)) + 0.01
+        top = float(np.percentile(c[:, 2], 99))
+        layer = c[c[:, 2] > top - 0.005]
+        patches = [layer]
+        if len(layer) >= p.dbscan_min_points:
+            lab = np.asarray(self.o3d.geometry.PointCloud(self.o3d.utility.Vector3dVector(layer)).cluster_dbscan(
+                eps=p.dbscan_eps_m, min_points=min(p.dbscan_min_points, len(layer))))
+            if lab.max() > 0:
+                patches.append(layer[lab == np.bincount(lab[lab >= 0]).argmax()])
+        best = None
+        for patch in patches:
+            if len(patch) < 5:
+                continue
+            ctr = patch[:, :2].mean(axis=0)
+            _, v2 = np.linalg.eigh(np.cov((patch[:, :2] - ctr).T))
+            major = np.array([v2[0, 1], v2[1, 1], 0.0])
+            minor = np.array([-major[1], major[0], 0.0])
+            # Which dimension is vertical: flat (thinnest up), on a side, on an end.
+            for up in np.argsort(size):
+                horiz = [i for i in np.argsort(-size) if i != up]
+                rot = np.zeros((3, 3))
+                rot[:, horiz[0]], rot[:, horiz[1]], rot[:, up] = major, minor, [0.0, 0.0, 1.0]
+                if np.linalg.det(rot) < 0:
+                    rot[:, horiz[1]] *= -1
+                init = np.eye(4)
+                init[:3, :3] = rot
+                init[:3, 3] = [ctr[0], ctr[1], top - size[up] / 2]
+                near = c[box_distance((c - init[:3, 3]) @ rot, self.half) < 0.015]
+                near = near[np.linalg.norm(near - init[:3, 3], axis=1) < reach]
+                if len(near) < p.min_points:
+                    continue
+                fit = self._fit_from(near, init)
+                if fit[1] >= 0.6 and fit[2] <= p.max_rmse_m and self._plausible(fit[0]) and \
+                        (best is None or fit[3] > best[3]):
+                    best = fit
+        return best
 
     def _owners(self, pts: np.ndarray, poses: list[np.ndarray]) -> np.ndarray:
         """Index of the pose whose box surface is nearest each point (within crop_margin_m), else -1."""

@@ -225,3 +225,102 @@ def test_pointcloud_follows_a_lifted_block_onto_a_stack():
         scene.close()
     assert swaps == 0
     assert worst < 0.006
+
+
+def test_pointcloud_acquires_two_stacked_blocks():
+    """Two crossed stacked blocks form one DBSCAN cluster: acquisition splits it from the top down."""
+    pytest.importorskip("open3d")
+    truth = {"b0": _flat(0.02, 0.46, 0.3), "b1": _flat(0.02, 0.46, 1.6, z=SIZE[2] * 1.5),
+             "b2": _flat(-0.12, 0.40, -0.2)}
+    scene = _Scene(truth)
+    try:
+        from subta_vision.params import PointCloudParams
+        from subta_vision.pointcloud import PointCloudTracker
+
+        tr = PointCloudTracker(PointCloudParams(cameras=_small_rig(), renderer="tiny", stride=2))
+        tr.reset(_ctx(scene))
+        out = tr.update(WorldState(tick=0, t_s=0.0, robot=scene.observe()))
+        for n, g in truth.items():
+            assert not out[n].stale, n
+            assert np.linalg.norm(out[n].pose.p - g.p) < 0.004, n
+            assert box_angle_deg(out[n].pose, g) < 3.0, n
+        tr.close()
+    finally:
+        scene.close()
+
+
+def test_box_icp_converges_from_an_offset_start():
+    from subta_vision.pointcloud import box_icp
+
+    rng = np.random.default_rng(3)
+    half = np.asarray(SIZE) / 2
+    # Points on the top face and two side faces (what the cameras see), 1 mm noise.
+    pts = []
+    for axis, sign in ((2, 1.0), (0, 1.0), (1, -1.0)):
+        q = rng.uniform(-half, half, (400, 3))
+        q[:, axis] = sign * half[axis]
+        pts.append(q)
+    q = np.concatenate(pts) + rng.normal(0, 0.001, (1200, 3))
+    truth = Pose((0.1, 0.45, 0.015), tuple(quat_from_rpy(0.0, 0.0, 0.4))).matrix()
+    world = q @ truth[:3, :3].T + truth[:3, 3]
+    init = Pose((0.104, 0.447, 0.017), tuple(quat_from_rpy(0.02, -0.02, 0.45))).matrix()
+    t, fit, rmse, n_in, iters = box_icp(world, init, half, [(0.016, 4), (0.008, 4), (0.006, 12)], 0.008, coarse=2)
+    assert np.linalg.norm(t[:3, 3] - truth[:3, 3]) < 0.0005
+    got = Pose.from_matrix(t[:3, :3], t[:3, 3])
+    assert box_angle_deg(got, Pose.from_matrix(truth[:3, :3], truth[:3, 3])) < 0.6
+    assert fit > 0.95 and rmse < 0.0015 and iters <= 20
+
+
+def test_edge_lines_refine_marker_corners():
+    """A marker drawn with a known homography (4x supersampled): corners from the fitted edge lines
+    are closer to the truth than the detector's."""
+    from subta_vision.aruco import _make_detector, detect_markers
+    from subta_vision.params import ArucoParams
+
+    dic = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
+    mk = cv2.aruco.generateImageMarker(dic, 7, 240, borderBits=1)
+    src = np.full((360, 360), 255, np.uint8)
+    src[60:300, 60:300] = mk
+    truth = np.array([[41.3, 37.8], [88.6, 43.1], [84.2, 91.7], [36.9, 85.4]])  # marker corners, TL TR BR BL
+    s = 4
+    h = cv2.getPerspectiveTransform(np.float32([[60, 60], [300, 60], [300, 300], [60, 300]]) - 0.5,
+                                    np.float32((truth + 0.5) * s - 0.5))
+    big = cv2.warpPerspective(src, h, (130 * s, 130 * s), flags=cv2.INTER_LINEAR, borderValue=255)
+    img = cv2.resize(big, (130, 130), interpolation=cv2.INTER_AREA)
+    det = _make_detector(ArucoParams(corner_refinement="subpix"))
+    raw, ids = detect_markers(det, img)
+    fine, ids2 = detect_markers(det, img, edges=True)
+    assert ids == [7] and ids2 == [7]
+    e_raw = np.linalg.norm(raw[0] - truth, axis=1).max()
+    e_fine = np.linalg.norm(fine[0] - truth, axis=1).max()
+    assert e_fine < 0.15, (e_raw, e_fine)
+    assert e_fine <= e_raw + 1e-9
+
+
+def test_aruco_tracks_a_moving_block_with_roi_detection():
+    from subta_vision.aruco import ArucoTracker
+    from subta_vision.params import ArucoParams
+
+    def path(k):
+        return {"b0": _flat(-0.06 + 0.008 * k, 0.44, 0.3 + 0.03 * k), "b1": _flat(0.07, 0.48, -0.3)}
+
+    scene = _Scene(path(0))
+    try:
+        tr = ArucoTracker(ArucoParams(cameras=_small_rig(480, 360), renderer="tiny", full_every=10))
+        tr.reset(_ctx(scene))
+        calls = []
+        orig = tr._rois
+        tr._rois = lambda cam, pred: calls.append(cam.name) or orig(cam, pred)
+        for k in range(8):
+            for n, pose in path(k).items():
+                scene.move(n, pose)
+            obs = scene.observe()
+            out = tr.update(WorldState(tick=k, t_s=k / 20.0, robot=obs))
+            for n, g in obs.blocks.items():
+                assert not out[n].stale, (k, n)
+                assert np.linalg.norm(out[n].pose.p - g.p) < 0.003, (k, n)
+                assert box_angle_deg(out[n].pose, g) < 2.0, (k, n)
+        assert calls  # later frames searched only around the predicted blocks
+        tr.close()
+    finally:
+        scene.close()
