@@ -289,9 +289,28 @@ class PointCloudTracker(VisionTracker):
 
     def _plausible(self, t: np.ndarray) -> bool:
         """A block rests above the table: its lowest corner at most 5 mm below the table plane."""
-        corners = (np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * self.half) \
+        return float((self._corners(t) @ self.plane[:3] + self.plane[3]).min()) > -0.005
+
+    def _supported(self, t: np.ndarray, others: list[np.ndarray], hands: list[np.ndarray]) -> bool:
+        """Plausibility of an acquired pose: a block lies on the table, on another block, or is near a
+        hand (the robot's reported EE positions) - it does not float, so arm or gripper points that
+        happen to look like a box are not taken for a block."""
+        low = self._corners(t) @ self.plane[:3] + self.plane[3]
+        bottom = float(low.min())
+        if bottom < 0.01:
+            return True
+        if any(float(np.linalg.norm(t[:3, 3] - h)) < 0.10 for h in hands):
+            return True
+        reach = float(np.linalg.norm(self.half[:2])) * 2
+        for o in others:
+            top = float((self._corners(o) @ self.plane[:3] + self.plane[3]).max())
+            if abs(top - bottom) < 0.012 and float(np.linalg.norm(o[:2, 3] - t[:2, 3])) < reach:
+                return True
+        return False
+
+    def _corners(self, t: np.ndarray) -> np.ndarray:
+        return (np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * self.half) \
             @ t[:3, :3].T + t[:3, 3]
-        return float((corners @ self.plane[:3] + self.plane[3]).min()) > -0.005
 
     def _block_axes(self, r: np.ndarray) -> np.ndarray:
         """Rotation whose block axes (longest dimension first) follow the columns of ``r``, right-handed."""
@@ -441,6 +460,9 @@ class PointCloudTracker(VisionTracker):
             lut = np.array([self.names.index(n) for n in seen] + [-1])
             owner = lut[owner]  # -1 stays -1 (the last entry)
             found = self._acquire(free)
+            others = [tb.pose.matrix() for n, tb in {**self.state, **seen}.items() if tb.confidence > 0]
+            hands = [pose.p for pose in world.robot.ee.values()] if world.robot is not None else []
+            found = [f for f in found if self._supported(f[0], others + [g[0] for g in found if g is not f], hands)]
             refs = {n: (self.state[n].pose.p if n in self.state and self.state[n].confidence > 0
                         else self.initial[n].p if n in self.initial else None) for n in missing}
             pairs = sorted(((float(np.linalg.norm(t[:3, 3] - refs[n])), k, n) for k, (t, *_r) in enumerate(found)

@@ -244,6 +244,13 @@ def test_pointcloud_acquires_two_stacked_blocks():
             assert not out[n].stale, n
             assert np.linalg.norm(out[n].pose.p - g.p) < 0.004, n
             assert box_angle_deg(out[n].pose, g) < 3.0, n
+        # The plausibility gate of acquisition: on the table, on a block or near a hand; not floating.
+        base = truth["b0"].matrix()
+        floating = _flat(0.2, 0.5, 0.0, z=0.12).matrix()
+        assert tr._supported(truth["b2"].matrix(), [], [])
+        assert tr._supported(truth["b1"].matrix(), [base], [])
+        assert not tr._supported(floating, [base], [])
+        assert tr._supported(floating, [base], [np.array([0.2, 0.5, 0.2])])
         tr.close()
     finally:
         scene.close()
