@@ -95,6 +95,11 @@ class SyntheticParams(BaseModel):
     withdraw_up_m: float = Field(0.06, ge=0, description="Rise after release, m.")
     grasp_depth_m: float = Field(
         0.013, gt=0, description="Depth of the fingertip centre below the block face the gripper approaches, m.")
+    finger_open_width_m: float = Field(
+        0.08, gt=0, description="How wide the person expects the open gripper to be (for keeping it clear of blocks), m.")
+    finger_clearance_cost: float = Field(
+        1.0, ge=0, description="Weight of keeping the open fingers and the hand clear of blocks near the place pose "
+        "when choosing a grasp (0: ignore them).")
     end_inset_m: float = Field(
         0.03, gt=0, description="Distance of an end grasp (for standing a block up) from the block's end, m.")
     grasp_timeout_s: float = Field(
@@ -551,7 +556,8 @@ class SyntheticOperator(Operator):
         v = np.array([0.3 if hand == "left" else -0.3, 0.45, -1.0])
         return v / np.linalg.norm(v)
 
-    def _plan_grasp(self, hand: str, block: Pose, k_place: int, goal: Pose | None) -> tuple[_Grasp, Pose] | None:
+    def _plan_grasp(self, hand: str, block: Pose, k_place: int, goal: Pose | None,
+                    moving: str | None = None) -> tuple[_Grasp, Pose] | None:
         """Choose a grasp of ``block`` that can put it down with axis ``k_place`` vertical.
 
         Returns the grasp and the pose the block will be placed at (the goal, or a staging
@@ -567,6 +573,9 @@ class SyntheticOperator(Operator):
         if staging:
             closing = [c for c in (1, 2) if c not in (k_pick, 0)]
         pref = self._pref_approach(hand)
+        # Blocks near the place pose: a person keeps the fingers and the hand clear of them.
+        near = [] if goal is None else [
+            b for n, b in self._blocks.items() if n != moving and float(np.linalg.norm(b.p - goal.p)) < 0.3]
         best: tuple[float, _Grasp, Pose] | None = None
         for c in closing:
             third = 3 - k_pick - c
@@ -601,12 +610,29 @@ class SyntheticOperator(Operator):
                             continue
                         cost = (_rot_angle(r_pick, r_place)
                                 + 0.5 * (_rot_angle(_NEUTRAL_EE, r_pick) + _rot_angle(_NEUTRAL_EE, r_place))
-                                + (1.0 - float(r_place[:, 2] @ pref)))
+                                + (1.0 - float(r_place[:, 2] @ pref))
+                                + self.params.finger_clearance_cost * self._crowding(r_place, p_place, near))
                         if best is None or cost < best[0] - 1e-9:
                             best = (cost, _Grasp(_pose(r_g, pos), s, staging, r_place), tgt)
         if best is None:
             return None
         return best[1], best[2]
+
+    def _crowding(self, r_ee: np.ndarray, p_ee: np.ndarray, near: list[Pose]) -> float:
+        """How much the open fingers and the hand at EE pose (r_ee, p_ee) crowd blocks ``near``:
+        sum over the two finger pads and the palm of (1 - d / 3 cm) for distances d < 3 cm."""
+        if not near:
+            return 0.0
+        w = 0.5 * self.params.finger_open_width_m + 0.01
+        pts = (p_ee + r_ee[:, 1] * w, p_ee - r_ee[:, 1] * w, p_ee - r_ee[:, 2] * 0.06)
+        total = 0.0
+        for b in near:
+            rb = b.rotation
+            for pt in pts:
+                local = np.abs(rb.T @ (pt - b.p)) - self._half
+                d = float(np.linalg.norm(np.clip(local, 0.0, None)))
+                total += max(0.0, 1.0 - d / 0.03)
+        return total
 
     def _choose_block(self, hs: _Hand) -> str | None:
         step = hs.step
@@ -654,7 +680,7 @@ class SyntheticOperator(Operator):
             self._abandon_block(hs, t)
             return
         goal = self._goal_world(step.goal_id)
-        plan = self._plan_grasp(hs.name, bp, step.k_place, goal)
+        plan = self._plan_grasp(hs.name, bp, step.k_place, goal, moving=step.block)
         if plan is None:
             self._abandon_block(hs, t)
             return
