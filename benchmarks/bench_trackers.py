@@ -279,19 +279,22 @@ def main(argv=None):
              "frames all tracked", "ms med", "ms p90")]
     if a.baseline:
         rows[0] += (f"{a.baseline[:7]} ms med", f"{a.baseline[:7]} ms p90")
+    print("| " + " | ".join(rows[0]) + " |")
+    print("|" + "---|" * len(rows[0]), flush=True)
+    notes = []
     for kind in a.trackers:
         ex = {k: v for k, v in extra.items() if k in _fields(kind)}
         bl = bool(a.baseline)
-        rows.append(scripted(kind, a.task, a.seeds, a.frames, a.renderer, a.images, ex, bl).row(f"{kind} scripted"))
+        if a.seeds > 0 and a.frames > 0:
+            st = scripted(kind, a.task, a.seeds, a.frames, a.renderer, a.images, ex, bl)
+            print("| " + " | ".join(st.row(f"{kind} scripted ({a.seeds} seeds x {a.frames})")) + " |", flush=True)
         if a.session_s > 0:
             st = session(kind, a.task, a.session_s, a.renderer, ex, bl)
-            rows.append(st.row(f"{kind} session {a.session_s:g}s"))
-            print(f"{kind} session: {a.session_s:g} s simulated in {st.wall:.0f} s wall "
-                  f"(rendering {st.render_s:.0f} s, tracker {st.track_s:.1f} s)", flush=True)
-    print("| " + " | ".join(rows[0]) + " |")
-    print("|" + "---|" * len(rows[0]))
-    for r in rows[1:]:
-        print("| " + " | ".join(r) + " |")
+            print("| " + " | ".join(st.row(f"{kind} session {a.session_s:g} s")) + " |", flush=True)
+            notes.append(f"{kind} session: {a.session_s:g} s simulated in {st.wall:.0f} s wall "
+                         f"(rendering {st.render_s:.0f} s, tracker {st.track_s:.1f} s, {len(st.ms) + 1} updates)")
+    for n in notes:
+        print(n)
 
 
 if __name__ == "__main__":

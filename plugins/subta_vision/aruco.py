@@ -39,7 +39,9 @@ def _rot_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, c))))
 
 
-def _make_detector(p: ArucoParams):
+def _make_detector(p: ArucoParams, windows: tuple[int, int] | None = None):
+    """cv2.aruco detector; ``windows`` (min, max) adaptive-threshold window sizes (step 10), else
+    OpenCV's default (3, 23): three thresholdings."""
     import cv2
 
     dic = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, p.markers.dictionary))
@@ -52,6 +54,9 @@ def _make_detector(p: ArucoParams):
     dp.cornerRefinementMinAccuracy = 0.01
     dp.cornerRefinementMaxIterations = 50
     dp.minMarkerPerimeterRate = 0.01
+    if windows is not None:
+        dp.adaptiveThreshWinSizeMin, dp.adaptiveThreshWinSizeMax = windows
+        dp.adaptiveThreshWinSizeStep = 10
     return cv2.aruco.ArucoDetector(dic, dp)
 
 
@@ -185,6 +190,7 @@ class ArucoTracker(VisionTracker):
     def reset(self, ctx) -> None:
         super().reset(ctx)
         self.detector = _make_detector(self.params)
+        self.roi_detector = _make_detector(self.params, tuple(self.params.roi_threshold_windows))
         self.faces = marker_layout(self.size, self.params.markers)
         self.last_detections: list = []  # (camera name, corners, id) of the latest images, for drawing
         self._inv_bm = [np.linalg.inv(fm.T_bm) for fm in self.faces]
@@ -232,8 +238,10 @@ class ArucoTracker(VisionTracker):
         """Detected markers of all frames (edge refinement batched over the images)."""
         p = self.params
         grays = [_gray(f.rgb) for f in frames]
-        found = [detect_markers(self.detector, g, rois=rois.get(f.camera.name)) for f, g in zip(frames, grays,
-                                                                                               strict=True)]
+        found = []
+        for f, g in zip(frames, grays, strict=True):
+            r = rois.get(f.camera.name)
+            found.append(detect_markers(self.detector if r is None else self.roi_detector, g, rois=r))
         corners = [c for c, _ in found]
         if p.corner_refinement == "edges":
             for _ in range(p.edge_passes):

@@ -50,6 +50,9 @@ class ArucoParams(VisionCommon):
     roi_detection: bool = Field(True, description="Between full-image detections, search markers only in image "
                                                   "rectangles around the predicted blocks.")
     roi_margin_px: int = Field(24, ge=0, description="Margin of those rectangles around a block's projected box.")
+    roi_threshold_windows: tuple[int, int] = Field(
+        (5, 15), description="Adaptive-threshold window sizes (min, max; step 10) of the detector in those "
+                             "rectangles (two thresholdings; whole-image detection uses OpenCV's three, 3-23).")
     full_every: int = Field(10, ge=1, description="Detect in the whole images every this many updates.")
     reacquire_every: int = Field(3, ge=1, description="While a block is stale or never seen, detect in the whole "
                                                       "images every this many updates.")

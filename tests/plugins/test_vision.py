@@ -163,11 +163,11 @@ def test_aruco_pose_of_static_block():
         scene.close()
 
 
-def _run_pointcloud(scene, path, ticks):
+def _run_pointcloud(scene, path, ticks, **kw):
     from subta_vision.params import PointCloudParams
     from subta_vision.pointcloud import PointCloudTracker
 
-    tr = PointCloudTracker(PointCloudParams(cameras=_small_rig(), renderer="tiny", stride=2))
+    tr = PointCloudTracker(PointCloudParams(cameras=_small_rig(), renderer="tiny", stride=2, **kw))
     tr.reset(_ctx(scene))
     worst, swaps = 0.0, 0
     for k in range(ticks):
@@ -205,7 +205,8 @@ def test_pointcloud_keeps_identities_when_blocks_swap_slowly():
     assert worst < 0.004
 
 
-def test_pointcloud_follows_a_lifted_block_onto_a_stack():
+@pytest.mark.parametrize("icp", ["box", "open3d"])
+def test_pointcloud_follows_a_lifted_block_onto_a_stack(icp):
     pytest.importorskip("open3d")
     base = _flat(0.05, 0.46, 0.2)
     start = np.array([-0.14, 0.40, SIZE[2] / 2])
@@ -220,7 +221,7 @@ def test_pointcloud_follows_a_lifted_block_onto_a_stack():
 
     scene = _Scene(path(0))
     try:
-        worst, swaps = _run_pointcloud(scene, path, ticks)
+        worst, swaps = _run_pointcloud(scene, path, ticks, icp=icp)
     finally:
         scene.close()
     assert swaps == 0
