@@ -88,6 +88,10 @@ class SnapParams(BaseModel):
     pick_threshold: float = Field(0.25, ge=0, le=1, description="M3: a hand intends to pick when the estimator's "
                                   "top action is pick-up or its pick-up probability is at least this.")
     use_plan: bool = Field(True, description="M3: snap placement to the planner's target pose when there is one.")
+    reindex_on_grasp: bool = Field(
+        True, description="After a snapped grasp, the EE follows the hand by the hand-to-EE offset it had at the grasp "
+        "(like a clutch) instead of jumping back to the hand, so the held block moves with the hand as it was "
+        "grasped and does not turn or shift when the snap lets go.")
 
 
 @dataclass
@@ -102,6 +106,10 @@ class HandState:
     last_user: Pose | None = None  # the operator's EE-mapped hand pose on the previous tick
     hand_vel: np.ndarray | None = None  # its velocity, m/s
     no_resnap: bool = False  # the operator left a surface snap: no new one until the block is let go
+    # Re-indexed hand-to-EE mapping while a block is held: the snap moved the EE to its grasp
+    # pose, away from where the hand is, so from the grasp on the EE follows the hand by the
+    # offset it had then (EE = hand * reindex), as a clutch does, instead of jumping back.
+    reindex: Pose | None = None
     since_s: float = 0.0
     feedback: dict = field(default_factory=dict)
 
@@ -151,6 +159,8 @@ class SnapBehaviors:
                             "block": hs.block})
         hs.state = new
         hs.since_s = t
+        if new == "free":
+            hs.reindex = None
 
     def _grasp_pose(self, block: Pose, ee_now: Pose, aim: Pose | None = None) -> Pose:
         """Top-down grasp closing across the block's narrowest horizontal side.
@@ -307,10 +317,13 @@ class SnapBehaviors:
                         hs.grasp_offset = ee_now.inverse().compose(bp)  # the block in the EE frame
                     hs.hold_pose = hs.grasp_pose
                     hs.snap_hand_z = float(user.p[2])
+                    hs.reindex = user.inverse().compose(hs.grasp_pose) if p.reindex_on_grasp else None
                     self._go(hs, hand, "align_with_surface", "block grasped on its plane", t)
                 elif t - hs.since_s > p.grasp_timeout_s:
                     self._go(hs, hand, "free", "fingers closed on nothing", t)
                     hs.block = None
+            # The operator's hand mapped through the grasp-time offset (see HandState.reindex).
+            mapped = user.compose(hs.reindex) if hs.reindex is not None else user
             if hs.state in ("align_with_surface", "unsnap_surface", "approach_surface", "snap_to_surface") \
                     and held is None and grip:
                 self._go(hs, hand, "free", "block lost from the fingers", t)
@@ -324,10 +337,10 @@ class SnapBehaviors:
                     self._go(hs, hand, "unsnap_surface", "controller lifted past delta2", t)
                 else:
                     # On-plane: x, y and yaw from the operator, height and tilt held.
-                    yaw_user = math.atan2(user.rotation[1, 0], user.rotation[0, 0])
+                    yaw_user = math.atan2(mapped.rotation[1, 0], mapped.rotation[0, 0])
                     yaw_hold = math.atan2(hs.hold_pose.rotation[1, 0], hs.hold_pose.rotation[0, 0])
                     r = rotation_z(yaw_user - yaw_hold) @ hs.hold_pose.rotation
-                    pos = np.array([user.p[0], user.p[1], hs.hold_pose.p[2]])
+                    pos = np.array([mapped.p[0], mapped.p[1], hs.hold_pose.p[2]])
                     ee_out[hand] = _pose(pos, r)
                     hs.feedback["highlight_plane"] = {"z_m": 0.0}
             if hs.state == "unsnap_surface":
@@ -339,10 +352,13 @@ class SnapBehaviors:
                 elif ee_now.p[2] > lift_z - 0.01:
                     self._go(hs, hand, "approach_surface", "safe lift done", t)
             if hs.state == "approach_surface":
+                if hs.reindex is not None:
+                    ee_out[hand] = mapped  # 6-DoF free, through the grasp-time offset
                 if not grip:
+                    hs.hold_pose = mapped  # let go where the hand is, not at an earlier hold
                     self._go(hs, hand, "release_object", "grip opened", t)
                 elif hs.block is not None and hs.grasp_offset is not None and not hs.no_resnap:
-                    block_now = user.compose(hs.grasp_offset)  # where the block goes if the EE goes to `user`
+                    block_now = mapped.compose(hs.grasp_offset)  # where the block goes if the EE goes to `mapped`
                     snap = self._surface_snap(world, hand, hs, block_now, plan)
                     if snap is not None:
                         target_block, why, feedback = snap
@@ -357,7 +373,7 @@ class SnapBehaviors:
                 elif float(user.p[2]) - hs.snap_hand_z > p.delta2_m:
                     hs.no_resnap = True
                     self._go(hs, hand, "approach_surface", "controller lifted past delta2 (override)", t)
-                elif float(np.linalg.norm(user.p[:2] - hs.hold_pose.p[:2])) > p.unsnap_dist_m:
+                elif float(np.linalg.norm(mapped.p[:2] - hs.hold_pose.p[:2])) > p.unsnap_dist_m:
                     hs.no_resnap = True
                     self._go(hs, hand, "approach_surface", "controller moved away sideways (override)", t)
                 else:
