@@ -116,7 +116,8 @@ def summarise(results: list[dict]) -> list[dict]:
             pos = _mean_std([r["pos_err_m"] for r in rs])
             rows.append({"task": task, "mode": mode, "n": len(rs), "success_rate": len(ok) / len(rs),
                          "time_s": t, "progress": prog, "ori_err_deg": ori, "pos_err_m": pos,
-                         "knocked_per_session": sum(len(r.get("knocked") or []) for r in rs) / len(rs)})
+                         "knocked_per_session": sum(len(r.get("knocked") or []) for r in rs) / len(rs),
+                         "lost_per_session": sum(len(r.get("lost_blocks") or []) for r in rs) / len(rs)})
     return rows
 
 
@@ -131,10 +132,11 @@ def _fmt(ms: tuple, spec: str, scale: float = 1.0, pct: bool = False) -> str:
 
 def table_markdown(rows: list[dict]) -> str:
     out = ["| Task | Mode | n | Time (s) | Success rate | Progress | Orientation error (deg) | Position error (m) "
-           "| Knocked blocks / session |",
-           "|---|---|---|---|---|---|---|---|---|"]
+           "| Knocked blocks / session | Blocks off the table / session |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         out.append(f"| {r['task']} | {r['mode'].upper()} | {r['n']} | {_fmt(r['time_s'], '.2f')} | "
                    f"{r['success_rate'] * 100:.1f}% | {_fmt(r['progress'], '', pct=True)} | "
-                   f"{_fmt(r['ori_err_deg'], '.3f')} | {_fmt(r['pos_err_m'], '.3f')} | {r['knocked_per_session']:.2f} |")
+                   f"{_fmt(r['ori_err_deg'], '.3f')} | {_fmt(r['pos_err_m'], '.3f')} | {r['knocked_per_session']:.2f} | "
+                   f"{r.get('lost_per_session', 0.0):.2f} |")
     return "\n".join(out)

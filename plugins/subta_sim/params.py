@@ -34,6 +34,8 @@ class PybulletParams(BaseModel):
     table_min_m: tuple[float, float] = Field((-0.80, -0.30), description="Table top x, y lower corner (top at z = 0).")
     table_max_m: tuple[float, float] = Field((0.80, 0.90), description="Table top x, y upper corner.")
     table_thickness_m: float = Field(0.05, gt=0, description="Thickness of the table box under z = 0.")
+    table_height_m: float = Field(0.75, gt=0, description="Height of the table top above the floor (a block "
+                                  "pushed off the table lands there and counts as lost).")
     table_friction: float = Field(0.6, ge=0, description="Lateral friction of the table top.")
     home_joints: tuple[float, float, float, float, float, float, float] = Field(
         PANDA_HOME, description="Initial arm joints (rad) and the null-space rest posture of the IK.")

@@ -128,6 +128,11 @@ class PybulletRobot(Robot):
         self._table = p.createMultiBody(0.0, col, vis, [(x0 + x1) / 2, (y0 + y1) / 2, -half[2]], **kw)
         p.changeDynamics(self._table, -1, lateralFriction=prm.table_friction, **kw)
 
+        # A floor under the table, so a block pushed off the table lies there (lost) instead
+        # of falling for ever.
+        fcol = p.createCollisionShape(p.GEOM_PLANE, **kw)
+        self._floor = p.createMultiBody(0.0, fcol, -1, [0.0, 0.0, -prm.table_height_m], **kw)
+
         # The kinematics twin gets the same table, for the arm-table clearance check.
         kcol = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=self._kin_cid)
         self._kin_table = p.createMultiBody(0.0, kcol, -1, [(x0 + x1) / 2, (y0 + y1) / 2, -half[2]],

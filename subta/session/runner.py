@@ -30,6 +30,7 @@ __all__ = ["Session", "SessionResult", "run_session"]
 
 SETTLE_S = 1.0  # after the operator says done, let blocks come to rest before scoring
 MOVED_M = 0.02  # a released block counts as placed once it is this far from where it started
+OFF_TABLE_Z_M = -0.02  # a block whose centre ends below the table top (z = 0) fell off: lost, not placed
 KNOCK_SETTLE_S = 0.75  # a released block is "at rest" this long after the hand let go
 
 
@@ -203,6 +204,7 @@ class Session:
             if reason != "operator_done":
                 metrics["success"] = False
             metrics["knocked"] = knocked
+            metrics["lost_blocks"] = sorted(n for n, bp in final.items() if float(bp.p[2]) < OFF_TABLE_Z_M)
             safety = dict(getattr(robot, "safety_counts", {}) or {})
             metrics["safety_clips"] = safety
             emit({"type": "session_end", "reason": reason, "success": metrics["success"]})
@@ -225,8 +227,8 @@ def _placed_blocks(final: dict[str, Pose], initial: dict[str, Pose], first_relea
     held = set((robot_obs.grasped or {}).values()) if robot_obs is not None else set()
     out = []
     for name, _t in sorted(first_release.items(), key=lambda kv: kv[1]):
-        if name in held or name not in final:
-            continue
+        if name in held or name not in final or float(final[name].p[2]) < OFF_TABLE_Z_M:
+            continue  # still held, or fell off the table (counted in `lost_blocks`, not placed)
         moved = np.linalg.norm(final[name].p - initial[name].p) > MOVED_M or \
             box_angle_deg(final[name], initial[name]) > 10.0
         if moved:

@@ -85,3 +85,14 @@ def test_anchor_of_the_wrong_orientation_class_is_not_correct():
     standing = placement_metrics([("a", w["leg_left"])], [(g.name, {"lintel": g.poses["lintel"]}) for g in tower.goals],
                                  0.04, 15, ARCH.size_m)
     assert standing.per_block[0]["correct"] is False
+
+
+def test_block_off_the_table_is_lost_not_placed():
+    from subta.session.runner import _placed_blocks
+
+    up = (0.0, 0.0, 0.0, 1.0)
+    initial = {"b0": Pose((0.0, 0.3, 0.015), up), "b1": Pose((0.2, 0.3, 0.015), up), "b2": Pose((0.3, 0.3, 0.015), up)}
+    final = {"b0": Pose((0.0, 0.6, 0.015), up), "b1": Pose((0.2, 1.2, -0.74), up), "b2": Pose((0.3, 0.3, 0.015), up)}
+    released = {"b0": 1.0, "b1": 2.0, "b2": 3.0}
+    placed = [n for n, _p in _placed_blocks(final, initial, released, None)]
+    assert placed == ["b0"]  # b1 fell to the floor, b2 never moved
