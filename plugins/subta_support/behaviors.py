@@ -71,6 +71,11 @@ class SnapParams(BaseModel):
     target_snap_m: float = Field(0.06, gt=0, description="M3: the held block snaps to the planner's target pose "
                                  "when its centre comes this close.")
     target_snap_deg: float = Field(35.0, gt=0, description="M3: ... and its orientation is this close (symmetry removed).")
+    target_snap_over_m: float = Field(
+        0.03, ge=0, description="M3: a target snap first carries the block this far above the target (or keeps it "
+        "higher) until it is over it, then lowers it straight down (0: straight line).")
+    target_snap_xy_tol_m: float = Field(
+        0.004, gt=0, description="M3: horizontal distance from the target below which the target snap lowers.")
     target_snap_height_m: float = Field(0.08, gt=0, description="M3: ... and it is at most this far above the target.")
     approach_radius_m: float = Field(0.25, gt=0, description="Behavior 1 considers blocks this close to the hand.")
     snap_done_m: float = Field(0.006, gt=0, description="Snap to Object is done when the EE is this close to the grasp pose.")
@@ -110,6 +115,7 @@ class HandState:
     # pose, away from where the hand is, so from the grasp on the EE follows the hand by the
     # offset it had then (EE = hand * reindex), as a clutch does, instead of jumping back.
     reindex: Pose | None = None
+    snap_to_target: bool = False  # the current Snap to Surface drives to the planner's target (M3)
     since_s: float = 0.0
     feedback: dict = field(default_factory=dict)
 
@@ -363,6 +369,7 @@ class SnapBehaviors:
                     if snap is not None:
                         target_block, why, feedback = snap
                         hs.hold_pose = self._ee_for_block(hs, target_block)
+                        hs.snap_to_target = "highlight_target" in feedback
                         hs.snap_hand_z = float(user.p[2])
                         hs.feedback.update(feedback)
                         self._go(hs, hand, "snap_to_surface", why, t)
@@ -378,6 +385,13 @@ class SnapBehaviors:
                     self._go(hs, hand, "approach_surface", "controller moved away sideways (override)", t)
                 else:
                     ee_out[hand] = hs.hold_pose
+                    if hs.snap_to_target and p.target_snap_over_m > 0:
+                        # Over the target first, then straight down: driving the held block
+                        # diagonally to a target beside built blocks would sweep it through them.
+                        off = float(np.linalg.norm(ee_now.p[:2] - hs.hold_pose.p[:2]))
+                        if off > p.target_snap_xy_tol_m:
+                            z = max(float(hs.hold_pose.p[2]) + p.target_snap_over_m, float(ee_now.p[2]))
+                            ee_out[hand] = Pose((hs.hold_pose.p[0], hs.hold_pose.p[1], z), hs.hold_pose.quaternion)
                     hs.feedback["highlight_plane"] = True
                     # The block is down once the EE got where the snap drives it (what the
                     # operator sees in the twin: the block resting on its surface or target).
