@@ -126,6 +126,13 @@ def test_m3_snaps_to_the_planned_target_pose():
     hand = Pose((0.27, 0.56, 0.015 + 0.018 + 0.01), DOWN)
     out, st = rig.tick(hand, grip=True)
     assert st["state"] == "snap_to_surface" and st["highlight_target"] == target
+    # First over the target at the EE's current (higher) height, not diagonally down to it.
+    over = out.ee_target["right"]
+    assert np.allclose(over.p[:2], b.hold_pose.p[:2], atol=1e-9) and abs(over.p[2] - 0.2) < 1e-9
+    # Once the EE is over the target, straight down to the target pose (slight press).
+    rig.ee["right"] = Pose(tuple(over.p), over.quaternion)
+    out, st = rig.tick(hand, grip=True)
+    assert st["state"] == "snap_to_surface"
     block_at = out.ee_target["right"].compose(b.grasp_offset)
     assert np.allclose(block_at.p, [0.25, 0.55, 0.013], atol=1e-6)
 
