@@ -292,9 +292,9 @@ class PointCloudTracker(VisionTracker):
         return float((self._corners(t) @ self.plane[:3] + self.plane[3]).min()) > -0.005
 
     def _supported(self, t: np.ndarray, others: list[np.ndarray], hands: list[np.ndarray]) -> bool:
-        """Plausibility of an acquired pose: a block lies on the table, on another block, or is near a
-        hand (the robot's reported EE positions) - it does not float, so arm or gripper points that
-        happen to look like a box are not taken for a block."""
+        """Plausibility of an acquired pose: a block lies on the table, on another block, or is within
+        10 cm of one of ``hands`` (positions of the hands that report holding it) - it does not float,
+        so arm or gripper points that happen to look like a box are not taken for a block."""
         low = self._corners(t) @ self.plane[:3] + self.plane[3]
         bottom = float(low.min())
         if bottom < 0.01:
@@ -460,9 +460,15 @@ class PointCloudTracker(VisionTracker):
             lut = np.array([self.names.index(n) for n in seen] + [-1])
             owner = lut[owner]  # -1 stays -1 (the last entry)
             found = self._acquire(free)
-            others = [tb.pose.matrix() for n, tb in {**self.state, **seen}.items() if tb.confidence > 0]
-            hands = [pose.p for pose in world.robot.ee.values()] if world.robot is not None else []
-            found = [f for f in found if self._supported(f[0], others + [g[0] for g in found if g is not f], hands)]
+            # Plausibility: on the table, on a block, or held - near the hand that reports holding
+            # that very block (a hand that holds nothing does not make floating points a block).
+            others = [tb.pose.matrix() for n, tb in {**self.state, **seen}.items() if not tb.stale]
+            holding: dict[str, list] = {}
+            if world.robot is not None:
+                for h, b in world.robot.grasped.items():
+                    if b and h in world.robot.ee:
+                        holding.setdefault(b, []).append(world.robot.ee[h].p)
+            resting = [self._supported(f[0], others + [g[0] for g in found if g is not f], []) for f in found]
             refs = {n: (self.state[n].pose.p if n in self.state and self.state[n].confidence > 0
                         else self.initial[n].p if n in self.initial else None) for n in missing}
             pairs = sorted(((float(np.linalg.norm(t[:3, 3] - refs[n])), k, n) for k, (t, *_r) in enumerate(found)
@@ -471,6 +477,8 @@ class PointCloudTracker(VisionTracker):
             gate = 0.05 if first else p.reacquire_radius_m
             for d, k, n in pairs:
                 if k in used_k or n in used_n or d > gate:
+                    continue
+                if not resting[k] and not self._supported(found[k][0], [], holding.get(n, [])):
                     continue
                 used_k.add(k)
                 used_n.add(n)
