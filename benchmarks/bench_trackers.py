@@ -3,7 +3,8 @@
 Scripted frames: the pybullet robot's task blocks at their start poses (several seeds),
 tracked for a few frames. Session: a short simulated-operator session with the tracker
 in the loop (``tracker: {type: aruco|pointcloud}``), every tick compared with the truth.
-Tracker time is per update with new frames (rendering excluded).
+Tracker time is per update with new frames (rendering excluded), wall clock and process CPU time
+(all threads; less hit by other jobs on the machine).
 
     .venv/bin/python benchmarks/bench_trackers.py --seeds 3 --frames 4 --session-s 6 [--images docs/img]
         [--set camera_rate_hz=10] [--baseline GITREV]
@@ -38,6 +39,7 @@ class Stats:
     def __init__(self):
         self.pos, self.ang, self.ms, self.frames, self.full, self.swaps = [], [], [], 0, 0, 0
         self.base_ms: list[float] = []  # the baseline tracker's time on the same frames (--baseline)
+        self.cpu, self.base_cpu = [], []  # the same in process CPU time
 
     def add(self, out, truth):
         self.frames += 1
@@ -61,9 +63,12 @@ class Stats:
         row = (name, f"{np.median(p):.2f}", f"{np.percentile(p, 90):.2f}", f"{np.median(a):.2f}",
                f"{np.percentile(a, 90):.2f}", str(self.swaps), f"{self.full}/{self.frames}",
                f"{np.median(ms):.1f}", f"{np.percentile(ms, 90):.1f}")
+        cpu = np.asarray(self.cpu) * 1000 if self.cpu else np.array([np.nan])
+        row += (f"{np.median(cpu):.1f}",)
         if self.base_ms:
             b = np.asarray(self.base_ms) * 1000
-            row += (f"{np.median(b):.1f}", f"{np.percentile(b, 90):.1f}")
+            bc = np.asarray(self.base_cpu) * 1000 if self.base_cpu else np.array([np.nan])
+            row += (f"{np.median(b):.1f}", f"{np.percentile(b, 90):.1f}", f"{np.median(bc):.1f}")
         return row
 
 
@@ -115,6 +120,7 @@ def _shadow(tr, kind, renderer):
     pcls = params.ArucoParams if kind == "aruco" else params.PointCloudParams
     orig_reset, orig_process = tr.reset, tr.process
     tr.base_timing_s, tr.own_timing_s = [], []  # timing_s would hold both
+    tr.base_cpu_s, tr.own_cpu_s = [], []
     holder = {}
 
     def reset(ctx):
@@ -126,14 +132,16 @@ def _shadow(tr, kind, renderer):
         order = (0, 1) if len(tr.base_timing_s) % 2 == 0 else (1, 0)
         for which in order:
             if which == 0:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 out = orig_process(frames, world)
                 tr.own_timing_s.append(time.perf_counter() - t0)
+                tr.own_cpu_s.append(time.process_time() - c0)
             else:
                 base = holder["base"]
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 seen = base.process(frames, world)
                 tr.base_timing_s.append(time.perf_counter() - t0)
+                tr.base_cpu_s.append(time.process_time() - c0)
                 base.n_updates += 1
                 base._merge(seen)
         return out
@@ -165,6 +173,8 @@ def scripted(kind, task_name, seeds, frames, renderer, images=None, extra=None, 
             robot.step(0.05)
         st.ms += getattr(tr, "own_timing_s", tr.timing_s)[1:]  # the first update acquires every block
         st.base_ms += getattr(tr, "base_timing_s", [])[1:]
+        st.cpu += getattr(tr, "own_cpu_s", tr.cpu_s)[1:]
+        st.base_cpu += getattr(tr, "base_cpu_s", [])[1:]
         if images and seed == 0:
             _pictures(kind, tr, robot, Path(images))
         tr.close()
@@ -199,6 +209,8 @@ def session(kind, task_name, seconds, renderer, extra=None, baseline=False):
     s.run()
     st.ms = getattr(tracker, "own_timing_s", tracker.timing_s)[1:]
     st.base_ms = getattr(tracker, "base_timing_s", [])[1:]
+    st.cpu = getattr(tracker, "own_cpu_s", tracker.cpu_s)[1:]
+    st.base_cpu = getattr(tracker, "base_cpu_s", [])[1:]
     st.wall = time.perf_counter() - t0
     st.render_s = float(getattr(tracker.source, "render_s", 0.0))
     st.track_s = float(sum(getattr(tracker, "own_timing_s", tracker.timing_s)))
@@ -276,9 +288,9 @@ def main(argv=None):
         load_baseline(a.baseline)
     extra = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in a.set)}
     rows = [("tracker / run", "pos med mm", "pos p90 mm", "ang med deg", "ang p90 deg", "id swaps",
-             "frames all tracked", "ms med", "ms p90")]
+             "frames all tracked", "ms med", "ms p90", "cpu ms med")]
     if a.baseline:
-        rows[0] += (f"{a.baseline[:7]} ms med", f"{a.baseline[:7]} ms p90")
+        rows[0] += (f"{a.baseline[:7]} ms med", f"{a.baseline[:7]} ms p90", f"{a.baseline[:7]} cpu ms med")
     print("| " + " | ".join(rows[0]) + " |")
     print("|" + "---|" * len(rows[0]), flush=True)
     notes = []

@@ -58,6 +58,7 @@ class VisionTracker(Tracker):
         self.params = params
         self._source_override = source
         self.timing_s: list[float] = []  # tracker time per update with new frames (rendering excluded)
+        self.cpu_s: list[float] = []  # the same in process CPU time (all threads; less hit by machine load)
 
     # --- setup ----------------------------------------------------------------------
     def cameras(self) -> list[CameraModel]:
@@ -104,9 +105,10 @@ class VisionTracker(Tracker):
         if not frames:
             self._carry(world)
             return dict(self.state)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         seen = self.process(frames, world)
         self.timing_s.append(time.perf_counter() - t0)
+        self.cpu_s.append(time.process_time() - c0)
         self.n_updates += 1
         return self._merge(seen)
 
