@@ -139,6 +139,9 @@ class SyntheticParams(BaseModel):
     follow_target_p: float = Field(
         0.8, ge=0, le=1, description="M3: probability that the person places a block where the digital twin "
         "shows the planner's target rather than where they think it goes.")
+    follow_max_dist_m: float = Field(
+        0.10, gt=0, description="M3: a shown target farther than this from where the person thinks the block goes is "
+        "taken for another block's slot and not followed, m.")
     follow_noise_factor: float = Field(
         0.5, ge=0, description="M3: placement noise when following the shown target, relative to their own "
         "(the target is visible, so depth misjudgement is smaller).")
@@ -377,6 +380,7 @@ class SyntheticOperator(Operator):
         self._done = False
         self._support: dict[str, dict] = {h: {} for h in HANDS}
         self._shown_target = None
+        self._shown_targets: list = []
         self._hands_following: dict[str, bool] = {}
 
         task = ctx.task
@@ -451,6 +455,10 @@ class SyntheticOperator(Operator):
         self._support = {h: (world.behaviors.get(h) or {}) for h in HANDS}
         plan = world.plan if isinstance(world.plan, dict) else None
         self._shown_target = plan.get("next_target_pose") if plan else None
+        # Every slot the twin shows (the planner's frontier), so each hand can follow its own.
+        self._shown_targets = [f["pose"] for f in (plan.get("frontier") or []) if f.get("pose")] if plan else []
+        if not self._shown_targets and self._shown_target is not None and plan.get("anchor_block") is not None:
+            self._shown_targets = [self._shown_target]
         if world.robot is not None:
             self._grasped = dict(world.robot.grasped)
             self._ee = dict(world.robot.ee)
@@ -529,7 +537,13 @@ class SyntheticOperator(Operator):
         f = self._noise_sd_factor(t)
         rng = self._rng_noise
         g = self._perceived_goal(step)
-        shown = self._shown_target
+        # The shown target nearest to where the person thinks this block goes (a person
+        # does not put the block into a slot meant for another part of the structure).
+        shown = None
+        cands = [v for v in getattr(self, "_shown_targets", []) or []
+                 if float(np.linalg.norm(np.asarray(v[:2]) - g.p[:2])) < p.follow_max_dist_m]
+        if cands:
+            shown = min(cands, key=lambda v: float(np.linalg.norm(np.asarray(v[:2]) - g.p[:2])))
         step_follow = shown is not None and float(self._rng_move.random()) < p.follow_target_p
         self._hands_following[step.goal_id] = step_follow
         depth = 1.0

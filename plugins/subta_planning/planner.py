@@ -33,6 +33,9 @@ class GedPlannerParams(BaseModel):
     center_tol_m: float = Field(0.015, gt=0, description="h: offsets below this are 'center'.")
     assembly_spot_m: tuple[float, float, float] = Field(
         (0.0, 0.58, 0.0), description="World position of the task frame origin while nothing is placed (yaw 0).")
+    disambiguate_anchor: bool = Field(
+        True, description="With one block placed (it could be any goal node of its kind), read it as the node "
+        "whose next slots lie nearest a block a hand is carrying.")
     intention_weight: float = Field(
         2.0, ge=0, description="Score = distance + intention_weight * (1 - p), p the estimated probability of "
         "the variant's task in world.intention['task'] (p = 1 when there is no estimate).")
@@ -190,6 +193,27 @@ def _next_step(g, cur_poses, all_poses, variant, res: GedResult, params: GedPlan
             structure = {anchor}
     placed = [c for c in structure if c in mapping and c not in bad]
     misplaced = sorted((c for c in structure if c in bad and c in mapping), key=lambda c: rank[mapping[c]])
+    carried = [all_poses[c] for c in all_poses if c not in cur_poses]  # held blocks (not resting)
+    if anchor is not None and structure == {anchor} and carried and params.disambiguate_anchor:
+        # One block down is any goal node of its kind: take the reading under which a slot
+        # that could be built next lies nearest a block a hand is carrying (the person's
+        # motion tells which part they started with).
+        kind = gg.nodes[mapping[anchor]].get("orientation")
+        best = None
+        for n in order:
+            if gg.nodes[n].get("orientation") != kind or any(
+                    gg.edges[p, n]["kind"] == "parent" for p in gg.predecessors(n)):
+                continue
+            fr = _frame(anchor, [anchor], {anchor: n}, cur_poses, variant.poses, size_m)
+            slots = [m for m in order if m != n and all(
+                p == n for p in gg.predecessors(m) if gg.edges[p, m]["kind"] == "parent")]
+            d = min((float(np.linalg.norm(fr.compose(variant.poses[m]).p[:2] - c.p[:2]))
+                     for m in slots for c in carried), default=math.inf)
+            if best is None or d < best[0] - 1e-9:
+                best = (d, n)
+        if best is not None and best[1] != mapping[anchor]:
+            old_node = mapping[anchor]
+            mapping = {c: (best[1] if c == anchor else (old_node if t == best[1] else t)) for c, t in mapping.items()}
     if anchor is not None:
         frame = _frame(anchor, placed, mapping, cur_poses, variant.poses, size_m)
     else:
@@ -225,6 +249,14 @@ def _next_step(g, cur_poses, all_poses, variant, res: GedResult, params: GedPlan
                 node = next((n for n in order if n not in built_goal), None)
         block = None
     target_pose = frame.compose(variant.poses[node]) if node is not None else None
+    # Every goal node that could be built now (its parents are built), next target first:
+    # with two hands, each held block can go to its own slot (the blocks are identical).
+    frontier = []
+    if node is not None and anchor is not None:  # before the first block is down there is no frame
+        cands = [node] if corrective else [node, *(
+            n for n in order if n != node and n not in built_goal
+            and all(p in built_goal for p in gg.predecessors(n) if gg.edges[p, n]["kind"] == "parent"))]
+        frontier = [{"node": n, "pose": frame.compose(variant.poses[n]).as_list()} for n in cands]
     if not corrective and node is not None:
         loose = [c for c in all_poses if c not in structure]
         if loose and target_pose is not None:
@@ -233,6 +265,7 @@ def _next_step(g, cur_poses, all_poses, variant, res: GedResult, params: GedPlan
         "next_target_block": block,
         "next_goal_node": node,
         "next_target_pose": target_pose.as_list() if target_pose is not None else None,
+        "frontier": frontier,
         "corrective": corrective,
         "anchor_block": anchor,
         "placed": sorted(placed),

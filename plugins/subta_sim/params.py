@@ -93,10 +93,12 @@ class PybulletParams(BaseModel):
         "iteration (keeps the redundant elbow rotation from drifting).")
     ik_nullspace_joints: tuple[int, ...] = Field(
         (1, 3), description="dls: joints (1-7, as in the Panda's panda_joint1..7) pulled toward the rest posture in "
-        "the null space; the others only follow the task. 1 and 3 set the elbow's swivel.")
+        "the null space; the others only follow the task. Joint 1 toward the target's azimuth and joint 3 back to 0 "
+        "keep the elbow in the vertical plane through base and hand (docs/robot.md).")
     ik_azimuth_rest: bool = Field(
         True, description="dls: turn the rest posture's base joint toward the target, so the elbow stays in the "
-        "vertical plane through base and target instead of swinging toward the other arm.")
+        "vertical plane through base and target instead of swinging toward the other arm (used when joint 1 is "
+        "in ik_nullspace_joints).")
     ik_iterations: int = Field(20, ge=1, description="maxNumIterations of pybullet's IK per command.")
     ik_residual_m: float = Field(1e-4, gt=0, description="residualThreshold of pybullet's IK.")
     ik_fallback_residual_m: float = Field(

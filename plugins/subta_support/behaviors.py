@@ -116,6 +116,7 @@ class HandState:
     # offset it had then (EE = hand * reindex), as a clutch does, instead of jumping back.
     reindex: Pose | None = None
     snap_to_target: bool = False  # the current Snap to Surface drives to the planner's target (M3)
+    snap_node: str | None = None  # the goal node (slot) of that target
     since_s: float = 0.0
     feedback: dict = field(default_factory=dict)
 
@@ -416,8 +417,18 @@ class SnapBehaviors:
     def _surface_snap(self, world: WorldState, hand: str, hs: HandState, block_now: Pose,
                       plan: dict | None) -> tuple[Pose, str, dict] | None:
         p = self.params
-        if plan and plan.get("next_target_pose"):
-            v = plan["next_target_pose"]
+        hs.snap_node = None
+        targets: list[tuple[str | None, list]] = []
+        if plan:
+            targets = [(f.get("node"), f["pose"]) for f in plan.get("frontier") or [] if f.get("pose")]
+            if not targets and plan.get("next_target_pose") and plan.get("anchor_block") is not None:
+                targets = [(plan.get("next_goal_node"), plan["next_target_pose"])]
+        # A slot the other hand is already setting a block into is not offered again.
+        other = self.hands.get("right" if hand == "left" else "left")
+        if other is not None and other.state in ("snap_to_surface", "release_object") and other.snap_node:
+            targets = [tg for tg in targets if tg[0] != other.snap_node]
+        if targets:
+            node, v = min(targets, key=lambda tg: float(np.linalg.norm(block_now.p[:2] - np.asarray(tg[1][:2]))))
             target = Pose(tuple(v[:3]), tuple(v[3:]))  # type: ignore[arg-type]
             # Horizontal distance decides: a block carried above its target (the person is
             # still descending) snaps onto it; height only has to be plausible.
@@ -429,6 +440,7 @@ class SnapBehaviors:
                 best = max((target.compose(Pose.from_matrix(s, np.zeros(3))) for s in BOX_SYMMETRIES),
                            key=lambda c: float(np.trace(c.rotation.T @ block_now.rotation)))
                 lowered = Pose(tuple(best.p - np.array([0, 0, p.contact_press_m])), best.quaternion)
+                hs.snap_node = node
                 return lowered, f"held block {d * 100:.1f} cm (horizontally) from the planned target", \
                     {"highlight_target": v, "highlight_plane": True}
             if d < 2 * p.target_snap_m:

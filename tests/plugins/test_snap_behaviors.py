@@ -116,7 +116,7 @@ def test_grasp_align_surface_unsnap_approach_snap_release():
 
 def test_m3_snaps_to_the_planned_target_pose():
     target = [0.25, 0.55, 0.015, *quat_from_rpy(0, 0, math.radians(95))]  # held block's yaw is 90
-    rig = Rig(mode="m3", plan={"next_target_pose": target, "next_target_block": "b0"})
+    rig = Rig(mode="m3", plan={"next_target_pose": target, "next_target_block": "b0", "anchor_block": "b1"})
     b = rig.b.hands["right"]
     b.state, b.block = "approach_surface", "b0"
     b.grasp_offset = Pose((0.0, 0.0, 0.018))  # block 1.8 cm along the EE approach axis
