@@ -263,7 +263,8 @@ def _pictures(kind, tr, robot, folder):
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_zlabel("z (m)")
-        ax.set_title("fused 3-camera cloud (table removed), colour = block owning the point")
+        ax.set_title("3-camera tracking cloud (cropped around the predicted blocks, table removed),\n"
+                     "colour = block owning the point", fontsize=9)
         fig.savefig(folder / "vision_pointcloud.png", dpi=110, bbox_inches="tight")
         plt.close(fig)
 

@@ -87,7 +87,8 @@ _DAMP = np.array([0.01, 0.01, 0.01, 1.0, 1.0, 1.0])
 
 def box_icp(pts: np.ndarray, init: np.ndarray, half: np.ndarray, stages: list[tuple[float, int]],
             inlier_m: float = 0.008, coarse: int = 0, coarse_fit: float = 0.8, tol_m: float = 5e-5,
-            tol_rad: float = 2e-4, damping: float = 1e-4) -> tuple[np.ndarray, float, float, int, int]:
+            tol_rad: float = 2e-4, damping: float = 1e-4,
+            view: np.ndarray | None = None) -> tuple[np.ndarray, float, float, int, int]:
     """Point-to-plane ICP of one block against its exact box surface (Gauss-Newton, Tukey weights).
 
     ``pts`` (N, 3) world points, ``init`` the 4x4 world-from-block start pose, ``stages`` (Tukey
@@ -98,8 +99,13 @@ def box_icp(pts: np.ndarray, init: np.ndarray, half: np.ndarray, stages: list[tu
     |q| - half is largest, q in the block frame): residual |q_a| - half_a. The 6x6 step is damped
     toward the current pose, so a single visible face cannot slide along itself. Returns the pose,
     the fraction and RMSE of the points within ``inlier_m`` of the surface, their count and the
-    number of iterations.
+    number of iterations. With ``view`` (N, 3: camera-to-point directions) a point can only match a
+    face turned toward the camera that saw it; points matching a back face get no weight and do not
+    count as inliers (so a box resting on the real block's top face, one height too high, does not
+    fit).
     """
+    if view is not None:
+        view = view / np.maximum(np.linalg.norm(view, axis=1), 1e-9)[:, None]
     rot, pos = init[:3, :3].copy(), init[:3, 3].copy()
     n = len(pts)
     rows = np.arange(n)
@@ -118,6 +124,8 @@ def box_icp(pts: np.ndarray, init: np.ndarray, half: np.ndarray, stages: list[tu
             w = np.maximum(1.0 - (r / k) ** 2, 0.0) ** 2
             # World normal of the chosen face: sign(q_a) times column a of rot.
             n_w = rot.T[a] * np.sign(q[rows, a])[:, None]
+            if view is not None:
+                w = w * (np.einsum("ij,ij->i", n_w, view) < 0.1)
             jac = np.empty((n, 6))
             jac[:, 0] = d[:, 1] * n_w[:, 2] - d[:, 2] * n_w[:, 1]  # d x n: rotation about the centre
             jac[:, 1] = d[:, 2] * n_w[:, 0] - d[:, 0] * n_w[:, 2]
@@ -133,8 +141,13 @@ def box_icp(pts: np.ndarray, init: np.ndarray, half: np.ndarray, stages: list[tu
             rot = rd.T @ rot
             if np.abs(step[3:]).max() < tol_m and np.abs(step[:3]).max() < tol_rad:
                 break
-    dist = box_distance((pts - pos) @ rot, half)
+    q = (pts - pos) @ rot
+    dist = box_distance(q, half)
     inl = dist < inlier_m
+    if view is not None:
+        a = (np.abs(q) - half).argmax(axis=1)
+        n_w = rot.T[a] * np.sign(q[rows, a])[:, None]
+        inl &= np.einsum("ij,ij->i", n_w, view) < 0.1
     n_in = int(inl.sum())
     rmse = float(np.sqrt(np.mean(dist[inl] ** 2))) if n_in else float("inf")
     t = np.eye(4)
@@ -193,11 +206,12 @@ class PointCloudTracker(VisionTracker):
         self.last_owner = np.zeros(0, dtype=int)
 
     # --- cloud ------------------------------------------------------------------------
-    def _cloud(self, frames, world: WorldState, around: list[np.ndarray] | None = None) -> np.ndarray:
+    def _cloud(self, frames, world: WorldState, around: list[np.ndarray] | None = None):
         """Fused cloud above the table, gripper boxes removed. ``around``: only the pixels whose image
-        rectangles hold these (inflated) block poses - tracking needs no more - and no voxel grid."""
+        regions hold these (inflated) block poses - tracking needs no more - no voxel grid, and the
+        result is (points, the position of the camera that saw each)."""
         p = self.params
-        parts = []
+        parts, eyes = [], []
         plane_known = self._plane_fitted
         for f in frames:
             if f.depth is None:
@@ -209,7 +223,9 @@ class PointCloudTracker(VisionTracker):
                 k, t_cw = self._proj[f.camera.name]
                 mask = _roi_mask(rays_w.shape[:2], p.stride, around, self.half + p.roi_margin_m, t_cw, k)
             parts.append(backproject(f.depth, rays_w, origin, p.stride, plane, p.table_clearance_m, mask=mask))
+            eyes.append(np.broadcast_to(origin, parts[-1].shape))
         pts = np.concatenate(parts) if parts else np.zeros((0, 3))
+        eye = np.concatenate(eyes) if eyes else np.zeros((0, 3))
         if not self._plane_fitted and len(pts) > 500:
             pcd = self.o3d.geometry.PointCloud(self.o3d.utility.Vector3dVector(pts))
             plane, _ = pcd.segment_plane(distance_threshold=0.004, ransac_n=3, num_iterations=200)
@@ -220,10 +236,14 @@ class PointCloudTracker(VisionTracker):
             self._plane_fitted = True
         if not plane_known:  # the plane was fitted just now: the points are not filtered yet
             height = pts @ self.plane[:3] + self.plane[3]
-            pts = pts[(height > p.table_clearance_m) & (height < 0.5)]
+            keep = (height > p.table_clearance_m) & (height < 0.5)
+            pts, eye = pts[keep], eye[keep]
         if p.robot_mask and world.robot is not None and len(pts):
-            pts = pts[~points_in_boxes(pts, gripper_boxes(world.robot))]
-        if p.voxel_m > 0 and len(pts) and around is None:
+            keep = ~points_in_boxes(pts, gripper_boxes(world.robot))
+            pts, eye = pts[keep], eye[keep]
+        if around is not None:
+            return pts, eye
+        if p.voxel_m > 0 and len(pts):
             pcd = self.o3d.geometry.PointCloud(self.o3d.utility.Vector3dVector(pts))
             pts = np.asarray(pcd.voxel_down_sample(p.voxel_m).points)
         return pts
@@ -390,17 +410,19 @@ class PointCloudTracker(VisionTracker):
         owner[near] = j_best[near]
         return owner
 
-    def _track(self, pts: np.ndarray, owner: np.ndarray, names: list[str], pred: dict[str, np.ndarray]):
+    def _track(self, pts: np.ndarray, owner: np.ndarray, names: list[str], pred: dict[str, np.ndarray],
+               eye: np.ndarray | None = None):
         """One ICP per block with enough owned points, from its predicted pose; gated fits."""
         p = self.params
-        groups, ok = [], []
+        groups, views, ok = [], [], []
         for j, n in enumerate(names):
-            own = pts[owner == j]
-            if len(own) < p.min_points:
+            sel = np.flatnonzero(owner == j)
+            if len(sel) < p.min_points:
                 continue
-            if len(own) > p.max_points_per_block:  # evenly thinned: ICP cost is per point
-                own = own[np.linspace(0, len(own) - 1, p.max_points_per_block).astype(int)]
-            groups.append(own)
+            if len(sel) > p.max_points_per_block:  # evenly thinned: ICP cost is per point
+                sel = sel[np.linspace(0, len(sel) - 1, p.max_points_per_block).astype(int)]
+            groups.append(pts[sel])
+            views.append(None if eye is None else pts[sel] - eye[sel])
             ok.append(n)
         if not ok:
             return {}
@@ -408,7 +430,8 @@ class PointCloudTracker(VisionTracker):
         mc = p.max_corr_m
         if p.icp == "box":
             stages = [(2.0 * mc, 4), (mc, 4), (0.75 * mc, p.icp_iterations)]
-            res = [box_icp(own, t0, self.half, stages, mc, coarse=2)[:4] for own, t0 in zip(groups, init, strict=True)]
+            res = [box_icp(own, t0, self.half, stages, mc, coarse=2, view=v)[:4]
+                   for own, t0, v in zip(groups, init, views, strict=True)]
         else:
             res = []
             for own, t0 in zip(groups, init, strict=True):
@@ -440,9 +463,9 @@ class PointCloudTracker(VisionTracker):
         if names:
             # Tracking needs only the pixels around the predicted blocks: the crop is made in the
             # images, before any point is built.
-            pts = self._cloud(frames, world, around=[pred[n] for n in names])
+            pts, eye = self._cloud(frames, world, around=[pred[n] for n in names])
             owner = self._owners(pts, [pred[n] for n in names])
-            seen = self._track(pts, owner, names, pred)
+            seen = self._track(pts, owner, names, pred, eye)
             lut = np.array([self.names.index(n) for n in names] + [-1])
             owner = lut[owner]
         # Moved predictions of held blocks count even when the fingers hide them.

@@ -332,3 +332,25 @@ def test_aruco_tracks_a_moving_block_with_roi_detection():
         tr.close()
     finally:
         scene.close()
+
+
+def test_box_icp_does_not_rest_a_block_on_its_own_top_face():
+    """Started one block height too high, the box's bottom face fits the real top face; with the view
+    directions a point may only match a face turned to its camera, so that fit is not accepted."""
+    from subta_vision.pointcloud import box_icp
+
+    rng = np.random.default_rng(4)
+    half = np.asarray(SIZE) / 2
+    pts = []
+    for axis, sign in ((2, 1.0), (1, 1.0), (0, -1.0)):
+        q = rng.uniform(-half, half, (400, 3))
+        q[:, axis] = sign * half[axis]
+        pts.append(q)
+    world = np.concatenate(pts) + np.array([0.0, 0.45, 0.015]) + rng.normal(0, 0.0005, (1200, 3))
+    eye = np.array([-0.3, 0.9, 0.5])
+    wrong = Pose((0.0, 0.45, 0.015 + SIZE[2]), (0.0, 0.0, 0.0, 1.0)).matrix()
+    stages = [(0.016, 4), (0.008, 4), (0.006, 12)]
+    _, fit_blind, *_ = box_icp(world, wrong, half, stages, 0.008, coarse=2)
+    t, fit, *_ = box_icp(world, wrong, half, stages, 0.008, coarse=2, view=world - eye)
+    assert fit_blind > 0.3  # the wrong minimum explains the top face without the view test
+    assert fit < 0.6 or abs(t[2, 3] - 0.015) < 0.002
