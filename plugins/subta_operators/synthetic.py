@@ -941,7 +941,13 @@ class SyntheticOperator(Operator):
         elif hs.phase == "close":
             if self._grasped.get(hs.name) == step.block:
                 bp = self._blocks[step.block]
-                hs.offset_actual = bp.inverse().compose(self._actual_ee(hs))
+                if self._support_state(hs) not in ("", "free"):
+                    # The support drove the gripper to its own grasp and re-indexed the hand
+                    # (docs/support.md): from now on the block moves with the person's hand
+                    # as it is now, so they judge it relative to their hand, not the gripper.
+                    hs.offset_actual = bp.inverse().compose(Pose(tuple(hs.p), tuple(hs.q)))
+                else:
+                    hs.offset_actual = bp.inverse().compose(self._actual_ee(hs))
                 self._event(t, "grasp", hand=hs.name, block=step.block, goal=step.goal_id,
                             staging=bool(hs.grasp is not None and hs.grasp.staging))
                 hs.phase = "lift"

@@ -74,6 +74,9 @@ class SnapParams(BaseModel):
     target_snap_over_m: float = Field(
         0.03, ge=0, description="M3: a target snap first carries the block this far above the target (or keeps it "
         "higher) until it is over it, then lowers it straight down (0: straight line).")
+    neighbour_gap_m: float = Field(
+        0.002, ge=0, description="M3: a target that would overlap a block resting beside it is shifted sideways to "
+        "leave this gap between the faces (0: off).")
     target_snap_xy_tol_m: float = Field(
         0.004, gt=0, description="M3: horizontal distance from the target below which the target snap lowers.")
     target_snap_height_m: float = Field(0.08, gt=0, description="M3: ... and it is at most this far above the target.")
@@ -414,6 +417,43 @@ class SnapBehaviors:
         world.behaviors["events"] = events
         return RobotCommand(ee_target=ee_out, gripper_closed=grip_out)
 
+    def _clear_of_neighbours(self, world: WorldState, moving: str | None, target: Pose) -> Pose:
+        """Shift a target pose sideways out of blocks resting beside it (tracking noise and
+        a 0 mm gap in the goal would otherwise press the block into its neighbour and push
+        or tip it over), keeping `neighbour_gap_m` between the faces."""
+        gap = self.params.neighbour_gap_m
+        if gap <= 0:
+            return target
+        half = np.asarray(self.size, dtype=float) / 2
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+        pos = np.asarray(target.p, dtype=float).copy()
+        r_t = target.rotation
+        for _ in range(2):
+            for name, tb in world.blocks.items():
+                if name == moving:
+                    continue
+                nb = tb.pose
+                if float(np.linalg.norm(nb.p[:2] - pos[:2])) > 0.25:
+                    continue
+                r_n = nb.rotation
+                corners = (signs * half) @ r_t.T + pos  # target corners, world
+                local = (corners - nb.p) @ r_n  # in the neighbour's frame
+                lo, hi = local.min(axis=0), local.max(axis=0)
+                # only side neighbours: the two boxes overlap in height by more than 5 mm
+                k_up = int(np.argmax(np.abs(r_n[2, :])))
+                if min(hi[k_up], half[k_up]) - max(lo[k_up], -half[k_up]) < 0.005:
+                    continue
+                pen = []
+                for k in range(3):
+                    if k == k_up:
+                        continue
+                    a, b = hi[k] + half[k] + gap, half[k] + gap - lo[k]  # push toward -k, toward +k
+                    pen.append((min(a, b), k, -1.0 if a < b else 1.0))
+                if all(pv > 0 for pv, _k, _s in pen):
+                    pv, k, sgn = min(pen)
+                    pos = pos + r_n[:, k] * sgn * pv
+        return Pose(tuple(float(v) for v in pos), target.quaternion)
+
     def _surface_snap(self, world: WorldState, hand: str, hs: HandState, block_now: Pose,
                       plan: dict | None) -> tuple[Pose, str, dict] | None:
         p = self.params
@@ -439,6 +479,7 @@ class SnapBehaviors:
                 # Of the box's symmetric equivalents, the one nearest the held block (least wrist turn).
                 best = max((target.compose(Pose.from_matrix(s, np.zeros(3))) for s in BOX_SYMMETRIES),
                            key=lambda c: float(np.trace(c.rotation.T @ block_now.rotation)))
+                best = self._clear_of_neighbours(world, hs.block, best)
                 lowered = Pose(tuple(best.p - np.array([0, 0, p.contact_press_m])), best.quaternion)
                 hs.snap_node = node
                 return lowered, f"held block {d * 100:.1f} cm (horizontally) from the planned target", \
