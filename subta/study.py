@@ -140,3 +140,60 @@ def table_markdown(rows: list[dict]) -> str:
                    f"{_fmt(r['ori_err_deg'], '.3f')} | {_fmt(r['pos_err_m'], '.3f')} | {r['knocked_per_session']:.2f} | "
                    f"{r.get('lost_per_session', 0.0):.2f} |")
     return "\n".join(out)
+
+
+def load_results(output: Path) -> list[dict]:
+    """The sessions of an earlier study (``DIR/results.jsonl``), with each session's
+    per-block metrics read back from its ``metrics.json`` where it still exists."""
+    from subta.errors import UserError
+
+    path = Path(output) / "results.jsonl"
+    if not path.is_file():
+        raise UserError(f"no study results at {path}", file=str(path), hint="run `subta study --output DIR` first")
+    results = []
+    for i, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            r = json.loads(line)
+            for key in ("task", "mode", "success", "progress"):
+                r[key]  # noqa: B018 - presence check
+        except (json.JSONDecodeError, KeyError, TypeError) as e:
+            raise UserError(f"not a session result ({e})", file=str(path), line=i,
+                            hint="each line must be one session's metrics as written by `subta study`") from None
+        m = Path(r.get("output") or "") / "metrics.json"
+        if "per_block" not in r and m.is_file():
+            try:
+                r["per_block"] = json.loads(m.read_text(encoding="utf-8")).get("per_block") or []
+            except json.JSONDecodeError:
+                r["per_block"] = []
+        results.append(r)
+    return results
+
+
+def precision_rows(results: list[dict]) -> list[dict]:
+    """Placement precision: errors over the correctly placed blocks only (not the anchor),
+    so the support's precision shows apart from failed placements."""
+    rows = []
+    modes = sorted({r["mode"] for r in results})
+    tasks = sorted({r["task"] for r in results})
+    for task in [*tasks, "Overall"]:
+        for mode in modes:
+            rs = [r for r in results if r["mode"] == mode and (task == "Overall" or r["task"] == task)]
+            if not rs:
+                continue
+            blocks = [b for r in rs for b in (r.get("per_block") or []) if b.get("correct") and not b.get("anchor")]
+            rows.append({"task": task, "mode": mode, "n_sessions": len(rs), "n_blocks": len(blocks),
+                         "pos_err_m": _mean_std([b["pos_err_m"] for b in blocks]),
+                         "ori_err_deg": _mean_std([b["ori_err_deg"] for b in blocks]),
+                         "lost_per_session": sum(len(r.get("lost_blocks") or []) for r in rs) / len(rs)})
+    return rows
+
+
+def precision_markdown(rows: list[dict]) -> str:
+    out = ["| Task | Mode | sessions | correct blocks | Position error (m) | Orientation error (deg) |",
+           "|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {r['task']} | {r['mode'].upper()} | {r['n_sessions']} | {r['n_blocks']} | "
+                   f"{_fmt(r['pos_err_m'], '.4f')} | {_fmt(r['ori_err_deg'], '.2f')} |")
+    return "\n".join(out)

@@ -236,7 +236,15 @@ def cmd_replay(args) -> int:
 
 
 def cmd_study(args) -> int:
-    from subta.study import StudySpec, run_study, summarise, table_markdown
+    from subta.study import (StudySpec, load_results, precision_markdown, precision_rows, run_study, summarise,
+                             table_markdown)
+
+    if args.summarise:  # re-make the tables of an earlier study, run nothing
+        results = load_results(Path(args.summarise))
+        md = table_markdown(summarise(results)) + "\n\nCorrectly placed blocks only:\n\n" + \
+            precision_markdown(precision_rows(results))
+        print(md)
+        return 0
 
     def csv(v: str, what: str) -> tuple[str, ...]:
         items = tuple(x.strip() for x in v.split(",") if x.strip())
@@ -259,7 +267,7 @@ def cmd_study(args) -> int:
                      tuple(args.tasks_dir or []))
     results = run_study(spec, jobs=args.jobs)
     rows = summarise(results)
-    md = table_markdown(rows)
+    md = table_markdown(rows) + "\n\nCorrectly placed blocks only:\n\n" + precision_markdown(precision_rows(results))
     (Path(args.output) / "table.md").write_text(md + "\n")
     (Path(args.output) / "summary.json").write_text(json.dumps(rows, indent=2))
     print(md)
@@ -355,6 +363,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--jobs", type=int, default=1, help="parallel processes")
     r.add_argument("--output", default="runs/study", metavar="DIR")
     r.add_argument("--set", action="append", metavar="KEY=VALUE")
+    r.add_argument("--summarise", metavar="DIR",
+                   help="print the tables of an earlier study from DIR/results.jsonl (runs nothing)")
     r.set_defaults(fn=cmd_study)
 
     r = sub.add_parser("replay", help="re-run a recorded session from its operator stream")

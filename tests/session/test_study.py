@@ -1,0 +1,40 @@
+"""`subta study` tables: precision over correct blocks, re-summarising an earlier study."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from subta.errors import UserError
+from subta.study import load_results, precision_rows
+
+
+def _row(task, mode, blocks, success=True):
+    return {"task": task, "mode": mode, "success": success, "progress": 1.0, "per_block": blocks}
+
+
+def test_precision_counts_only_correct_non_anchor_blocks():
+    blocks = [{"anchor": True, "correct": True, "pos_err_m": 0.0, "ori_err_deg": 0.0},
+              {"anchor": False, "correct": True, "pos_err_m": 0.004, "ori_err_deg": 1.0},
+              {"anchor": False, "correct": True, "pos_err_m": 0.006, "ori_err_deg": 3.0},
+              {"anchor": False, "correct": False, "pos_err_m": 0.2, "ori_err_deg": 90.0}]
+    rows = precision_rows([_row("arch", "m3", blocks)])
+    overall = [r for r in rows if r["task"] == "Overall"][0]
+    assert overall["n_blocks"] == 2
+    assert overall["pos_err_m"][0] == pytest.approx(0.005)
+    assert overall["ori_err_deg"][0] == pytest.approx(2.0)
+
+
+def test_load_results_reads_per_block_back_and_names_a_corrupt_line(tmp_path):
+    sess = tmp_path / "arch-m1-seed0"
+    sess.mkdir()
+    (sess / "metrics.json").write_text(json.dumps({"per_block": [{"anchor": True}]}))
+    good = {"task": "arch", "mode": "m1", "success": False, "progress": 0.5, "output": str(sess)}
+    (tmp_path / "results.jsonl").write_text(json.dumps(good) + "\n")
+    [r] = load_results(tmp_path)
+    assert r["per_block"] == [{"anchor": True}]
+    (tmp_path / "results.jsonl").write_text(json.dumps(good) + "\n{not json\n")
+    with pytest.raises(UserError) as e:
+        load_results(tmp_path)
+    assert "results.jsonl:2" in str(e.value)
