@@ -151,9 +151,9 @@ def _shadow(tr, kind, renderer):
 
 
 def scripted(kind, task_name, seeds, frames, renderer, images=None, extra=None, baseline=False):
+    from subta.tasks.library import TaskLibrary
     from subta_sim.params import PybulletParams
     from subta_sim.robot import PybulletRobot
-    from subta.tasks.library import TaskLibrary
 
     task = TaskLibrary().get(task_name)
     st = Stats()

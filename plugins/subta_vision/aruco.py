@@ -1,13 +1,14 @@
 """Tracker ``aruco``: markers on the block faces, seen by every camera, fused per block.
 
-Per image: ``cv2.aruco.ArucoDetector`` (corner refinement on), then per marker
-``cv2.solvePnPGeneric(..., flags=SOLVEPNP_IPPE_SQUARE)``, which returns both planar
-solutions with their reprojection errors. Each solution is taken to a block pose through
-the known face transform. A marker is unambiguous when the other solution reprojects
-``flip_ratio`` times worse; otherwise the solution nearer the block's consensus (the
-unambiguous markers, else the previous pose) is kept. Outliers are dropped, then all the
-block's marker corners in all cameras refine one block pose by Gauss-Newton on the
-reprojection error. Marker ids give identities: no assignment is needed.
+Per image: ``cv2.aruco.ArucoDetector`` (sub-pixel corner refinement; on most updates only in
+rectangles around the predicted blocks), then each marker's corners re-estimated from lines
+fitted to its four outer edges (:func:`refine_edges`). A block with a fresh pose is refined from
+its prediction by Gauss-Newton over all corners of all its markers in all cameras at once (no
+per-marker pose, so no planar flip). Otherwise per marker ``cv2.solvePnPGeneric(...,
+flags=SOLVEPNP_IPPE_SQUARE)`` gives both planar solutions with their reprojection errors, each
+taken to a block pose through the known face transform; the orientation is chosen by a vote over
+all solutions (firm and big markers and the previous pose weigh more), outliers dropped, then the
+same joint refinement. Marker ids give identities: no assignment is needed.
 """
 
 from __future__ import annotations

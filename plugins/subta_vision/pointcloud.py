@@ -1,19 +1,22 @@
 """Tracker ``pointcloud``: depth from every camera fused into one cloud, blocks registered by ICP.
 
-Per update: back-project each due camera's depth (every ``stride``-th pixel) into the world,
-drop the table (the known plane z = 0, or a RANSAC plane fitted at reset) and the points inside
-the gripper boxes, voxel-downsample (Open3D). Each block's pose is predicted (unchanged, or
-moved with the hand that holds it), every point goes to the predicted block whose surface is
-nearest (within ``crop_margin_m``) - so two stacked blocks, one DBSCAN cluster, still split by
-block - and one point-to-plane ICP (Open3D, Tukey loss) per block aligns its points to the box
-model. A fit with too few points, a large RMSE or a large jump is rejected: the block keeps
-its last pose, marked stale. Stale blocks are re-acquired from the points no block explains
-(DBSCAN clusters, PCA box, ICP), assigned to the nearest stale block's last pose.
+Tracking (every update): each block is predicted (moved with the hand that reports holding it,
+else by its last motion); only the depth pixels inside the projected, grown predicted boxes are
+back-projected (every ``stride``-th), the table (known plane z = 0, or a RANSAC plane fitted once
+with Open3D) and the gripper boxes removed. Every point goes to the predicted block whose surface
+is nearest (within ``crop_margin_m``) - so two stacked blocks, one DBSCAN cluster, still split by
+block - and a point-to-plane ICP per block against the exact box (:func:`box_icp`, Tukey weights,
+faces turned toward the point's camera only; or Open3D's ICP with ``icp: open3d``) aligns it. A
+fit with too few points, a large RMSE or a large jump is rejected: the block keeps its last pose,
+marked stale. Re-acquisition (Open3D): the whole voxelised cloud, the points no tracked block
+explains, DBSCAN clusters; one-block clusters get a PCA box and ICP, bigger ones (stacks, touching
+blocks) are peeled from the top; plausible fits (resting on the table or a block, or held) go to
+the nearest stale block's last pose.
 
 Identities: blocks are identical, so names come from tracking. At reset the robot's initial
 observation (simulator) gives the names and where each named block starts; the first frame
-acquires all blocks from clusters and names them by the nearest initial pose. After that only
-the tracked state is used.
+acquires all blocks and names them by the nearest initial pose. After that only the tracked
+state (and the robot's reported hand poses and grasp state, never block ground truth) is used.
 """
 
 from __future__ import annotations
