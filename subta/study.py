@@ -197,3 +197,43 @@ def precision_markdown(rows: list[dict]) -> str:
         out.append(f"| {r['task']} | {r['mode'].upper()} | {r['n_sessions']} | {r['n_blocks']} | "
                    f"{_fmt(r['pos_err_m'], '.4f')} | {_fmt(r['ori_err_deg'], '.2f')} |")
     return "\n".join(out)
+
+
+def plot_summary(results: list[dict], path: Path) -> None:
+    """A picture of a study: per task and mode, success rate, and the position and
+    orientation errors over correctly placed blocks (mean, with the std as error bar)."""
+    from subta.errors import UserError
+
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise UserError("plotting needs matplotlib", hint="pip install 'subta[visualization]'") from None
+    rows = summarise(results)
+    prec = {(r["task"], r["mode"]): r for r in precision_rows(results)}
+    modes = sorted({r["mode"] for r in rows})
+    tasks = [t for t in dict.fromkeys(r["task"] for r in rows)]
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    w = 0.8 / max(1, len(modes))
+    for k, mode in enumerate(modes):
+        xs = [i + (k - (len(modes) - 1) / 2) * w for i in range(len(tasks))]
+        by = {r["task"]: r for r in rows if r["mode"] == mode}
+        axes[0].bar(xs, [100 * by[t]["success_rate"] if t in by else 0 for t in tasks], w, label=mode.upper())
+        for ax, key, scale in ((axes[1], "pos_err_m", 1000.0), (axes[2], "ori_err_deg", 1.0)):
+            ms = [prec.get((t, mode), {}).get(key, (None, None)) for t in tasks]
+            ax.bar(xs, [m * scale if m is not None else math.nan for m, _s in ms], w,  # nan: no correct block
+                   yerr=[s * scale if s is not None else math.nan for _m, s in ms], capsize=2, label=mode.upper())
+    for ax, title in zip(axes, ("success rate (%)", "position error, correct blocks (mm)",
+                                "orientation error, correct blocks (deg)"), strict=True):
+        ax.set_xticks(range(len(tasks)))
+        ax.set_xticklabels(tasks, rotation=40, ha="right", fontsize=8)
+        ax.set_title(title, fontsize=10)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    n = len(results)
+    fig.suptitle(f"{n} sessions", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -236,14 +236,17 @@ def cmd_replay(args) -> int:
 
 
 def cmd_study(args) -> int:
-    from subta.study import (StudySpec, load_results, precision_markdown, precision_rows, run_study, summarise,
-                             table_markdown)
+    from subta.study import (StudySpec, load_results, plot_summary, precision_markdown, precision_rows, run_study,
+                             summarise, table_markdown)
 
     if args.summarise:  # re-make the tables of an earlier study, run nothing
         results = load_results(Path(args.summarise))
         md = table_markdown(summarise(results)) + "\n\nCorrectly placed blocks only:\n\n" + \
             precision_markdown(precision_rows(results))
         print(md)
+        if args.plot:
+            plot_summary(results, Path(args.plot))
+            print(f"\nwrote {args.plot}")
         return 0
 
     def csv(v: str, what: str) -> tuple[str, ...]:
@@ -270,6 +273,8 @@ def cmd_study(args) -> int:
     md = table_markdown(rows) + "\n\nCorrectly placed blocks only:\n\n" + precision_markdown(precision_rows(results))
     (Path(args.output) / "table.md").write_text(md + "\n")
     (Path(args.output) / "summary.json").write_text(json.dumps(rows, indent=2))
+    if args.plot:
+        plot_summary(results, Path(args.plot))
     print(md)
     print(f"\n{len(results)} sessions; per-session metrics in {args.output}/results.jsonl")
     return 0
@@ -365,6 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", metavar="KEY=VALUE")
     r.add_argument("--summarise", metavar="DIR",
                    help="print the tables of an earlier study from DIR/results.jsonl (runs nothing)")
+    r.add_argument("--plot", metavar="PNG", help="also draw success rate and precision per task and mode")
     r.set_defaults(fn=cmd_study)
 
     r = sub.add_parser("replay", help="re-run a recorded session from its operator stream")

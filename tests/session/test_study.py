@@ -38,3 +38,17 @@ def test_load_results_reads_per_block_back_and_names_a_corrupt_line(tmp_path):
     with pytest.raises(UserError) as e:
         load_results(tmp_path)
     assert "results.jsonl:2" in str(e.value)
+
+
+def test_plot_summary_writes_a_png(tmp_path):
+    pytest.importorskip("matplotlib")
+    from subta.study import plot_summary
+
+    blocks = [{"anchor": True, "correct": True, "pos_err_m": 0.0, "ori_err_deg": 0.0},
+              {"anchor": False, "correct": True, "pos_err_m": 0.01, "ori_err_deg": 2.0}]
+    results = [_row("arch", "m1", blocks), _row("arch", "m3", blocks, success=False), _row("snake", "m1", [])]
+    for r in results:
+        r.update(time_s=30.0, pos_err_m=0.01, ori_err_deg=2.0)
+    out = tmp_path / "study.png"
+    plot_summary(results, out)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
