@@ -240,7 +240,7 @@ def cmd_study(args) -> int:
                              summarise, table_markdown)
 
     if args.summarise:  # re-make the tables of an earlier study, run nothing
-        results = load_results(Path(args.summarise))
+        results = [r for d in args.summarise for r in load_results(Path(d))]
         md = table_markdown(summarise(results)) + "\n\nCorrectly placed blocks only:\n\n" + \
             precision_markdown(precision_rows(results))
         print(md)
@@ -368,8 +368,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--jobs", type=int, default=1, help="parallel processes")
     r.add_argument("--output", default="runs/study", metavar="DIR")
     r.add_argument("--set", action="append", metavar="KEY=VALUE")
-    r.add_argument("--summarise", metavar="DIR",
-                   help="print the tables of an earlier study from DIR/results.jsonl (runs nothing)")
+    r.add_argument("--summarise", metavar="DIR", nargs="+",
+                   help="print the tables of earlier studies from DIR/results.jsonl, one or more DIRs pooled "
+                   "(runs nothing)")
     r.add_argument("--plot", metavar="PNG", help="also draw success rate and precision per task and mode")
     r.set_defaults(fn=cmd_study)
 
