@@ -95,6 +95,17 @@ def _mean_std(xs: list[float]) -> tuple[float | None, float | None]:
     return m, sd
 
 
+def _groups(results: list[dict]):
+    """(task, mode, sessions) per task and mode, then an "Overall" group per mode."""
+    modes = sorted({r["mode"] for r in results})
+    tasks = sorted({r["task"] for r in results})
+    for task in [*tasks, "Overall"]:
+        for mode in modes:
+            rs = [r for r in results if r["mode"] == mode and (task == "Overall" or r["task"] == task)]
+            if rs:
+                yield task, mode, rs
+
+
 def summarise(results: list[dict]) -> list[dict]:
     """One row per (task, mode) plus an Overall row per mode.
 
@@ -102,22 +113,16 @@ def summarise(results: list[dict]) -> list[dict]:
     over sessions that placed at least two blocks (the anchor has no error).
     """
     rows = []
-    modes = sorted({r["mode"] for r in results})
-    tasks = sorted({r["task"] for r in results})
-    for task in [*tasks, "Overall"]:
-        for mode in modes:
-            rs = [r for r in results if r["mode"] == mode and (task == "Overall" or r["task"] == task)]
-            if not rs:
-                continue
-            ok = [r for r in rs if r["success"]]
-            t = _mean_std([r["time_s"] for r in ok])
-            prog = _mean_std([r["progress"] for r in rs])
-            ori = _mean_std([r["ori_err_deg"] for r in rs])
-            pos = _mean_std([r["pos_err_m"] for r in rs])
-            rows.append({"task": task, "mode": mode, "n": len(rs), "success_rate": len(ok) / len(rs),
-                         "time_s": t, "progress": prog, "ori_err_deg": ori, "pos_err_m": pos,
-                         "knocked_per_session": sum(len(r.get("knocked") or []) for r in rs) / len(rs),
-                         "lost_per_session": sum(len(r.get("lost_blocks") or []) for r in rs) / len(rs)})
+    for task, mode, rs in _groups(results):
+        ok = [r for r in rs if r["success"]]
+        t = _mean_std([r["time_s"] for r in ok])
+        prog = _mean_std([r["progress"] for r in rs])
+        ori = _mean_std([r["ori_err_deg"] for r in rs])
+        pos = _mean_std([r["pos_err_m"] for r in rs])
+        rows.append({"task": task, "mode": mode, "n": len(rs), "success_rate": len(ok) / len(rs),
+                     "time_s": t, "progress": prog, "ori_err_deg": ori, "pos_err_m": pos,
+                     "knocked_per_session": sum(len(r.get("knocked") or []) for r in rs) / len(rs),
+                     "lost_per_session": sum(len(r.get("lost_blocks") or []) for r in rs) / len(rs)})
     return rows
 
 
@@ -175,18 +180,11 @@ def precision_rows(results: list[dict]) -> list[dict]:
     """Placement precision: errors over the correctly placed blocks only (not the anchor),
     so the support's precision shows apart from failed placements."""
     rows = []
-    modes = sorted({r["mode"] for r in results})
-    tasks = sorted({r["task"] for r in results})
-    for task in [*tasks, "Overall"]:
-        for mode in modes:
-            rs = [r for r in results if r["mode"] == mode and (task == "Overall" or r["task"] == task)]
-            if not rs:
-                continue
-            blocks = [b for r in rs for b in (r.get("per_block") or []) if b.get("correct") and not b.get("anchor")]
-            rows.append({"task": task, "mode": mode, "n_sessions": len(rs), "n_blocks": len(blocks),
-                         "pos_err_m": _mean_std([b["pos_err_m"] for b in blocks]),
-                         "ori_err_deg": _mean_std([b["ori_err_deg"] for b in blocks]),
-                         "lost_per_session": sum(len(r.get("lost_blocks") or []) for r in rs) / len(rs)})
+    for task, mode, rs in _groups(results):
+        blocks = [b for r in rs for b in (r.get("per_block") or []) if b.get("correct") and not b.get("anchor")]
+        rows.append({"task": task, "mode": mode, "n_sessions": len(rs), "n_blocks": len(blocks),
+                     "pos_err_m": _mean_std([b["pos_err_m"] for b in blocks]),
+                     "ori_err_deg": _mean_std([b["ori_err_deg"] for b in blocks])})
     return rows
 
 
@@ -214,7 +212,7 @@ def plot_summary(results: list[dict], path: Path) -> None:
     rows = summarise(results)
     prec = {(r["task"], r["mode"]): r for r in precision_rows(results)}
     modes = sorted({r["mode"] for r in rows})
-    tasks = [t for t in dict.fromkeys(r["task"] for r in rows)]
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     w = 0.8 / max(1, len(modes))
     for k, mode in enumerate(modes):

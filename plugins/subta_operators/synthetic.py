@@ -540,7 +540,7 @@ class SyntheticOperator(Operator):
         # The shown target nearest to where the person thinks this block goes (a person
         # does not put the block into a slot meant for another part of the structure).
         shown = None
-        cands = [v for v in getattr(self, "_shown_targets", []) or []
+        cands = [v for v in self._shown_targets
                  if float(np.linalg.norm(np.asarray(v[:2]) - g.p[:2])) < p.follow_max_dist_m]
         if cands:
             shown = min(cands, key=lambda v: float(np.linalg.norm(np.asarray(v[:2]) - g.p[:2])))

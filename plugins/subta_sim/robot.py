@@ -273,8 +273,8 @@ class PybulletRobot(Robot):
         return pos, q
 
     def command(self, cmd: RobotCommand) -> None:
-        p = self._require()
-        cid, prm = self._cid, self.params
+        self._require()
+        prm = self.params
         moved: list[str] = []
         previous = {h: a.q_cmd.copy() for h, a in self._arms.items()}
         for hand in HANDS:
@@ -360,12 +360,9 @@ class PybulletRobot(Robot):
 
     def _residual(self, arm: _Arm, qj: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> float:
         """Pose error (m + 0.1 m/rad) of arm joints ``qj`` from the target, on the kinematics twin."""
-        p, kc = self._p, self._kin_cid
-        for i, j in enumerate(ARM_JOINTS):
-            p.resetJointState(arm.twin, j, float(qj[i]), physicsClientId=kc)
-        st = p.getLinkState(arm.twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
-        return float(np.linalg.norm(np.asarray(st[4]) - pos)) + 0.1 * math.radians(
-            quat_angle_deg(np.asarray(st[5], dtype=float), np.asarray(quat, dtype=float)))
+        p_ee, q_ee = self._twin_pose(arm, qj)
+        return float(np.linalg.norm(p_ee - pos)) + 0.1 * math.radians(
+            quat_angle_deg(q_ee, np.asarray(quat, dtype=float)))
 
     def _solve_ik(self, arm: _Arm, pos: Any, quat: Any, seed: np.ndarray,
                   rest: np.ndarray | None = None) -> tuple[np.ndarray, float, bool]:
@@ -534,13 +531,11 @@ class PybulletRobot(Robot):
                 # Its own move makes things worse: back the hand straight up and away from
                 # the table and the other arm instead (a person would lift out too), so an
                 # arm that got too close is never held there for good.
-                esc = self._escape(h, keep)
-                if esc is not None:
-                    trial[h] = esc
-                    v = self._violation(trial)
-                    if v < v_old:
-                        keep, v_old = trial, v
-                        self.safety_counts["clearance_escape"] = self.safety_counts.get("clearance_escape", 0) + 1
+                trial[h] = self._escape(h, keep)
+                v = self._violation(trial)
+                if v < v_old:
+                    keep, v_old = trial, v
+                    self.safety_counts["clearance_escape"] = self.safety_counts.get("clearance_escape", 0) + 1
             for h, a in self._arms.items():
                 a.q_cmd = keep[h].copy()
             return
@@ -572,40 +567,39 @@ class PybulletRobot(Robot):
             if lo_h < 1e-3:
                 # Stuck against the table or the other arm (the way to the target leads
                 # through it): back up and away instead, if that stays clear.
-                esc = self._escape(h, keep)
-                if esc is not None:
-                    trial = dict(keep)
-                    trial[h] = esc
-                    if self._violation(trial) <= 1e-9:
-                        keep = trial
-                        self.safety_counts["clearance_escape"] = self.safety_counts.get("clearance_escape", 0) + 1
+                trial = dict(keep)
+                trial[h] = self._escape(h, keep)
+                if self._violation(trial) <= 1e-9:
+                    keep = trial
+                    self.safety_counts["clearance_escape"] = self.safety_counts.get("clearance_escape", 0) + 1
         for h, a in self._arms.items():
             a.q_cmd = keep[h].copy()
 
-    def _escape(self, hand: str, qs: dict[str, np.ndarray]) -> np.ndarray | None:
+    def _escape(self, hand: str, qs: dict[str, np.ndarray]) -> np.ndarray:
         """Joints that move ``hand``'s EE 1.5 cm up and away from the other arm, same orientation."""
-        p, kc = self._p, self._kin_cid
         arm = self._arms[hand]
         q = qs[hand]
-        for i, j in enumerate(ARM_JOINTS):
-            p.resetJointState(arm.twin, j, float(q[i]), physicsClientId=kc)
-        st = p.getLinkState(arm.twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
-        pos = np.asarray(st[4], dtype=float)
+        pos, quat = self._twin_pose(arm, q)
         other = self._arms["right" if hand == "left" else "left"]
         away = pos - other.base_pos
         away[2] = 0.0
         n = float(np.linalg.norm(away))
         step = np.array([0.0, 0.0, 0.015]) + (0.01 * away / n if n > 1e-6 else 0.0)
-        sol, _r, _lim = self._solve_ik(arm, pos + step, np.asarray(st[5], dtype=float), q, rest=self._rest_for(arm, pos))
+        sol, _r, _lim = self._solve_ik(arm, pos + step, quat, q, rest=self._rest_for(arm, pos))
         return sol
 
-    def _fk(self, arm: _Arm, q: np.ndarray) -> np.ndarray:
-        """EE position for arm joints ``q``, from the kinematics-only twin (the physics is untouched)."""
+    def _twin_pose(self, arm: _Arm, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """EE position and quaternion for arm joints ``q``, from the kinematics-only twin
+        (the physics is untouched)."""
         p, kc = self._p, self._kin_cid
         for i, j in enumerate(ARM_JOINTS):
             p.resetJointState(arm.twin, j, float(q[i]), physicsClientId=kc)
-        return np.asarray(p.getLinkState(arm.twin, EE_LINK, computeForwardKinematics=True,
-                                         physicsClientId=kc)[4], dtype=float)
+        st = p.getLinkState(arm.twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
+        return np.asarray(st[4], dtype=float), np.asarray(st[5], dtype=float)
+
+    def _fk(self, arm: _Arm, q: np.ndarray) -> np.ndarray:
+        """EE position for arm joints ``q`` (kinematics twin)."""
+        return self._twin_pose(arm, q)[0]
 
     def _limit_joint_step_by_ee_speed(self, arm: _Arm, q_new: np.ndarray) -> np.ndarray:
         """Shorten the joint move so that the EE, from where it is now, moves at most v * period.

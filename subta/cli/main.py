@@ -236,8 +236,16 @@ def cmd_replay(args) -> int:
 
 
 def cmd_study(args) -> int:
-    from subta.study import (StudySpec, load_results, plot_summary, precision_markdown, precision_rows, run_study,
-                             summarise, table_markdown)
+    from subta.study import (
+        StudySpec,
+        load_results,
+        plot_summary,
+        precision_markdown,
+        precision_rows,
+        run_study,
+        summarise,
+        table_markdown,
+    )
 
     if args.summarise:  # re-make the tables of an earlier study, run nothing
         results = [r for d in args.summarise for r in load_results(Path(d))]

@@ -237,36 +237,29 @@ for _o in (1, 2, 3):
         _LABEL_LIST.append((_o, _s))
 
 
-def _label_id(lab: tuple) -> int:
-    k = _LABELS.get(lab)
+def _intern(ids: dict, keys: list, key) -> int:
+    """Small integer id of ``key`` (ids[key] indexes keys), assigned on first sight."""
+    k = ids.get(key)
     if k is None:
-        k = _LABELS[lab] = len(_LABEL_LIST)
-        _LABEL_LIST.append(lab)
+        k = ids[key] = len(keys)
+        keys.append(key)
     return k
+
+
+def _label_id(lab: tuple) -> int:
+    return _intern(_LABELS, _LABEL_LIST, lab)
 
 
 def _attr_id(attr: tuple) -> int:
-    k = _ATTRS.get(attr)
-    if k is None:
-        k = _ATTRS[attr] = len(_ATTR_LIST)
-        _ATTR_LIST.append(attr)
-    return k
+    return _intern(_ATTRS, _ATTR_LIST, attr)
 
 
 def _bundle_id(b: tuple[int, int]) -> int:
-    k = _BUNDLES.get(b)
-    if k is None:
-        k = _BUNDLES[b] = len(_BUNDLE_LIST)
-        _BUNDLE_LIST.append(b)
-    return k
+    return _intern(_BUNDLES, _BUNDLE_LIST, b)
 
 
 def _star_id(key: tuple) -> int:
-    k = _STAR_IDS.get(key)
-    if k is None:
-        k = _STAR_IDS[key] = len(_STAR_KEYS)
-        _STAR_KEYS.append(key)
-    return k
+    return _intern(_STAR_IDS, _STAR_KEYS, key)
 
 
 class PreparedGraph:
