@@ -28,7 +28,7 @@ from subta.geometry import Pose
 from subta_vision.base import VisionTracker, gripper_boxes, points_in_boxes
 from subta_vision.params import PointCloudParams
 
-__all__ = ["PointCloudTracker", "box_model", "box_distance", "backproject"]
+__all__ = ["PointCloudTracker", "box_model", "box_distance", "backproject", "box_icp", "box_icp_many"]
 
 
 def box_model(size_m, spacing: float) -> tuple[np.ndarray, np.ndarray]:
@@ -76,13 +76,17 @@ def backproject(depth: np.ndarray, rays_w: np.ndarray, origin: np.ndarray, strid
     return origin + rays * z[:, None]
 
 
-def _rodrigues(w: np.ndarray) -> np.ndarray:
-    th = float(np.linalg.norm(w))
-    if th < 1e-12:
-        return np.eye(3)
-    k = w / th
-    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + np.sin(th) * kx + (1 - np.cos(th)) * (kx @ kx)
+def _rodrigues_many(w: np.ndarray) -> np.ndarray:
+    """Rotation matrices (M, 3, 3) of rotation vectors (M, 3)."""
+    th = np.linalg.norm(w, axis=1)
+    k = w / np.maximum(th, 1e-300)[:, None]
+    kx = np.zeros((len(w), 3, 3))
+    kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    kx[:, 1, 0], kx[:, 2, 0], kx[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    s, c = np.sin(th)[:, None, None], (1 - np.cos(th))[:, None, None]
+    out = np.eye(3) + s * kx + c * (kx @ kx)
+    out[th < 1e-12] = np.eye(3)
+    return out
 
 
 _DAMP = np.array([0.01, 0.01, 0.01, 1.0, 1.0, 1.0])
@@ -105,57 +109,149 @@ def box_icp(pts: np.ndarray, init: np.ndarray, half: np.ndarray, stages: list[tu
     number of iterations. With ``view`` (N, 3: camera-to-point directions) a point can only match a
     face turned toward the camera that saw it; points matching a back face get no weight and do not
     count as inliers (so a box resting on the real block's top face, one height too high, does not
-    fit).
+    fit). Several blocks at once: :func:`box_icp_many`.
     """
-    if view is not None:
-        view = view / np.maximum(np.linalg.norm(view, axis=1), 1e-9)[:, None]
-    rot, pos = init[:3, :3].copy(), init[:3, 3].copy()
-    n = len(pts)
-    rows = np.arange(n)
+    return box_icp_many([pts], [init], half, stages, inlier_m, coarse, coarse_fit, tol_m, tol_rad, damping,
+                        None if view is None else [view])[0]
+
+
+def box_icp_many(clouds: list[np.ndarray], inits: list[np.ndarray], half: np.ndarray,
+                 stages: list[tuple[float, int]], inlier_m: float = 0.008, coarse: int = 0,
+                 coarse_fit: float = 0.8, tol_m: float = 5e-5, tol_rad: float = 2e-4, damping: float = 1e-4,
+                 views: list[np.ndarray] | None = None) -> list[tuple[np.ndarray, float, float, int, int]]:
+    """:func:`box_icp` of several blocks (one point set and start pose each) at once: every Gauss-Newton
+    iteration handles all blocks that have not finished yet in one pass over their points (each block
+    follows its own stages and stops on its own, as it would alone). Points are kept as (3, N) rows
+    (x, y, z): numpy is several times faster on long rows than on (N, 3) arrays."""
+    nb = len(clouds)
+    if nb == 0:
+        return []
+    half = np.asarray(half, dtype=float)
+    counts = np.array([len(c) for c in clouds], dtype=int)
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    pts = np.ascontiguousarray(np.concatenate([np.asarray(c, dtype=float).reshape(-1, 3) for c in clouds]).T)
+    view = None
+    if views is not None:
+        view = np.concatenate([np.asarray(v, dtype=float).reshape(-1, 3) for v in views]).T
+        view = np.ascontiguousarray(view / np.maximum(np.sqrt((view * view).sum(axis=0)), 1e-9))
+    rot = np.array([np.asarray(t, dtype=float)[:3, :3] for t in inits])
+    pos = np.array([np.asarray(t, dtype=float)[:3, 3] for t in inits])
+    cut = [float(k) for k, _n in stages]
+    n_its = [int(n) for _k, n in stages]
+    last = len(stages)
+    hcol = half[:, None]
+
+    def frame(p, ids, seg):
+        """Offsets from the block centres and block-frame coordinates, (3, n) each."""
+        d, q = np.empty_like(p), np.empty_like(p)
+        for i, s, e in zip(ids, seg[:-1], seg[1:], strict=True):
+            np.subtract(p[:, s:e], pos[i][:, None], out=d[:, s:e])
+            np.matmul(rot[i].T, d[:, s:e], out=q[:, s:e])
+        return d, q
+
+    def face(q, n):
+        """Per point: the face axis (0-2) the point is nearest to - the largest |q| - half (the first
+        on ties, like argmax) - its signed excess r, and the sign of q along it (True: +)."""
+        ex = np.abs(q) - hcol
+        m1 = ex[1] > ex[0]
+        best = np.maximum(ex[0], ex[1])
+        m2 = ex[2] > best
+        r = np.maximum(best, ex[2])
+        a = m1.astype(np.intp)
+        a[m2] = 2
+        up = q.ravel()[a * n + np.arange(n)] > 0
+        return a, r, up
+
+    def normals(ids, seg, a, up):
+        """World normals (3, n) of the chosen faces: +-column a of each block's rotation."""
+        table = np.empty((3, len(ids), 3, 2))  # xyz, block, axis, sign (-, +)
+        table[..., 1] = rot[ids].transpose(1, 0, 2)
+        table[..., 0] = -table[..., 1]
+        local_blk = np.repeat(np.arange(len(ids)), np.diff(seg))
+        return np.take(table.reshape(3, -1), local_blk * 6 + a * 2 + up, axis=1)
+
+    stage = np.zeros(nb, dtype=int)
     if coarse and stages:
-        q = (pts - pos) @ rot
-        if np.mean(box_distance(q, half) < stages[-1][0]) >= coarse_fit:
-            stages = stages[coarse:]
-    iters = 0
-    for k, n_it in stages:
-        for _ in range(n_it):
-            d = pts - pos
-            q = d @ rot  # block frame
-            excess = np.abs(q) - half
-            a = excess.argmax(axis=1)
-            r = excess[rows, a]
-            w = np.maximum(1.0 - (r / k) ** 2, 0.0) ** 2
-            # World normal of the chosen face: sign(q_a) times column a of rot.
-            n_w = rot.T[a] * np.sign(q[rows, a])[:, None]
-            if view is not None:
-                w = w * (np.einsum("ij,ij->i", n_w, view) < 0.1)
-            jac = np.empty((n, 6))
-            jac[:, 0] = d[:, 1] * n_w[:, 2] - d[:, 2] * n_w[:, 1]  # d x n: rotation about the centre
-            jac[:, 1] = d[:, 2] * n_w[:, 0] - d[:, 0] * n_w[:, 2]
-            jac[:, 2] = d[:, 0] * n_w[:, 1] - d[:, 1] * n_w[:, 0]
-            jac[:, 3:] = n_w
-            wj = jac * w[:, None]
-            h = wj.T @ jac + np.diag(damping * max(float(w.sum()), 1.0) * _DAMP)
-            step = -np.linalg.solve(h, wj.T @ r)
-            iters += 1
-            # Data moved by D(p) = R_d (p - c) + c + v matches the model, so the block moves by D^-1.
-            rd = _rodrigues(step[:3])
-            pos = pos - rd.T @ step[3:]
-            rot = rd.T @ rot
-            if np.abs(step[3:]).max() < tol_m and np.abs(step[:3]).max() < tol_rad:
-                break
-    q = (pts - pos) @ rot
-    dist = box_distance(q, half)
+        _d, q = frame(pts, range(nb), starts)
+        near = box_distance(q.T, half) < stages[-1][0]
+        for i in range(nb):
+            if counts[i] and near[starts[i]:starts[i + 1]].mean() >= coarse_fit:
+                stage[i] = min(coarse, last)
+    it = np.zeros(nb, dtype=int)
+    iters = np.zeros(nb, dtype=int)
+
+    def settle(i):
+        """Move block i past its finished (or empty) stages."""
+        while stage[i] < last and it[i] >= n_its[stage[i]]:
+            stage[i] += 1
+            it[i] = 0
+
+    for i in range(nb):
+        settle(i)
+        if counts[i] == 0:  # no points: a zero step per stage (it converges at once), no work to do
+            iters[i] = sum(1 for m in n_its[stage[i]:] if m > 0)
+            stage[i] = last
+    prev, p_a, v_a, seg = None, None, None, None
+    damp = np.diag(_DAMP)
+    while True:
+        ids = [i for i in range(nb) if stage[i] < last]
+        if not ids:
+            break
+        if ids != prev:
+            p_a = np.concatenate([pts[:, starts[i]:starts[i + 1]] for i in ids], axis=1)
+            v_a = None if view is None else np.concatenate([view[:, starts[i]:starts[i + 1]] for i in ids], axis=1)
+            seg = np.concatenate([[0], np.cumsum(counts[ids])])
+            prev = ids
+        n = p_a.shape[1]
+        inv_k = np.repeat([1.0 / cut[stage[i]] for i in ids], counts[ids])
+        d, q = frame(p_a, ids, seg)
+        a, r, up = face(q, n)
+        u = r * inv_k
+        u *= u
+        w = np.maximum(1.0 - u, 0.0)
+        w *= w  # Tukey
+        n_w = normals(ids, seg, a, up)
+        if v_a is not None:
+            w *= (n_w[0] * v_a[0] + n_w[1] * v_a[1] + n_w[2] * v_a[2]) < 0.1
+        jac = np.empty((7, n))
+        jac[0] = d[1] * n_w[2] - d[2] * n_w[1]  # d x n: rotation about the centre
+        jac[1] = d[2] * n_w[0] - d[0] * n_w[2]
+        jac[2] = d[0] * n_w[1] - d[1] * n_w[0]
+        jac[3:6] = n_w
+        jac[6] = r
+        wj = jac[:6] * w
+        m = len(ids)
+        h, g = np.empty((m, 6, 6)), np.empty((m, 6))
+        for k, (s, e) in enumerate(zip(seg[:-1], seg[1:], strict=True)):
+            hg = wj[:, s:e] @ jac[:, s:e].T
+            h[k], g[k] = hg[:, :6], hg[:, 6]
+            h[k] += (damping * max(float(w[s:e].sum()), 1.0)) * damp
+        step = -np.linalg.solve(h, g[:, :, None])[:, :, 0]
+        # Data moved by D(p) = R_d (p - c) + c + v matches the model, so the block moves by D^-1.
+        rd_t = _rodrigues_many(step[:, :3]).transpose(0, 2, 1)
+        pos[ids] -= np.einsum("mij,mj->mi", rd_t, step[:, 3:])
+        rot[ids] = rd_t @ rot[ids]
+        done = (np.abs(step[:, 3:]).max(axis=1) < tol_m) & (np.abs(step[:, :3]).max(axis=1) < tol_rad)
+        for k, i in enumerate(ids):
+            iters[i] += 1
+            it[i] = n_its[stage[i]] if done[k] else it[i] + 1
+            settle(i)
+    _d, q = frame(pts, range(nb), starts)
+    dist = box_distance(q.T, half)
     inl = dist < inlier_m
     if view is not None:
-        a = (np.abs(q) - half).argmax(axis=1)
-        n_w = rot.T[a] * np.sign(q[rows, a])[:, None]
-        inl &= np.einsum("ij,ij->i", n_w, view) < 0.1
-    n_in = int(inl.sum())
-    rmse = float(np.sqrt(np.mean(dist[inl] ** 2))) if n_in else float("inf")
-    t = np.eye(4)
-    t[:3, :3], t[:3, 3] = rot, pos
-    return t, n_in / max(n, 1), rmse, n_in, iters
+        a, _r, up = face(q, q.shape[1])
+        n_w = normals(list(range(nb)), starts, a, up)
+        inl &= (n_w[0] * view[0] + n_w[1] * view[1] + n_w[2] * view[2]) < 0.1
+    out = []
+    for i in range(nb):
+        s, e = starts[i], starts[i + 1]
+        n_in = int(np.count_nonzero(inl[s:e]))
+        rmse = float(np.sqrt(np.mean(dist[s:e][inl[s:e]] ** 2))) if n_in else float("inf")
+        t = np.eye(4)
+        t[:3, :3], t[:3, 3] = rot[i], pos[i]
+        out.append((t, n_in / max(int(counts[i]), 1), rmse, n_in, int(iters[i])))
+    return out
 
 
 _CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
@@ -181,6 +277,38 @@ def _roi_mask(shape: tuple[int, int], stride: int, poses: list[np.ndarray], half
     return cv2.dilate(mask, np.ones((3, 3), np.uint8)).astype(bool)
 
 
+def _roi_crop(uv: np.ndarray, shape: tuple[int, int]):
+    """The image rectangle (x0, y0, x1, y1, strided grid) and its mask of the regions ``uv`` ((B, 8, 2)
+    strided pixel coordinates of B boxes' corners) cover: the convex hull of each box's corners, grown
+    by a pixel, as :func:`_roi_mask` draws them; only that rectangle is drawn and searched. None: no
+    pixel."""
+    import cv2
+
+    gh, gw = shape
+    uv = np.round(np.clip(uv, -4 * max(shape), 4 * max(shape))).astype(np.int32)
+    lo, hi = uv.reshape(-1, 2).min(axis=0), uv.reshape(-1, 2).max(axis=0)
+    # The hulls lie within [lo, hi], the grown mask within a pixel more.
+    x0, y0 = max(int(lo[0]) - 1, 0), max(int(lo[1]) - 1, 0)
+    x1, y1 = min(int(hi[0]) + 2, gw), min(int(hi[1]) + 2, gh)
+    if x1 <= x0 or y1 <= y0:
+        return None
+    mask = np.zeros((y1 - y0, x1 - x0), dtype=np.uint8)
+    off = np.array([x0, y0], dtype=np.int32)
+    for box in uv:
+        cv2.fillConvexPoly(mask, cv2.convexHull(box - off), 1)
+    return x0, y0, x1, y1, cv2.dilate(mask, np.ones((3, 3), np.uint8)).view(bool)
+
+
+def _box_distance_rows(q: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """:func:`box_distance` of (3, n) block-frame coordinates (rows x, y, z)."""
+    e = np.abs(q) - half[:, None]
+    o = np.maximum(e, 0.0)
+    o *= o
+    outside = np.sqrt(o[0] + o[1] + o[2])
+    inside = np.minimum(np.maximum(np.maximum(e[0], e[1]), e[2]), 0.0)
+    return np.abs(outside + inside)
+
+
 class PointCloudTracker(VisionTracker):
     def __init__(self, params: PointCloudParams | None = None, source=None):
         super().__init__(params or PointCloudParams(), source)
@@ -203,12 +331,66 @@ class PointCloudTracker(VisionTracker):
             t = cam.T_wc
             self._rays[cam.name] = (cam.rays(p.stride) @ t[:3, :3].T, t[:3, 3].copy())
             self._proj[cam.name] = (cam.K, np.linalg.inv(t))
+        self._cam_index = {cam.name: i for i, cam in enumerate(self.cams)}
+        self._origins = np.array([self._rays[cam.name][1] for cam in self.cams]).reshape(-1, 3)
+        self._height_rays: dict = {}  # per camera and plane: each pixel ray's height gain per metre of depth
         self.plane = np.array([0.0, 0.0, 1.0, 0.0])  # n . x + d = 0, n up
         self._plane_fitted = p.table_plane == "known"
         self.last_cloud = np.zeros((0, 3))
         self.last_owner = np.zeros(0, dtype=int)
 
     # --- cloud ------------------------------------------------------------------------
+    def _track_cloud(self, frames, poses: list[np.ndarray]):
+        """The tracking cloud: only the depth pixels inside the image regions of the (inflated) predicted
+        blocks ``poses``, only those between table_clearance_m and 0.5 m above the table plane. Per
+        camera the corners of all boxes are projected at once and only the rectangle holding their
+        regions is searched; the height test runs on the pixel grid (per-pixel ray heights are
+        precomputed), so a point is built only for the pixels kept. Returns the points and the index
+        of the camera that saw each (into ``self._origins``). The gripper boxes are not removed here
+        (:meth:`process` removes them from the points some block owns)."""
+        p = self.params
+        s = p.stride
+        n_up, off = self.plane[:3], float(self.plane[3])
+        key = tuple(self.plane)
+        rot = np.array([t[:3, :3] for t in poses])
+        ctr = np.array([t[:3, 3] for t in poses])
+        corners = np.einsum("bij,kj->bki", rot, _CORNERS * (self.half + p.roi_margin_m)) + ctr[:, None, :]
+        parts, cams = [], []
+        for f in frames:
+            if f.depth is None:
+                continue
+            name = f.camera.name
+            rays_w, origin = self._rays[name]
+            gh, gw = rays_w.shape[:2]
+            hr = self._height_rays.get(name)
+            if hr is None or hr[0] != key:
+                hr = (key, rays_w @ n_up, float(origin @ n_up) + off, rays_w.reshape(-1, 3))
+                self._height_rays[name] = hr
+            _key, gain, h0, rays_flat = hr
+            k, t_cw = self._proj[name]
+            xc = corners.reshape(-1, 3) @ t_cw[:3, :3].T + t_cw[:3, 3]
+            if np.any(xc[:, 2] < 0.05):  # a block reaches behind the camera: search the whole image
+                x0, y0, x1, y1, mask = 0, 0, gw, gh, None
+            else:
+                uv = np.stack([k[0, 0] * xc[:, 0] / xc[:, 2] + k[0, 2], k[1, 1] * xc[:, 1] / xc[:, 2] + k[1, 2]], 1)
+                crop = _roi_crop((uv / s).reshape(len(poses), 8, 2), (gh, gw))
+                if crop is None:
+                    continue
+                x0, y0, x1, y1, mask = crop
+            z = f.depth[y0 * s:y1 * s:s, x0 * s:x1 * s:s]
+            h = gain[y0:y1, x0:x1] * z
+            h += h0
+            ok = (h > p.table_clearance_m) & (h < 0.5) & (z > 0)
+            if mask is not None:
+                ok &= mask
+            yy, xx = np.nonzero(ok)
+            zk = z[yy, xx]
+            parts.append(rays_flat[(yy + y0) * gw + (xx + x0)] * zk[:, None] + origin)
+            cams.append(np.full(len(zk), self._cam_index[name], dtype=np.intp))
+        if not parts:
+            return np.zeros((0, 3)), np.zeros(0, dtype=np.intp)
+        return np.concatenate(parts), np.concatenate(cams)
+
     def _cloud(self, frames, world: WorldState, around: list[np.ndarray] | None = None):
         """Fused cloud above the table, gripper boxes removed. ``around``: only the pixels whose image
         regions hold these (inflated) block poses - tracking needs no more - no voxel grid, and the
@@ -402,20 +584,30 @@ class PointCloudTracker(VisionTracker):
         owner = np.full(len(pts), -1)
         if not poses or not len(pts):
             return owner
-        dist = np.full((len(pts), len(poses)), np.inf)
+        rows = np.ascontiguousarray(pts.T)  # (3, n): numpy is much faster on long rows
+        best = np.full(len(pts), np.inf)
         reach = float(np.linalg.norm(self.half)) + self.params.crop_margin_m
         for j, t in enumerate(poses):
-            d = pts - t[:3, 3]
-            near = np.flatnonzero(np.einsum("ni,ni->n", d, d) < reach * reach)  # bounding sphere first
-            dist[near, j] = box_distance(d[near] @ t[:3, :3], self.half)
-        j_best = dist.argmin(axis=1)
-        near = dist[np.arange(len(pts)), j_best] < self.params.crop_margin_m
-        owner[near] = j_best[near]
+            d = rows - t[:3, 3][:, None]
+            r2 = d[0] * d[0]
+            r2 += d[1] * d[1]
+            r2 += d[2] * d[2]
+            near = np.flatnonzero(r2 < reach * reach)  # bounding sphere first
+            if not len(near):
+                continue
+            dist = _box_distance_rows(t[:3, :3].T @ d[:, near], self.half)
+            closer = dist < best[near]  # strictly: the first pose wins ties, as argmin would
+            sel = near[closer]
+            best[sel] = dist[closer]
+            owner[sel] = j
+        owner[best >= self.params.crop_margin_m] = -1
         return owner
 
     def _track(self, pts: np.ndarray, owner: np.ndarray, names: list[str], pred: dict[str, np.ndarray],
-               eye: np.ndarray | None = None):
-        """One ICP per block with enough owned points, from its predicted pose; gated fits."""
+               eye: np.ndarray | None = None, cam: np.ndarray | None = None):
+        """One ICP per block with enough owned points, from its predicted pose; gated fits. The viewing
+        directions come from ``eye`` (the position of the camera that saw each point) or ``cam`` (its
+        index into ``self._origins``)."""
         p = self.params
         groups, views, ok = [], [], []
         for j, n in enumerate(names):
@@ -425,7 +617,10 @@ class PointCloudTracker(VisionTracker):
             if len(sel) > p.max_points_per_block:  # evenly thinned: ICP cost is per point
                 sel = sel[np.linspace(0, len(sel) - 1, p.max_points_per_block).astype(int)]
             groups.append(pts[sel])
-            views.append(None if eye is None else pts[sel] - eye[sel])
+            if eye is not None:
+                views.append(pts[sel] - eye[sel])
+            elif cam is not None:
+                views.append(pts[sel] - self._origins[cam[sel]])
             ok.append(n)
         if not ok:
             return {}
@@ -433,8 +628,8 @@ class PointCloudTracker(VisionTracker):
         mc = p.max_corr_m
         if p.icp == "box":
             stages = [(2.0 * mc, 4), (mc, 4), (0.75 * mc, p.icp_iterations)]
-            res = [box_icp(own, t0, self.half, stages, mc, coarse=2, view=v)[:4]
-                   for own, t0, v in zip(groups, init, views, strict=True)]
+            res = [r[:4] for r in box_icp_many(groups, init, self.half, stages, mc, coarse=2,
+                                                 views=views or None)]
         else:
             res = []
             for own, t0 in zip(groups, init, strict=True):
@@ -466,9 +661,23 @@ class PointCloudTracker(VisionTracker):
         if names:
             # Tracking needs only the pixels around the predicted blocks: the crop is made in the
             # images, before any point is built.
-            pts, eye = self._cloud(frames, world, around=[pred[n] for n in names])
-            owner = self._owners(pts, [pred[n] for n in names])
-            seen = self._track(pts, owner, names, pred, eye)
+            around = [pred[n] for n in names]
+            if self._plane_fitted:
+                pts, cam = self._track_cloud(frames, around)
+                owner = self._owners(pts, around)
+                if p.robot_mask and world.robot is not None:
+                    # Only the points some block owns matter: the gripper boxes are removed from those.
+                    own = np.flatnonzero(owner >= 0)
+                    drop = own[points_in_boxes(pts[own], gripper_boxes(world.robot))]
+                    if len(drop):
+                        keep = np.ones(len(pts), dtype=bool)
+                        keep[drop] = False
+                        pts, cam, owner = pts[keep], cam[keep], owner[keep]
+                seen = self._track(pts, owner, names, pred, cam=cam)
+            else:
+                pts, eye = self._cloud(frames, world, around=around)
+                owner = self._owners(pts, around)
+                seen = self._track(pts, owner, names, pred, eye)
             lut = np.array([self.names.index(n) for n in names] + [-1])
             owner = lut[owner]
         # Moved predictions of held blocks count even when the fingers hide them.

@@ -354,3 +354,85 @@ def test_box_icp_does_not_rest_a_block_on_its_own_top_face():
     t, fit, *_ = box_icp(world, wrong, half, stages, 0.008, coarse=2, view=world - eye)
     assert fit_blind > 0.3  # the wrong minimum explains the top face without the view test
     assert fit < 0.6 or abs(t[2, 3] - 0.015) < 0.002
+
+
+def _box_points(rng, half, pose, faces, n=300, noise=0.0007):
+    pts = []
+    for axis, sign in faces:
+        q = rng.uniform(-half, half, (n, 3))
+        q[:, axis] = sign * half[axis]
+        pts.append(q)
+    q = np.concatenate(pts) + rng.normal(0, noise, (n * len(faces), 3))
+    return q @ pose[:3, :3].T + pose[:3, 3]
+
+
+def test_box_icp_many_matches_one_block_at_a_time():
+    """Blocks fitted together (one vectorised pass per iteration) end exactly where each would alone:
+    one started far off (runs the coarse stages), ones near their pose (skip them, converge early),
+    one with view directions, one without points."""
+    from subta_vision.pointcloud import box_icp, box_icp_many
+
+    rng = np.random.default_rng(5)
+    half = np.asarray(SIZE) / 2
+    stages = [(0.016, 4), (0.008, 4), (0.006, 12)]
+    clouds, inits, views, truths = [], [], [], []
+    eye = np.array([0.3, 0.9, 0.5])
+    for k, (off, yaw) in enumerate([(0.006, 0.08), (0.0003, 0.002), (0.001, 0.01), (0.0, 0.0)]):
+        truth = Pose((0.1 * k - 0.15, 0.45, 0.015), tuple(quat_from_rpy(0.0, 0.0, 0.3 * k))).matrix()
+        pts = _box_points(rng, half, truth, ((2, 1.0), (0, 1.0), (1, -1.0)), n=200 + 100 * k)
+        if k == 3:
+            pts = pts[:0]
+        init = Pose(tuple(truth[:3, 3] + [off, -off, off / 2]), tuple(quat_from_rpy(0.0, 0.0, 0.3 * k + yaw))).matrix()
+        clouds.append(pts)
+        inits.append(init)
+        views.append(pts - eye)
+        truths.append(truth)
+    for with_view in (False, True):
+        together = box_icp_many(clouds, inits, half, stages, 0.008, coarse=2, views=views if with_view else None)
+        iters = []
+        for k in range(len(clouds)):
+            alone = box_icp(clouds[k], inits[k], half, stages, 0.008, coarse=2, view=views[k] if with_view else None)
+            assert np.allclose(together[k][0], alone[0], atol=1e-10), k
+            assert together[k][1:] == pytest.approx(alone[1:], rel=1e-9), k
+            iters.append(alone[4])
+            if len(clouds[k]):
+                assert np.linalg.norm(alone[0][:3, 3] - truths[k][:3, 3]) < 0.002, k
+        assert iters[0] > iters[1]  # the far start ran the coarse stages, the near one did not
+        assert together[3][3] == 0 and together[3][2] == float("inf")
+
+
+def test_pointcloud_tracking_cloud_and_owners_match_the_plain_versions():
+    """The tracking fast path - the ROI rectangle searched per camera, heights tested on the pixel grid,
+    owners from rows - yields the very points of the per-pixel ROI crop and the same owners as the
+    dense nearest-box search."""
+    pytest.importorskip("open3d")
+    from subta_vision.pointcloud import box_distance
+
+    truth = {"b0": _flat(-0.06, 0.44, 0.3), "b1": _flat(0.05, 0.47, -0.4), "b2": _flat(0.0, 0.40, 1.2)}
+    scene = _Scene(truth)
+    try:
+        from subta_vision.params import PointCloudParams
+        from subta_vision.pointcloud import PointCloudTracker
+
+        tr = PointCloudTracker(PointCloudParams(cameras=_small_rig(), renderer="tiny", stride=2))
+        tr.reset(_ctx(scene))
+        world = WorldState(tick=0, t_s=0.0, robot=scene.observe())
+        frames = tr.source.capture(0.0)
+        # Predictions a few mm off the truth, one of them partly outside the images' search.
+        poses = [truth[n].matrix() for n in ("b0", "b1", "b2")]
+        poses[1][:3, 3] += [0.004, -0.003, 0.0]
+        fast, cam = tr._track_cloud(frames, poses)
+        plain, eye = tr._cloud(frames, world, around=poses)
+        assert len(fast) > 1000 and len(fast) == len(plain)
+        order_f, order_p = np.lexsort(fast.T), np.lexsort(plain.T)
+        assert np.allclose(fast[order_f], plain[order_p], atol=1e-12)
+        assert np.allclose(tr._origins[cam][order_f], eye[order_p])
+        # Plus points scattered around the blocks: some owned by none, some near two.
+        pts = np.concatenate([fast, np.random.default_rng(6).uniform([-0.2, 0.3, 0.0], [0.2, 0.6, 0.1], (3000, 3))])
+        dist = np.stack([box_distance((pts - t[:3, 3]) @ t[:3, :3], tr.half) for t in poses], axis=1)
+        ref = np.where(dist.min(axis=1) < tr.params.crop_margin_m, dist.argmin(axis=1), -1)
+        owner = tr._owners(pts, poses)
+        assert np.array_equal(owner, ref) and set(owner) == {-1, 0, 1, 2}
+        tr.close()
+    finally:
+        scene.close()
