@@ -123,17 +123,28 @@ def box_icp_many(clouds: list[np.ndarray], inits: list[np.ndarray], half: np.nda
     iteration handles all blocks that have not finished yet in one pass over their points (each block
     follows its own stages and stops on its own, as it would alone). Points are kept as (3, N) rows
     (x, y, z): numpy is several times faster on long rows than on (N, 3) arrays."""
-    nb = len(clouds)
-    if nb == 0:
+    if not clouds:
         return []
+    counts = [len(c) for c in clouds]
+    pts = np.concatenate([np.asarray(c, dtype=float).reshape(-1, 3) for c in clouds]).T
+    view = None if views is None else np.concatenate([np.asarray(v, dtype=float).reshape(-1, 3) for v in views]).T
+    return _box_icp_rows(pts, counts, inits, half, stages, inlier_m, coarse, coarse_fit, tol_m, tol_rad, damping,
+                         view)
+
+
+def _box_icp_rows(pts: np.ndarray, counts, inits: list[np.ndarray], half: np.ndarray,
+                  stages: list[tuple[float, int]], inlier_m: float = 0.008, coarse: int = 0, coarse_fit: float = 0.8,
+                  tol_m: float = 5e-5, tol_rad: float = 2e-4, damping: float = 1e-4, view: np.ndarray | None = None):
+    """:func:`box_icp_many` on (3, N) rows: the blocks' points one after the other (``counts`` each),
+    ``view`` likewise (or None)."""
+    nb = len(inits)
     half = np.asarray(half, dtype=float)
-    counts = np.array([len(c) for c in clouds], dtype=int)
+    counts = np.asarray(counts, dtype=int)
     starts = np.concatenate([[0], np.cumsum(counts)])
-    pts = np.ascontiguousarray(np.concatenate([np.asarray(c, dtype=float).reshape(-1, 3) for c in clouds]).T)
-    view = None
-    if views is not None:
-        view = np.concatenate([np.asarray(v, dtype=float).reshape(-1, 3) for v in views]).T
-        view = np.ascontiguousarray(view / np.maximum(np.sqrt((view * view).sum(axis=0)), 1e-9))
+    pts = np.ascontiguousarray(pts, dtype=float)
+    if view is not None:
+        norm = np.sqrt(view[0] * view[0] + view[1] * view[1] + view[2] * view[2])
+        view = np.ascontiguousarray(view / np.maximum(norm, 1e-9))
     rot = np.array([np.asarray(t, dtype=float)[:3, :3] for t in inits])
     pos = np.array([np.asarray(t, dtype=float)[:3, 3] for t in inits])
     cut = [float(k) for k, _n in stages]
@@ -141,9 +152,14 @@ def box_icp_many(clouds: list[np.ndarray], inits: list[np.ndarray], half: np.nda
     last = len(stages)
     hcol = half[:, None]
 
-    def frame(p, ids, seg):
-        """Offsets from the block centres and block-frame coordinates, (3, n) each."""
-        d, q = np.empty_like(p), np.empty_like(p)
+    # One workspace for every (3 or more, n) temporary: fresh arrays this size cost page faults each time.
+    big = max(int(starts[-1]), 1)
+    work = np.empty((25, big))
+    flat, ar = work.reshape(-1), np.arange(big)
+
+    def frame(p, ids, seg, n):
+        """Offsets from the block centres and block-frame coordinates of p, (3, n) each."""
+        d, q = work[0:3, :n], work[3:6, :n]
         for i, s, e in zip(ids, seg[:-1], seg[1:], strict=True):
             np.subtract(p[:, s:e], pos[i][:, None], out=d[:, s:e])
             np.matmul(rot[i].T, d[:, s:e], out=q[:, s:e])
@@ -152,28 +168,29 @@ def box_icp_many(clouds: list[np.ndarray], inits: list[np.ndarray], half: np.nda
     def face(q, n):
         """Per point: the face axis (0-2) the point is nearest to - the largest |q| - half (the first
         on ties, like argmax) - its signed excess r, and the sign of q along it (True: +)."""
-        ex = np.abs(q) - hcol
+        ex = np.abs(q, out=work[6:9, :n])
+        ex -= hcol
         m1 = ex[1] > ex[0]
         best = np.maximum(ex[0], ex[1])
         m2 = ex[2] > best
         r = np.maximum(best, ex[2])
         a = m1.astype(np.intp)
         a[m2] = 2
-        up = q.ravel()[a * n + np.arange(n)] > 0
+        up = flat[(3 + a) * big + ar[:n]] > 0  # q is rows 3-5 of the workspace
         return a, r, up
 
-    def normals(ids, seg, a, up):
+    def normals(ids, seg, a, up, n):
         """World normals (3, n) of the chosen faces: +-column a of each block's rotation."""
         table = np.empty((3, len(ids), 3, 2))  # xyz, block, axis, sign (-, +)
         table[..., 1] = rot[ids].transpose(1, 0, 2)
         table[..., 0] = -table[..., 1]
         local_blk = np.repeat(np.arange(len(ids)), np.diff(seg))
-        return np.take(table.reshape(3, -1), local_blk * 6 + a * 2 + up, axis=1)
+        return np.take(table.reshape(3, -1), local_blk * 6 + a * 2 + up, axis=1, out=work[9:12, :n])
 
     stage = np.zeros(nb, dtype=int)
     if coarse and stages:
-        _d, q = frame(pts, range(nb), starts)
-        near = box_distance(q.T, half) < stages[-1][0]
+        _d, q = frame(pts, range(nb), starts, pts.shape[1])
+        near = _box_distance_rows(q, half) < stages[-1][0]
         for i in range(nb):
             if counts[i] and near[starts[i]:starts[i + 1]].mean() >= coarse_fit:
                 stage[i] = min(coarse, last)
@@ -191,35 +208,38 @@ def box_icp_many(clouds: list[np.ndarray], inits: list[np.ndarray], half: np.nda
         if counts[i] == 0:  # no points: a zero step per stage (it converges at once), no work to do
             iters[i] = sum(1 for m in n_its[stage[i]:] if m > 0)
             stage[i] = last
-    prev, p_a, v_a, seg = None, None, None, None
+    prev, p_a, v_a, seg = list(range(nb)), pts, view, starts
     damp = np.diag(_DAMP)
     while True:
         ids = [i for i in range(nb) if stage[i] < last]
         if not ids:
             break
-        if ids != prev:
+        if ids != prev:  # some blocks have finished: only the others' points from now on
             p_a = np.concatenate([pts[:, starts[i]:starts[i + 1]] for i in ids], axis=1)
             v_a = None if view is None else np.concatenate([view[:, starts[i]:starts[i + 1]] for i in ids], axis=1)
             seg = np.concatenate([[0], np.cumsum(counts[ids])])
             prev = ids
         n = p_a.shape[1]
         inv_k = np.repeat([1.0 / cut[stage[i]] for i in ids], counts[ids])
-        d, q = frame(p_a, ids, seg)
+        d, q = frame(p_a, ids, seg, n)
         a, r, up = face(q, n)
         u = r * inv_k
         u *= u
         w = np.maximum(1.0 - u, 0.0)
         w *= w  # Tukey
-        n_w = normals(ids, seg, a, up)
+        n_w = normals(ids, seg, a, up, n)
         if v_a is not None:
             w *= (n_w[0] * v_a[0] + n_w[1] * v_a[1] + n_w[2] * v_a[2]) < 0.1
-        jac = np.empty((7, n))
-        jac[0] = d[1] * n_w[2] - d[2] * n_w[1]  # d x n: rotation about the centre
-        jac[1] = d[2] * n_w[0] - d[0] * n_w[2]
-        jac[2] = d[0] * n_w[1] - d[1] * n_w[0]
+        jac = work[12:19, :n]
+        np.multiply(d[1], n_w[2], out=jac[0])  # d x n: rotation about the centre
+        jac[0] -= d[2] * n_w[1]
+        np.multiply(d[2], n_w[0], out=jac[1])
+        jac[1] -= d[0] * n_w[2]
+        np.multiply(d[0], n_w[1], out=jac[2])
+        jac[2] -= d[1] * n_w[0]
         jac[3:6] = n_w
         jac[6] = r
-        wj = jac[:6] * w
+        wj = np.multiply(jac[:6], w, out=work[19:25, :n])
         m = len(ids)
         h, g = np.empty((m, 6, 6)), np.empty((m, 6))
         for k, (s, e) in enumerate(zip(seg[:-1], seg[1:], strict=True)):
@@ -236,12 +256,12 @@ def box_icp_many(clouds: list[np.ndarray], inits: list[np.ndarray], half: np.nda
             iters[i] += 1
             it[i] = n_its[stage[i]] if done[k] else it[i] + 1
             settle(i)
-    _d, q = frame(pts, range(nb), starts)
-    dist = box_distance(q.T, half)
+    _d, q = frame(pts, range(nb), starts, pts.shape[1])
+    dist = _box_distance_rows(q, half)
     inl = dist < inlier_m
     if view is not None:
         a, _r, up = face(q, q.shape[1])
-        n_w = normals(list(range(nb)), starts, a, up)
+        n_w = normals(list(range(nb)), starts, a, up, q.shape[1])
         inl &= (n_w[0] * view[0] + n_w[1] * view[1] + n_w[2] * view[2]) < 0.1
     out = []
     for i in range(nb):
@@ -377,15 +397,24 @@ class PointCloudTracker(VisionTracker):
                 if crop is None:
                     continue
                 x0, y0, x1, y1, mask = crop
-            z = f.depth[y0 * s:y1 * s:s, x0 * s:x1 * s:s]
-            h = gain[y0:y1, x0:x1] * z
-            h += h0
-            ok = (h > p.table_clearance_m) & (h < 0.5) & (z > 0)
-            if mask is not None:
-                ok &= mask
-            yy, xx = np.nonzero(ok)
-            zk = z[yy, xx]
-            parts.append(rays_flat[(yy + y0) * gw + (xx + x0)] * zk[:, None] + origin)
+            if mask is None:
+                z = f.depth[::s, ::s]
+                h = gain * z
+                h += h0
+                yy, xx = np.nonzero((h > p.table_clearance_m) & (h < 0.5) & (z > 0))
+                zk, pix = z[yy, xx], yy * gw + xx
+            else:  # the mask's pixels first (a third of the rectangle), then their depths and heights
+                yy, xx = np.nonzero(mask)
+                yy += y0
+                xx += x0
+                depth = f.depth
+                zk = depth.ravel()[yy * (s * depth.shape[1]) + xx * s]
+                pix = yy * gw + xx
+                h = gain.ravel()[pix] * zk
+                h += h0
+                keep = np.flatnonzero((h > p.table_clearance_m) & (h < 0.5) & (zk > 0))
+                zk, pix = zk[keep], pix[keep]
+            parts.append(rays_flat[pix] * zk[:, None] + origin)
             cams.append(np.full(len(zk), self._cam_index[name], dtype=np.intp))
         if not parts:
             return np.zeros((0, 3)), np.zeros(0, dtype=np.intp)
@@ -609,18 +638,14 @@ class PointCloudTracker(VisionTracker):
         directions come from ``eye`` (the position of the camera that saw each point) or ``cam`` (its
         index into ``self._origins``)."""
         p = self.params
-        groups, views, ok = [], [], []
+        sels, ok = [], []
         for j, n in enumerate(names):
             sel = np.flatnonzero(owner == j)
             if len(sel) < p.min_points:
                 continue
             if len(sel) > p.max_points_per_block:  # evenly thinned: ICP cost is per point
                 sel = sel[np.linspace(0, len(sel) - 1, p.max_points_per_block).astype(int)]
-            groups.append(pts[sel])
-            if eye is not None:
-                views.append(pts[sel] - eye[sel])
-            elif cam is not None:
-                views.append(pts[sel] - self._origins[cam[sel]])
+            sels.append(sel)
             ok.append(n)
         if not ok:
             return {}
@@ -628,9 +653,17 @@ class PointCloudTracker(VisionTracker):
         mc = p.max_corr_m
         if p.icp == "box":
             stages = [(2.0 * mc, 4), (mc, 4), (0.75 * mc, p.icp_iterations)]
-            res = [r[:4] for r in box_icp_many(groups, init, self.half, stages, mc, coarse=2,
-                                                 views=views or None)]
+            every = np.concatenate(sels)
+            rows = pts[every].T
+            view = None
+            if eye is not None:
+                view = rows - eye[every].T
+            elif cam is not None:
+                view = rows - self._origins.T[:, cam[every]]
+            res = [r[:4] for r in _box_icp_rows(rows, [len(x) for x in sels], init, self.half, stages, mc, coarse=2,
+                                                view=view)]
         else:
+            groups = [pts[sel] for sel in sels]
             res = []
             for own, t0 in zip(groups, init, strict=True):
                 # Coarse then fine: the coarse pass catches motion the prediction missed.
@@ -666,9 +699,14 @@ class PointCloudTracker(VisionTracker):
                 pts, cam = self._track_cloud(frames, around)
                 owner = self._owners(pts, around)
                 if p.robot_mask and world.robot is not None:
-                    # Only the points some block owns matter: the gripper boxes are removed from those.
-                    own = np.flatnonzero(owner >= 0)
-                    drop = own[points_in_boxes(pts[own], gripper_boxes(world.robot))]
+                    # Only the points some block owns matter: the gripper boxes are removed from those,
+                    # and only a box that reaches some block's owner sphere can hold any.
+                    reach = float(np.linalg.norm(self.half)) + p.crop_margin_m
+                    ctr = np.array([t[:3, 3] for t in around])
+                    boxes = [(t, h) for t, h in gripper_boxes(world.robot)
+                             if np.linalg.norm(ctr - t[:3, 3], axis=1).min() <= float(np.linalg.norm(h)) + reach]
+                    own = np.flatnonzero(owner >= 0) if boxes else np.zeros(0, dtype=int)
+                    drop = own[points_in_boxes(pts[own], boxes)] if boxes else own
                     if len(drop):
                         keep = np.ones(len(pts), dtype=bool)
                         keep[drop] = False

@@ -436,3 +436,40 @@ def test_pointcloud_tracking_cloud_and_owners_match_the_plain_versions():
         tr.close()
     finally:
         scene.close()
+
+
+def test_pointcloud_tracking_removes_the_owned_points_in_the_gripper_boxes():
+    """A hand closing on b0 (fingers over its top and sides): the points it covers are not tracked, the
+    far hand (whose boxes are skipped) removes nothing."""
+    pytest.importorskip("open3d")
+    from subta_vision.base import gripper_boxes, points_in_boxes
+
+    truth = {"b0": _flat(-0.06, 0.44, 0.0), "b1": _flat(0.07, 0.47, 0.5)}
+    scene = _Scene(truth)
+    try:
+        from subta_vision.params import PointCloudParams
+        from subta_vision.pointcloud import PointCloudTracker
+
+        down = (1.0, 0.0, 0.0, 0.0)  # EE z (toward the fingertips) pointing down
+        hands = {"left": Pose((-0.06, 0.44, SIZE[2]), down), "right": Pose((0.4, 0.8, 0.4), down)}
+        robot = scene.observe()
+        robot.ee, robot.gripper_width_m = hands, {"left": 0.02, "right": 0.08}
+        robot.grasped = {"left": None, "right": None}
+        clouds = {}
+        for mask in (True, False):
+            tr = PointCloudTracker(PointCloudParams(cameras=_small_rig(), renderer="tiny", stride=2, robot_mask=mask))
+            tr.reset(_ctx(scene))
+            tr.update(WorldState(tick=0, t_s=0.0, robot=scene.observe()))
+            out = tr.update(WorldState(tick=1, t_s=0.05, robot=robot))
+            assert not out["b1"].stale
+            clouds[mask] = (tr.last_cloud, tr.last_owner)
+            tr.close()
+        boxes = gripper_boxes(robot)
+        pts, own = clouds[False]
+        covered = int(points_in_boxes(pts[own >= 0], boxes).sum())
+        assert covered > 50
+        pts_m, own_m = clouds[True]
+        assert not points_in_boxes(pts_m[own_m >= 0], boxes).any()
+        assert len(pts_m) == len(pts) - covered
+    finally:
+        scene.close()
