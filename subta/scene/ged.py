@@ -40,6 +40,7 @@ networkx and pydantic (and scipy's ``linear_sum_assignment`` when installed).
 
 from __future__ import annotations
 
+import itertools
 from collections import OrderedDict
 from collections.abc import Hashable, Mapping
 from typing import Any, Literal
@@ -600,6 +601,56 @@ def _isolated_solve(rows: list[int], cols: list[int], lab_sav: list[list[float]]
     return val, pairs
 
 
+def _component_symmetry(g: PreparedGraph, max_size: int = 5) -> dict[int, int]:
+    """Interchangeable components of ``g``: for the first node (in search order) of every
+    connected component with an earlier component that is isomorphic to it by a labelled
+    isomorphism mapping first node to first node, that earlier component's first node.
+
+    The components share no edges, so permuting the images of isomorphic components keeps the
+    value of a mapping: some optimal mapping has their first nodes' images in increasing order
+    (deleted last), and the search only looks at those (components up to ``max_size`` nodes)."""
+    if "sym" in g.aux:
+        return g.aux["sym"]
+    order, ns, anchor = g.structure()
+    comps, start = [], 0
+    while start < ns:
+        end = start + 1
+        while end < ns and anchor[end] is not None:
+            end += 1
+        comps.append(order[start:end])
+        start = end
+    sym: dict[int, int] = {}
+    groups: dict[tuple, list[list[int]]] = {}
+    edges, l = g.edges, g.l
+    for comp in comps:
+        if len(comp) > max_size:
+            continue
+        cs = set(comp)
+        inv = (len(comp), l[comp[0]], tuple(sorted(l[u] for u in comp)),
+               tuple(sorted(k for (i, _j), k in edges.items() if i in cs)))
+        groups.setdefault(inv, []).append(comp)
+    for group in groups.values():
+        if len(group) < 2:
+            continue
+        last: dict[tuple, int] = {}
+        for comp in group:
+            root, rest = comp[0], comp[1:]
+            best = None
+            for perm in itertools.permutations(rest):
+                seq = (root, *perm)
+                pos = {u: k for k, u in enumerate(seq)}
+                code = (tuple(l[u] for u in seq),
+                        tuple(sorted((pos[i], pos[j], k) for (i, j), k in edges.items() if i in pos and j in pos)))
+                if best is None or code < best:
+                    best = code
+            prev = last.get(best)
+            if prev is not None:
+                sym[root] = prev
+            last[best] = root
+    g.aux["sym"] = sym
+    return sym
+
+
 class _Solver:
     def __init__(self, g1: PreparedGraph, g2: PreparedGraph, costs: GedCosts, max_expansions: int | None = None):
         self.g1, self.g2, self.costs = g1, g2, costs
@@ -904,6 +955,7 @@ class _Solver:
         self.vec = vec
         self.nsav = t.lab_np[np.ix_(g1.l, g2.l)]
         self.order = g1.structure()[0]
+        self.sym_prev = _component_symmetry(g1)
         self.root_bound = float("inf")
         self._dfs([_FREE] * n1, [False] * n2, np.zeros((n1, n2)), 0.0)
 
@@ -930,22 +982,29 @@ class _Solver:
         if not rows or not cols:
             return 0.0, rows, cols, None, [], [], exact
         if len(rows) == len(phi) and len(cols) == len(used):
-            ix = None
             w0 = self.nsav + f
+            ra = ca = None
         else:
-            ix = np.ix_(rows, cols)
-            w0 = self.nsav[ix] + f[ix]
-        w = w0.copy()
+            # plain advanced indexing (np.ix_ costs more than the whole gather here)
+            ra = np.array(rows, dtype=np.intp)[:, None]
+            ca = np.array(cols, dtype=np.intp)
+            w0 = self.nsav[ra, ca] + f[ra, ca]
         if not exact and self.full_e > 0:
             t = self.t
             m = t.star_matrix()
-            a, b = self.s1[rows], self.s2[cols]
-            sm = m[np.ix_(a, b)]
+            if ra is None:
+                a, b = self.s1[:, None], self.s2
+            else:
+                a, b = self.s1[ra], self.s2[ca]
+            sm = m[a, b]
             if np.isnan(sm).any():
                 bad = np.nonzero(np.isnan(sm))
-                t.star_fill(a[bad[0]], b[bad[1]])
-                sm = t.stars[np.ix_(a, b)]
-            w += 0.5 * sm
+                a2, b2 = np.broadcast_arrays(a, b)
+                t.star_fill(a2[bad], b2[bad])
+                sm = t.stars[a, b]
+            w = w0 + 0.5 * sm
+        else:
+            w = w0.copy()
         np.maximum(w, 0.0, out=w)
         r, c = _lsa_max(w)
         vals = w[r, c]
@@ -1105,6 +1164,12 @@ class _Solver:
         first = wsel.get(u, _DEL)
         kids = sorted(((wu[q], v) for q, v in enumerate(cols) if v != first), reverse=True)
         order = [first] + [v for _g, v in kids] + ([_DEL] if first != _DEL else [])
+        a0 = self.sym_prev.get(u)
+        if a0 is not None and phi[a0] != _FREE:
+            # u roots a component isomorphic to an earlier one rooted at a0: their images are
+            # interchangeable, so only u's images after a0's (or deleted, last) are searched
+            lo = phi[a0]
+            order = [_DEL] if lo == _DEL else [v for v in order if v > lo or v == _DEL]
         # u's bundles towards free current nodes become decided
         touched, undo1 = [], []
         for j, p in self.nb1[u]:

@@ -321,3 +321,70 @@ def test_result_is_built_lazily_and_cached_results_are_independent():
     a.mapping.clear()
     assert ged(g1, goal.graph).mapping == b.mapping and len(ged(g1, goal.graph).edit_path) == len(b.edit_path)
     assert set(b.inserted) == set(goal.graph.nodes) - {v for v in b.mapping.values() if v is not None}
+
+
+
+def _copies(rng: random.Random, k: int, prefix: str) -> nx.DiGraph:
+    """``k`` copies of one random labelled pair of blocks (the last copy added in reverse order, so
+    its first node in the search order may be the other end), plus a lone block: isomorphic loose
+    components, whose images the search takes in increasing order only."""
+    labs = [(rng.choice((1, 2)), rng.choice(("table", "block"))) for _ in range(2)]
+    fwd = rng.choice([(2, 1, 0, 2), (2, 2, 0, 1), (2, 1, 2, 0)])
+    back = rng.choice([None, (2, 1, 0, 1), (2, 2, 0, 2)])
+    g = nx.DiGraph()
+    for c in range(k):
+        names = [f"{prefix}{c}_{i}" for i in range(2)]
+        idx = (1, 0) if c == k - 1 else (0, 1)
+        for i in idx:
+            g.add_node(names[i], orientation=labs[i][0], support=labs[i][1])
+        g.add_edge(names[0], names[1], attr=fwd, kind="neighbor")
+        if back is not None:
+            g.add_edge(names[1], names[0], attr=back, kind="neighbor")
+    g.add_node(f"{prefix}lone", orientation=2, support="table")
+    return g
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10**6), st.integers(0, 2), st.integers(0, len(SMALL) - 1))
+def test_isomorphic_components_equal_brute_force(seed, ci, gi):
+    """Symmetry breaking between isomorphic components keeps the distance exact."""
+    from subta.scene.ged import _component_symmetry
+
+    rng = random.Random(seed)
+    g1 = _copies(rng, 3, "c")
+    p1 = prepare(g1)
+    sym = _component_symmetry(p1)
+    assert p1.names.index("c0_0") in sym.values()  # the second copy is tied to the first
+    g2 = SMALL[gi][1].graph if rng.random() < 0.5 and len(SMALL[gi][1].poses) <= 5 else _random_graph(rng, 4, 0.5, "g")
+    res = ged(g1, g2, COSTS[ci], cache=False)
+    ref = brute_force(g1, g2, COSTS[ci])
+    assert res.distance == pytest.approx(ref, abs=1e-9)
+    assert _search_only(g1, g2, COSTS[ci]) == pytest.approx(ref, abs=1e-9)
+    assert path_cost(g1, g2, res.mapping, COSTS[ci]) == pytest.approx(ref, abs=1e-9)
+
+
+def test_symmetry_ties_only_root_isomorphic_components():
+    """Two copies of a directed pair are tied first node to first node; the same pair added the
+    other way round (its first node plays the other end's role) and a pair with another label
+    are not tied to them."""
+    from subta.scene.ged import _component_symmetry
+
+    g = nx.DiGraph()
+
+    def pair(a, b, lab_b="table"):
+        g.add_node(a, orientation=2, support="table")
+        g.add_node(b, orientation=2, support=lab_b)
+        g.add_edge(a, b, attr=(2, 1, 0, 2), kind="neighbor")
+        g.add_edge(b, a, attr=(2, 1, 0, 1), kind="neighbor")
+
+    pair("a0", "a1")
+    pair("b0", "b1")
+    g.add_node("c1", orientation=2, support="table")  # c1 first: the search starts that pair at c1
+    pair("c0", "c1")
+    pair("d0", "d1", lab_b="block")
+    p = prepare(g)
+    order = p.structure()[0]
+    firsts = {p.names[u] for u in order[::2]}
+    assert firsts == {"a0", "b0", "c1", "d0"}
+    sym = {p.names[k]: p.names[v] for k, v in _component_symmetry(p).items()}
+    assert sym == {"b0": "a0"}
