@@ -621,12 +621,12 @@ def _component_symmetry(g: PreparedGraph, max_size: int = 5) -> dict[int, int]:
         start = end
     sym: dict[int, int] = {}
     groups: dict[tuple, list[list[int]]] = {}
-    edges, l = g.edges, g.l
+    edges, lab = g.edges, g.l
     for comp in comps:
         if len(comp) > max_size:
             continue
         cs = set(comp)
-        inv = (len(comp), l[comp[0]], tuple(sorted(l[u] for u in comp)),
+        inv = (len(comp), lab[comp[0]], tuple(sorted(lab[u] for u in comp)),
                tuple(sorted(k for (i, _j), k in edges.items() if i in cs)))
         groups.setdefault(inv, []).append(comp)
     for group in groups.values():
@@ -639,7 +639,7 @@ def _component_symmetry(g: PreparedGraph, max_size: int = 5) -> dict[int, int]:
             for perm in itertools.permutations(rest):
                 seq = (root, *perm)
                 pos = {u: k for k, u in enumerate(seq)}
-                code = (tuple(l[u] for u in seq),
+                code = (tuple(lab[u] for u in seq),
                         tuple(sorted((pos[i], pos[j], k) for (i, j), k in edges.items() if i in pos and j in pos)))
                 if best is None or code < best:
                     best = code
