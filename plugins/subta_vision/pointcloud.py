@@ -188,12 +188,19 @@ def _box_icp_rows(pts: np.ndarray, counts, inits: list[np.ndarray], half: np.nda
         return np.take(table.reshape(3, -1), local_blk * 6 + a * 2 + up, axis=1, out=work[9:12, :n])
 
     stage = np.zeros(nb, dtype=int)
+    first = None  # the start poses' frame and faces, reused by the first iteration
     if coarse and stages:
-        _d, q = frame(pts, range(nb), starts, pts.shape[1])
-        near = _box_distance_rows(q, half) < stages[-1][0]
+        n = pts.shape[1]
+        d, q = frame(pts, range(nb), starts, n)
+        a, r, up = face(q, n)
+        # box_distance from the excesses face() left in rows 6-8: |outside + inside|, inside = min(r, 0)
+        o = np.maximum(work[6:9, :n], 0.0, out=work[9:12, :n])
+        o *= o
+        near = np.abs(np.sqrt(o[0] + o[1] + o[2]) + np.minimum(r, 0.0)) < stages[-1][0]
         for i in range(nb):
             if counts[i] and near[starts[i]:starts[i + 1]].mean() >= coarse_fit:
                 stage[i] = min(coarse, last)
+        first = (d, q, a, r, up)
     it = np.zeros(nb, dtype=int)
     iters = np.zeros(nb, dtype=int)
 
@@ -221,8 +228,12 @@ def _box_icp_rows(pts: np.ndarray, counts, inits: list[np.ndarray], half: np.nda
             prev = ids
         n = p_a.shape[1]
         inv_k = np.repeat([1.0 / cut[stage[i]] for i in ids], counts[ids])
-        d, q = frame(p_a, ids, seg, n)
-        a, r, up = face(q, n)
+        if first is not None and len(ids) == nb:
+            d, q, a, r, up = first
+        else:
+            d, q = frame(p_a, ids, seg, n)
+            a, r, up = face(q, n)
+        first = None
         u = r * inv_k
         u *= u
         w = np.maximum(1.0 - u, 0.0)
@@ -660,8 +671,9 @@ class PointCloudTracker(VisionTracker):
                 view = rows - eye[every].T
             elif cam is not None:
                 view = rows - self._origins.T[:, cam[every]]
-            res = [r[:4] for r in _box_icp_rows(rows, [len(x) for x in sels], init, self.half, stages, mc, coarse=2,
-                                                view=view)]
+            counts = [len(x) for x in sels]
+            res = [r[:4] for r in _box_icp_rows(rows, counts, init, self.half, stages, mc, coarse=2,
+                                                tol_m=p.icp_tol_m, tol_rad=np.radians(p.icp_tol_deg), view=view)]
         else:
             groups = [pts[sel] for sel in sels]
             res = []

@@ -473,3 +473,30 @@ def test_pointcloud_tracking_removes_the_owned_points_in_the_gripper_boxes():
         assert len(pts_m) == len(pts) - covered
     finally:
         scene.close()
+
+
+def test_box_icp_looser_tolerance_stops_sooner_near_the_same_pose():
+    """The tracker's default convergence test (0.1 mm, 0.05 deg) ends the fit iterations earlier than
+    box_icp's tight one, within a fraction of the tracking error of the same pose."""
+    from subta_vision.params import PointCloudParams
+    from subta_vision.pointcloud import box_icp
+
+    p = PointCloudParams()
+    rng = np.random.default_rng(7)
+    half = np.asarray(SIZE) / 2
+    stages = [(0.016, 4), (0.008, 4), (0.006, 12)]
+    saved = 0
+    for k in range(6):
+        truth = Pose((0.05 * k, 0.45, 0.015), tuple(quat_from_rpy(0.0, 0.0, 0.5 * k))).matrix()
+        pts = _box_points(rng, half, truth, ((2, 1.0), (0, 1.0), (1, 1.0)), n=500, noise=0.001)
+        init = Pose(tuple(truth[:3, 3] + [0.0006, -0.0004, 0.0002]), tuple(quat_from_rpy(0.004, 0.0, 0.5 * k + 0.01))).matrix()
+        view = pts - np.array([0.6, 1.0, 0.5])
+        tight = box_icp(pts, init, half, stages, 0.008, coarse=2, view=view)
+        loose = box_icp(pts, init, half, stages, 0.008, coarse=2, tol_m=p.icp_tol_m,
+                        tol_rad=math.radians(p.icp_tol_deg), view=view)
+        assert loose[4] <= tight[4]
+        saved += tight[4] - loose[4]
+        assert np.linalg.norm(loose[0][:3, 3] - tight[0][:3, 3]) < 0.0002
+        a = Pose.from_matrix(loose[0][:3, :3], loose[0][:3, 3])
+        assert box_angle_deg(a, Pose.from_matrix(tight[0][:3, :3], tight[0][:3, 3])) < 0.1
+    assert saved >= 3  # iterations saved over the six fits
