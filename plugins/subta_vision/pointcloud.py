@@ -627,15 +627,19 @@ class PointCloudTracker(VisionTracker):
         rows = np.ascontiguousarray(pts.T)  # (3, n): numpy is much faster on long rows
         best = np.full(len(pts), np.inf)
         reach = float(np.linalg.norm(self.half)) + self.params.crop_margin_m
+        ctr = np.array([t[:3, 3] for t in poses])
+        # Squared distances to every block centre at once (|p|^2 - 2 p.c + |c|^2): the bounding sphere test
+        r2 = ctr @ rows
+        r2 *= -2.0
+        r2 += rows[0] * rows[0] + rows[1] * rows[1] + rows[2] * rows[2]
+        r2 += (ctr * ctr).sum(axis=1)[:, None]
         for j, t in enumerate(poses):
-            d = rows - t[:3, 3][:, None]
-            r2 = d[0] * d[0]
-            r2 += d[1] * d[1]
-            r2 += d[2] * d[2]
-            near = np.flatnonzero(r2 < reach * reach)  # bounding sphere first
+            near = np.flatnonzero(r2[j] < reach * reach)
             if not len(near):
                 continue
-            dist = _box_distance_rows(t[:3, :3].T @ d[:, near], self.half)
+            d = np.take(rows, near, axis=1)
+            d -= ctr[j][:, None]
+            dist = _box_distance_rows(t[:3, :3].T @ d, self.half)
             closer = dist < best[near]  # strictly: the first pose wins ties, as argmin would
             sel = near[closer]
             best[sel] = dist[closer]
@@ -665,12 +669,12 @@ class PointCloudTracker(VisionTracker):
         if p.icp == "box":
             stages = [(2.0 * mc, 4), (mc, 4), (0.75 * mc, p.icp_iterations)]
             every = np.concatenate(sels)
-            rows = pts[every].T
+            rows = np.take(pts.T, every, axis=1)  # (3, n); take is much faster than fancy indexing here
             view = None
             if eye is not None:
-                view = rows - eye[every].T
+                view = rows - np.take(eye.T, every, axis=1)
             elif cam is not None:
-                view = rows - self._origins.T[:, cam[every]]
+                view = rows - np.take(self._origins.T, cam[every], axis=1)
             counts = [len(x) for x in sels]
             res = [r[:4] for r in _box_icp_rows(rows, counts, init, self.half, stages, mc, coarse=2,
                                                 tol_m=p.icp_tol_m, tol_rad=np.radians(p.icp_tol_deg), view=view)]
