@@ -130,6 +130,8 @@ def networkx_costs(costs: GedCosts) -> dict[str, Any]:
 _EPS = 1e-9
 _FREE = -1  # not assigned yet
 _DEL = -2  # assigned to "deleted"
+_SMALL_NODES = 7  # non-isolated current nodes up to this: plain enumeration first (see _small_search)
+_SMALL_VISITS = 3000  # its budget in visited nodes
 
 
 class GedResult:
@@ -601,6 +603,10 @@ def _isolated_solve(rows: list[int], cols: list[int], lab_sav: list[list[float]]
     return val, pairs
 
 
+def _by_gain(x: tuple[float, int]) -> tuple[float, int]:
+    return -x[0], x[1]
+
+
 def _component_symmetry(g: PreparedGraph, max_size: int = 5) -> dict[int, int]:
     """Interchangeable components of ``g``: for the first node (in search order) of every
     connected component with an earlier component that is isomorphic to it by a labelled
@@ -612,6 +618,9 @@ def _component_symmetry(g: PreparedGraph, max_size: int = 5) -> dict[int, int]:
     if "sym" in g.aux:
         return g.aux["sym"]
     order, ns, anchor = g.structure()
+    if sum(1 for k in range(ns) if anchor[k] is None) < 2:
+        g.aux["sym"] = {}
+        return g.aux["sym"]
     comps, start = [], 0
     while start < ns:
         end = start + 1
@@ -805,6 +814,9 @@ class _Solver:
         phi = [_FREE] * n1
         used = [False] * n2
         failed: list[int] = []
+        # backtracking budget per component node: small graphs, where a failed embedding costs
+        # more than the plain enumeration that follows it, get less
+        bscale = 16 if ns > _SMALL_NODES else 4
         start = 0
         while start < ns:
             end = start + 1
@@ -813,7 +825,7 @@ class _Solver:
             # component = order[start:end]; depth-first over its positions
             cand: list = [None] * (end - start)
             ptr = [0] * (end - start)
-            pos, steps, budget = start, 0, 16 * (end - start) + 32
+            pos, steps, budget = start, 0, bscale * (end - start) + 2 * bscale
             while start <= pos < end:
                 u = order[pos]
                 q = pos - start
@@ -921,8 +933,173 @@ class _Solver:
                 phi, val = h, hv
         self.best_phi, self.best_val = phi, val
         if not proven:
-            self._search()
+            ns = self.g1.structure()[1]
+            if ns > _SMALL_NODES or not self._small_search():
+                self._search()
         return self.const - self.best_val, self.best_phi
+
+    # --- small graphs: plain enumeration (pure Python) ------------------------------------------
+    #
+    # Up to _SMALL_NODES non-isolated current nodes, a depth-first enumeration of their images
+    # (a free goal node or deleted, in search order, best gain first) with a cheap bound costs
+    # less than one numpy / scipy assignment bound: the bound is the label-multiset bound of the
+    # nodes left plus the best saving of every undecided edge on its own; the isolated nodes are
+    # assigned optimally by label at each leaf. Past _SMALL_VISITS the assignment-bound search
+    # takes over (keeping the incumbent).
+
+    def _small_search(self) -> bool:
+        """Exact enumeration for small graphs; False if it ran past its budget."""
+        g1, g2, t = self.g1, self.g2, self.t
+        order, ns, _anchor = g1.structure()
+        n1, n2 = g1.n, g2.n
+        seq, iso = order[:ns], order[ns:]
+        l1, l2 = g1.l, g2.l
+        ls, se = t.lab_sav, t.se
+        a2 = g2.aux.get("a2")
+        if a2 is None:
+            a2 = [[-1] * n2 for _ in range(n2)]
+            for (i, j), k in g2.edges.items():
+                a2[i][j] = k
+            g2.aux["a2"] = a2
+        at = {u: k for k, u in enumerate(seq)}
+        back: list[list[tuple[int, int, bool]]] = [[] for _ in range(ns)]
+        rest_e = [0.0] * (ns + 1)
+        gattrs = set(g2.edges.values())
+        mx: dict[int, float] = {}
+        for (i, j), a in g1.edges.items():
+            ki, kj = at[i], at[j]
+            if ki < kj:
+                back[kj].append((i, a, False))  # decided at j: goal edge (phi[i], phi[j])
+            else:
+                back[ki].append((j, a, True))  # decided at i: goal edge (phi[i], phi[j])
+            m = mx.get(a)
+            if m is None:
+                m = mx[a] = max((se[a][b] for b in gattrs), default=0.0)
+            rest_e[max(ki, kj)] += m
+        for k in range(ns - 1, -1, -1):
+            rest_e[k] += rest_e[k + 1]
+        # label counts of the current nodes still to place (positions k.. plus the isolated ones)
+        c1s: list[dict[int, int]] = [{} for _ in range(ns + 1)]
+        for u in iso:
+            c1s[ns][l1[u]] = c1s[ns].get(l1[u], 0) + 1
+        for k in range(ns - 1, -1, -1):
+            c = dict(c1s[k + 1])
+            c[l1[seq[k]]] = c.get(l1[seq[k]], 0) + 1
+            c1s[k] = c
+        rem = [ns - k + len(iso) for k in range(ns + 1)]
+        c2f: dict[int, int] = {}
+        for lab in l2:
+            c2f[lab] = c2f.get(lab, 0) + 1
+        nsav = [ls[l1[u]] for u in range(n1)]
+        full_n, part_n = self.full_n, self.t.part_n
+        sym = _component_symmetry(g1)
+        iso_l = [l1[u] for u in iso]
+        phi = [_FREE] * n1
+        used = [False] * n2
+        iso_memo: dict[tuple, float] = {}
+        state = {"best": self.best_val, "phi": None, "visits": 0, "over": False}
+        limit = _SMALL_VISITS
+
+        def iso_value() -> float:
+            if not iso_l:
+                return 0.0
+            key = tuple(used)
+            v = iso_memo.get(key)
+            if v is None:
+                free = [l2[x] for x in range(n2) if not used[x]]
+                v = iso_memo[key] = _isolated_solve(iso_l, free, ls, full_n)[0] if free else 0.0
+            return v
+
+        def node_ub(k: int, free_n: int) -> float:
+            m = 0
+            for lab, cnt in c1s[k].items():
+                c = c2f.get(lab, 0)
+                m += cnt if cnt < c else c
+            q = rem[k] if rem[k] < free_n else free_n
+            return m * full_n + (q - m) * part_n
+
+        def rec(k: int, cur: float, free_n: int) -> None:
+            state["visits"] += 1
+            if state["visits"] > limit:
+                state["over"] = True
+                return
+            u = seq[k]
+            nu, bk = nsav[u], back[k]
+            a0 = sym.get(u)
+            lo = -1 if a0 is None else phi[a0]
+            gains = []
+            if lo != _DEL:
+                for v in range(n2):
+                    if used[v] or v <= lo:
+                        continue
+                    g = nu[l2[v]]
+                    for j, a, out in bk:
+                        pj = phi[j]
+                        if pj >= 0:
+                            b = a2[v][pj] if out else a2[pj][v]
+                            if b >= 0:
+                                g += se[a][b]
+                    gains.append((g, v))
+                gains.sort(key=_by_gain)  # best gain first, ties: the earlier goal node
+            k1 = k + 1
+            best = state["best"]
+            if k1 == ns:  # the children are leaves: evaluate them here
+                for g, v in gains:
+                    if iso_l:
+                        used[v] = True
+                        val = cur + g + iso_value()
+                        used[v] = False
+                    else:
+                        val = cur + g
+                    if val > best + _EPS:
+                        phi[u] = v
+                        best = state["best"] = val
+                        state["phi"] = list(phi)
+                        phi[u] = _FREE
+                val = cur + iso_value()
+                if val > best + _EPS:
+                    phi[u] = _DEL
+                    state["best"] = val
+                    state["phi"] = list(phi)
+                    phi[u] = _FREE
+                return
+            # a bound valid for every child (its own is no larger): children in gain order
+            ub = node_ub(k1, free_n) + rest_e[k1]
+            for g, v in gains:
+                if cur + g + ub <= state["best"] + _EPS:
+                    break
+                phi[u] = v
+                used[v] = True
+                lab = l2[v]
+                c2f[lab] -= 1
+                rec(k1, cur + g, free_n - 1)
+                c2f[lab] += 1
+                used[v] = False
+                if state["over"]:
+                    phi[u] = _FREE
+                    return
+            if cur + ub > state["best"] + _EPS:
+                phi[u] = _DEL
+                rec(k1, cur, free_n)
+            phi[u] = _FREE
+
+        if ns == 0 or node_ub(0, n2) + rest_e[0] > self.best_val + _EPS:
+            if ns == 0:
+                val = iso_value()
+                if val > state["best"] + _EPS:
+                    state["best"], state["phi"] = val, list(phi)
+            else:
+                rec(0, 0.0, n2)
+        self.expanded += state["visits"]
+        best = state["phi"]
+        if best is not None:
+            used2 = [False] * n2
+            for v in best:
+                if v >= 0:
+                    used2[v] = True
+            self._isolated_assign(best, used2, iso)
+            self.best_phi, self.best_val = best, self._value(best)
+        return not state["over"]
 
     # --- assignment-bound search (numpy / scipy) -------------------------------------------------
     #

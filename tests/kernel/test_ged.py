@@ -388,3 +388,24 @@ def test_symmetry_ties_only_root_isomorphic_components():
     assert firsts == {"a0", "b0", "c1", "d0"}
     sym = {p.names[k]: p.names[v] for k, v in _component_symmetry(p).items()}
     assert sym == {"b0": "a0"}
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10**6), st.integers(0, 2), st.integers(2, 5), st.integers(2, 4), st.sampled_from((1, 3, 10)))
+def test_small_enumeration_budget_falls_back_exactly(seed, ci, n1, n2, visits):
+    """The plain enumeration for small graphs hands over to the assignment-bound search when it
+    runs past its budget; the distance stays the brute-force one either way."""
+    import subta.scene.ged as kernel
+
+    rng = random.Random(seed)
+    g1, g2 = _random_graph(rng, n1, 0.5, "c"), _random_graph(rng, n2, 0.5, "g")
+    ref = brute_force(g1, g2, COSTS[ci])
+    old = kernel._SMALL_VISITS
+    try:
+        kernel._SMALL_VISITS = visits
+        res = ged(g1, g2, COSTS[ci], cache=False)
+    finally:
+        kernel._SMALL_VISITS = old
+    assert res.exact
+    assert res.distance == pytest.approx(ref, abs=1e-9)
+    assert path_cost(g1, g2, res.mapping, COSTS[ci]) == pytest.approx(ref, abs=1e-9)
