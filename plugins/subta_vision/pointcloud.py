@@ -365,6 +365,7 @@ class PointCloudTracker(VisionTracker):
         self._cam_index = {cam.name: i for i, cam in enumerate(self.cams)}
         self._origins = np.array([self._rays[cam.name][1] for cam in self.cams]).reshape(-1, 3)
         self._height_rays: dict = {}  # per camera and plane: each pixel ray's height gain per metre of depth
+        self._grid: dict = {}  # per camera: strided pixel indices and their depth pixels (see _track_cloud)
         self.plane = np.array([0.0, 0.0, 1.0, 0.0])  # n . x + d = 0, n up
         self._plane_fitted = p.table_plane == "known"
         self.last_cloud = np.zeros((0, 3))
@@ -395,9 +396,9 @@ class PointCloudTracker(VisionTracker):
             gh, gw = rays_w.shape[:2]
             hr = self._height_rays.get(name)
             if hr is None or hr[0] != key:
-                hr = (key, rays_w @ n_up, float(origin @ n_up) + off, rays_w.reshape(-1, 3))
+                hr = (key, rays_w @ n_up, float(origin @ n_up) + off, np.ascontiguousarray(rays_w.reshape(-1, 3).T))
                 self._height_rays[name] = hr
-            _key, gain, h0, rays_flat = hr
+            _key, gain, h0, ray_rows = hr
             k, t_cw = self._proj[name]
             xc = corners.reshape(-1, 3) @ t_cw[:3, :3].T + t_cw[:3, 3]
             if np.any(xc[:, 2] < 0.05):  # a block reaches behind the camera: search the whole image
@@ -415,21 +416,29 @@ class PointCloudTracker(VisionTracker):
                 yy, xx = np.nonzero((h > p.table_clearance_m) & (h < 0.5) & (z > 0))
                 zk, pix = z[yy, xx], yy * gw + xx
             else:  # the mask's pixels first (a third of the rectangle), then their depths and heights
-                yy, xx = np.nonzero(mask)
-                yy += y0
-                xx += x0
                 depth = f.depth
-                zk = depth.ravel()[yy * (s * depth.shape[1]) + xx * s]
-                pix = yy * gw + xx
+                grid = self._grid.get(name)
+                if grid is None or grid[0] != depth.shape:
+                    # Each strided pixel's index and its depth pixel's flat index (built once per camera).
+                    ys, xs = np.arange(gh) * s, np.arange(gw) * s
+                    grid = (depth.shape, np.arange(gh * gw).reshape(gh, gw),
+                            (ys[:, None] * depth.shape[1] + xs[None, :]).ravel())
+                    self._grid[name] = grid
+                pix = grid[1][y0:y1, x0:x1][mask]
+                zk = np.ravel(depth)[grid[2][pix]]
                 h = gain.ravel()[pix] * zk
                 h += h0
                 keep = np.flatnonzero((h > p.table_clearance_m) & (h < 0.5) & (zk > 0))
                 zk, pix = zk[keep], pix[keep]
-            parts.append(rays_flat[pix] * zk[:, None] + origin)
+            part = np.take(ray_rows, pix, axis=1)  # (3, n): rows are much faster than (n, 3) here
+            part *= zk
+            part += origin[:, None]
+            parts.append(part)
             cams.append(np.full(len(zk), self._cam_index[name], dtype=np.intp))
         if not parts:
             return np.zeros((0, 3)), np.zeros(0, dtype=np.intp)
-        return np.concatenate(parts), np.concatenate(cams)
+        # (n, 3) points, a view of (3, n) rows (what _owners and _track work on)
+        return np.concatenate(parts, axis=1).T, np.concatenate(cams)
 
     def _cloud(self, frames, world: WorldState, around: list[np.ndarray] | None = None):
         """Fused cloud above the table, gripper boxes removed. ``around``: only the pixels whose image
