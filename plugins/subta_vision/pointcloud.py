@@ -76,17 +76,22 @@ def backproject(depth: np.ndarray, rays_w: np.ndarray, origin: np.ndarray, strid
     return origin + rays * z[:, None]
 
 
+# [w]x = (w @ _SKEW).reshape(3, 3): the cross-product matrix of w
+_SKEW = np.zeros((3, 9))
+_SKEW[2, 1], _SKEW[1, 2], _SKEW[0, 5] = -1.0, 1.0, -1.0
+_SKEW[2, 3], _SKEW[1, 6], _SKEW[0, 7] = 1.0, -1.0, 1.0
+
+
 def _rodrigues_many(w: np.ndarray) -> np.ndarray:
     """Rotation matrices (M, 3, 3) of rotation vectors (M, 3)."""
-    th = np.linalg.norm(w, axis=1)
-    k = w / np.maximum(th, 1e-300)[:, None]
-    kx = np.zeros((len(w), 3, 3))
-    kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
-    kx[:, 1, 0], kx[:, 2, 0], kx[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
-    s, c = np.sin(th)[:, None, None], (1 - np.cos(th))[:, None, None]
-    out = np.eye(3) + s * kx + c * (kx @ kx)
-    out[th < 1e-12] = np.eye(3)
-    return out
+    th = np.sqrt((w * w).sum(axis=1))
+    small = th < 1e-12
+    th_safe = np.where(small, 1.0, th)
+    k = (w / th_safe[:, None]) @ _SKEW
+    k = k.reshape(-1, 3, 3)
+    s = np.where(small, 0.0, np.sin(th))[:, None, None]
+    c = np.where(small, 0.0, 1.0 - np.cos(th))[:, None, None]
+    return np.eye(3) + s * k + c * (k @ k)
 
 
 _DAMP = np.array([0.01, 0.01, 0.01, 1.0, 1.0, 1.0])
@@ -179,13 +184,16 @@ def _box_icp_rows(pts: np.ndarray, counts, inits: list[np.ndarray], half: np.nda
         up = flat[(3 + a) * big + ar[:n]] > 0  # q is rows 3-5 of the workspace
         return a, r, up
 
-    def normals(ids, seg, a, up, n):
-        """World normals (3, n) of the chosen faces: +-column a of each block's rotation."""
+    def normals(ids, blk6, a, up, n):
+        """World normals (3, n) of the chosen faces: +-column a of each block's rotation (``blk6``: six
+        times each point's index into ``ids``)."""
         table = np.empty((3, len(ids), 3, 2))  # xyz, block, axis, sign (-, +)
         table[..., 1] = rot[ids].transpose(1, 0, 2)
         table[..., 0] = -table[..., 1]
-        local_blk = np.repeat(np.arange(len(ids)), np.diff(seg))
-        return np.take(table.reshape(3, -1), local_blk * 6 + a * 2 + up, axis=1, out=work[9:12, :n])
+        idx = a * 2
+        idx += blk6
+        idx += up
+        return np.take(table.reshape(3, -1), idx, axis=1, out=work[9:12, :n])
 
     stage = np.zeros(nb, dtype=int)
     first = None  # the start poses' frame and faces, reused by the first iteration
@@ -216,6 +224,7 @@ def _box_icp_rows(pts: np.ndarray, counts, inits: list[np.ndarray], half: np.nda
             iters[i] = sum(1 for m in n_its[stage[i]:] if m > 0)
             stage[i] = last
     prev, p_a, v_a, seg = list(range(nb)), pts, view, starts
+    blk6 = np.repeat(np.arange(nb) * 6, counts)
     damp = np.diag(_DAMP)
     while True:
         ids = [i for i in range(nb) if stage[i] < last]
@@ -225,6 +234,7 @@ def _box_icp_rows(pts: np.ndarray, counts, inits: list[np.ndarray], half: np.nda
             p_a = np.concatenate([pts[:, starts[i]:starts[i + 1]] for i in ids], axis=1)
             v_a = None if view is None else np.concatenate([view[:, starts[i]:starts[i + 1]] for i in ids], axis=1)
             seg = np.concatenate([[0], np.cumsum(counts[ids])])
+            blk6 = np.repeat(np.arange(len(ids)) * 6, counts[ids])
             prev = ids
         n = p_a.shape[1]
         inv_k = np.repeat([1.0 / cut[stage[i]] for i in ids], counts[ids])
@@ -238,7 +248,7 @@ def _box_icp_rows(pts: np.ndarray, counts, inits: list[np.ndarray], half: np.nda
         u *= u
         w = np.maximum(1.0 - u, 0.0)
         w *= w  # Tukey
-        n_w = normals(ids, seg, a, up, n)
+        n_w = normals(ids, blk6, a, up, n)
         if v_a is not None:
             w *= (n_w[0] * v_a[0] + n_w[1] * v_a[1] + n_w[2] * v_a[2]) < 0.1
         jac = work[12:19, :n]
@@ -256,7 +266,7 @@ def _box_icp_rows(pts: np.ndarray, counts, inits: list[np.ndarray], half: np.nda
         for k, (s, e) in enumerate(zip(seg[:-1], seg[1:], strict=True)):
             hg = wj[:, s:e] @ jac[:, s:e].T
             h[k], g[k] = hg[:, :6], hg[:, 6]
-            h[k] += (damping * max(float(w[s:e].sum()), 1.0)) * damp
+        h += (damping * np.maximum(np.add.reduceat(w, seg[:-1]), 1.0))[:, None, None] * damp
         step = -np.linalg.solve(h, g[:, :, None])[:, :, 0]
         # Data moved by D(p) = R_d (p - c) + c + v matches the model, so the block moves by D^-1.
         rd_t = _rodrigues_many(step[:, :3]).transpose(0, 2, 1)
@@ -272,7 +282,7 @@ def _box_icp_rows(pts: np.ndarray, counts, inits: list[np.ndarray], half: np.nda
     inl = dist < inlier_m
     if view is not None:
         a, _r, up = face(q, q.shape[1])
-        n_w = normals(list(range(nb)), starts, a, up, q.shape[1])
+        n_w = normals(list(range(nb)), np.repeat(np.arange(nb) * 6, counts), a, up, q.shape[1])
         inl &= (n_w[0] * view[0] + n_w[1] * view[1] + n_w[2] * view[2]) < 0.1
     out = []
     for i in range(nb):
