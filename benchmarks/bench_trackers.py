@@ -283,7 +283,11 @@ def main(argv=None):
     ap.add_argument("--baseline", default=None, metavar="GITREV",
                     help="also time subta_vision as of this git revision on the same frames (alternating)")
     a = ap.parse_args(argv)
+    import os
+
     import yaml
+
+    load0 = os.getloadavg()
 
     if a.baseline:
         load_baseline(a.baseline)
@@ -308,6 +312,9 @@ def main(argv=None):
                          f"(rendering {st.render_s:.0f} s, tracker {st.track_s:.1f} s, {len(st.ms) + 1} updates)")
     for n in notes:
         print(n)
+    # Other jobs on the machine slow the wall-clock figures (less so the CPU ones): say how busy it was.
+    print("load average (1, 5, 15 min): at start " + " ".join(f"{v:.2f}" for v in load0) + ", at end " +
+          " ".join(f"{v:.2f}" for v in os.getloadavg()) + f" ({os.cpu_count()} CPUs)")
 
 
 if __name__ == "__main__":
