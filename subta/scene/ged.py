@@ -1132,6 +1132,10 @@ class _Solver:
         self.vec = vec
         self.nsav = t.lab_np[np.ix_(g1.l, g2.l)]
         self.order = g1.structure()[0]
+        bd2 = g2.aux.get("bd")
+        if bd2 is None:
+            bd2 = g2.aux["bd"] = [dict(lst) for lst in nb2]
+        self.bd2 = bd2
         self.sym_prev = _component_symmetry(g1)
         self.root_bound = float("inf")
         self._dfs([_FREE] * n1, [False] * n2, np.zeros((n1, n2)), 0.0)
@@ -1216,7 +1220,7 @@ class _Solver:
         for _ in range(len(r) + 1):
             cand = (wa - (base - v[ca])[:, None]).max(axis=0)
             nv = np.maximum(v, cand)
-            if np.allclose(nv, v, atol=1e-12, rtol=0.0):
+            if float((nv - v).max()) <= 1e-12:
                 break
             v = nv
         return v
@@ -1321,14 +1325,27 @@ class _Solver:
                     self.root_bound = cur + val
         if cur + val <= self.best_val + _EPS:
             return
-        # the assignment's own completion is a candidate (optimal when no free-free edges are left)
+        # the assignment's own completion is a candidate (optimal when no free-free edges are left):
+        # its value is cur (the assigned part) + the assignment's exact part (node savings and
+        # edges to assigned nodes, w0) + the free-free edges it realises
         cand = list(phi)
         for u in rows:
             cand[u] = _DEL
         wsel = {}
         for i, j in zip(r, c, strict=True):
             cand[rows[i]] = wsel[rows[i]] = cols[j]
-        cv = self._value(cand)
+        cv = cur + (float(self.w0[r, c].sum()) if r else 0.0)
+        if not exact:
+            nb1, bd2, sx = self.nb1, self.bd2, self.t.sx
+            for x, vx in wsel.items():
+                bx = bd2[vx]
+                for y, p in nb1[x]:
+                    if y > x and phi[y] == _FREE:
+                        q = bx.get(cand[y])
+                        if q is not None:
+                            a, b = _BUNDLE_LIST[p]
+                            e, h = _BUNDLE_LIST[q]
+                            cv += sx[a][e] + sx[b][h]
         if cv > self.best_val + _EPS:
             self.best_val, self.best_phi = cv, cand
         if exact or self.best_val >= cur + val - _EPS or self.best_val >= self.root_bound - _EPS:
@@ -1360,7 +1377,20 @@ class _Solver:
                 touched.append((j, q))
         nb2 = self.nb2
         fu, nu = f[u], self.nsav[u]
+        # the assignment bound with u forced to a column is at most the dual objective minus
+        # that entry's reduced cost (duals u_i, v_j >= 0 with u_i + v_j >= w_ij), and it bounds
+        # that child: children it cannot lift above the incumbent are not searched
+        vdu = self._duals(w, r, c)
+        udu = np.maximum((w - vdu).max(axis=1), 0.0)
+        dual = cur + float(udu.sum() + vdu.sum()) - float(udu[iu])
+        ccol = {v: q for q, v in enumerate(cols)}
         for v in order:
+            if v >= 0:
+                q = ccol[v]
+                if dual - float(vdu[q]) + float(wu[q]) <= self.best_val + _EPS:
+                    continue
+            elif dual <= self.best_val + _EPS:
+                continue
             phi[u] = v
             if v >= 0:
                 g = float(nu[v] + fu[v])
