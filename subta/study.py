@@ -95,13 +95,24 @@ def _mean_std(xs: list[float]) -> tuple[float | None, float | None]:
     return m, sd
 
 
+# The tasks of the paper's Table III; its "Overall" row is over these four.
+PAPER_TASKS = ("tuningfork-ly", "arch", "snake", "frame")
+PAPER_OVERALL = "Overall (paper's 4 tasks)"
+
+
 def _groups(results: list[dict]):
-    """(task, mode, sessions) per task and mode, then an "Overall" group per mode."""
+    """(task, mode, sessions) per task and mode, then an "Overall" group per mode over all
+    tasks, and one over the paper's four Table III tasks (comparable with its Overall)
+    when the study has other tasks too."""
     modes = sorted({r["mode"] for r in results})
     tasks = sorted({r["task"] for r in results})
-    for task in [*tasks, "Overall"]:
+    groups = [*tasks, "Overall"]
+    if set(tasks) & set(PAPER_TASKS) and set(tasks) - set(PAPER_TASKS):
+        groups.append(PAPER_OVERALL)
+    for task in groups:
         for mode in modes:
-            rs = [r for r in results if r["mode"] == mode and (task == "Overall" or r["task"] == task)]
+            rs = [r for r in results if r["mode"] == mode and (
+                task == "Overall" or r["task"] == task or (task == PAPER_OVERALL and r["task"] in PAPER_TASKS))]
             if rs:
                 yield task, mode, rs
 

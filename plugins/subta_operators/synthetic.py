@@ -120,6 +120,20 @@ class SyntheticParams(BaseModel):
     correction_p: float = Field(
         0.6, ge=0, le=1, description="Probability that the person corrects a block noticed as wrong.")
     max_corrections: int = Field(1, ge=0, description="Corrections of one block at most.")
+    release_check_deg: float = Field(
+        5.0, ge=0, description="Before letting go, a block in the gripper turned more than this from where the person "
+        "means to put it (the robot did not follow the hand) makes them turn the hand by what they see, deg.")
+    release_check_m: float = Field(
+        0.02, ge=0, description="Likewise for a block held this far beside the spot (horizontally), m.")
+    max_release_adjustments: int = Field(
+        2, ge=0, description="Such corrections before one release at most (0: the person lets go without looking).")
+    aside_radius_m: float = Field(
+        0.20, ge=0, description="A hand that holds a block and waits for its turn while it is within this distance "
+        "of the assembly's centre first moves out of the way, to its own side (0: it waits where it is), m.")
+    max_repairs: int = Field(
+        2, ge=0, description="How often the person re-places one finished block that was disturbed later (knocked "
+        "over or pushed away by the other hand, a carried block or the arm); 0: finished blocks are never looked "
+        "at again.")
     settle_tol_m: float = Field(
         0.01, gt=0, description="Before closing or opening, the person waits until the gripper is this close "
         "to where they put the hand (the robot lags the hand), m.")
@@ -266,6 +280,10 @@ class _Step:
     block: str | None = None
     blocks_tried: list[str] = field(default_factory=list)
     corrections: int = 0
+    done_pose: Pose | None = None  # where the block was when the person accepted it
+    repairs: int = 0
+    disturbed_seen_t: float | None = None  # when the person will notice that it was disturbed
+    repair: bool = False  # re-placing its own block (not choosing another)
 
 
 @dataclass
@@ -306,6 +324,8 @@ class _Hand:
     tremor_a: np.ndarray | None = None
     followed: bool = False  # this placement aims at the target the twin shows (M3)
     snap_seen_t: float | None = None  # when the person noticed the current snap
+    adjustments: int = 0  # corrections of the hand before this release
+    aside: bool = False  # holding the block out of the other hand's way while waiting
 
 
 # Behavior states (plugins/subta_support) in which the system, not the hand, drives the gripper.
@@ -651,7 +671,8 @@ class SyntheticOperator(Operator):
     def _choose_block(self, hs: _Hand) -> str | None:
         step = hs.step
         assert step is not None
-        busy = {s.block for s in self._steps if s.status == "done" or (s.status == "active" and s is not step)}
+        busy = {s.block for s in self._steps if s.status == "done" or (s.status == "active" and s is not step)
+                or (s.repair and s is not step)}
         busy |= {h.step.block for h in self._hands.values() if h is not hs and h.step is not None}
         sign = -1.0 if hs.name == "left" else 1.0
         best, best_cost = None, math.inf
@@ -758,6 +779,7 @@ class SyntheticOperator(Operator):
             ref = hs.grasp.place_rot if hs.grasp.place_rot is not None else target.rotation
             sym = min(_SYMS, key=lambda s: _rot_angle(target.rotation @ s @ hs.offset_actual.rotation, ref))
         hs.target = target
+        hs.adjustments = 0
         r_t = target.rotation @ sym
         place = _pose(r_t, target.p).compose(hs.offset_actual)
         hs.place_ee = place
@@ -815,11 +837,128 @@ class SyntheticOperator(Operator):
             self._wait(hs, t, self._reaction(), "reach")
             return
         step.status = "done"
+        step.done_pose = bp
+        step.disturbed_seen_t = None
         if self._zone == hs.name:
             self._zone = None
         if not self._frame_corrected and bp is not None:
             self._correct_frame(step, bp)
         self._begin_next_step(hs, t)
+
+    def _start_setdown(self, hs: _Hand, t: float) -> None:
+        step = hs.step
+        assert step is not None and hs.offset_actual is not None
+        self._event(t, "set_down", hand=hs.name, block=step.block, goal=step.goal_id)
+        # Lowest point of the carried block below the EE, as it is held now.
+        ee = Pose(tuple(hs.p), tuple(hs.q))
+        block = ee.compose(hs.offset_actual.inverse())
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * self._half
+        low = float((block.p + corners @ block.rotation.T)[:, 2].min())
+        hang = float(hs.p[2]) - low
+        above = hs.home.copy()
+        above[2] = max(float(hs.p[2]), hang + 0.06)
+        hs.place_ee = _pose(ee.rotation, np.array([above[0], above[1], hang + self.params.release_clearance_m]))
+        hs.phase = "setdown_move"
+        hs.aside = False
+        self._move(hs, t, above, hs.q)
+
+    def _update_setdown(self, hs: _Hand, t: float, moving_done: bool) -> None:
+        step = hs.step
+        assert step is not None
+        if hs.phase == "setdown_move" and not self._holds(hs):
+            hs.phase_t0 = t - self.params.release_s - 3.0  # it fell out on the way: done with it
+            hs.phase = "setdown_release"
+        elif hs.phase == "setdown_move" and moving_done:
+            hs.phase = "setdown_lower"
+            self._move(hs, t, hs.place_ee.p, hs.place_ee.q, fine=True)
+        elif hs.phase == "setdown_lower" and (moving_done or not self._holds(hs)):
+            hs.grip = 0.0
+            hs.phase = "setdown_release"
+            hs.phase_t0 = t
+        elif hs.phase == "setdown_release" and (
+                (t - hs.phase_t0 >= self.params.release_s and self._grasped.get(hs.name) is None)
+                or t - hs.phase_t0 > self.params.release_s + 2.0):
+            hs.phase = "setdown_withdraw"
+            hs.label = "withdraw"
+            self._move(hs, t, hs.p + _UP * self.params.withdraw_up_m, hs.q)
+        elif hs.phase == "setdown_withdraw" and moving_done:
+            # The step waits (with its block) until the repair before it is done.
+            step.status = "pending"
+            step.repair = True
+            hs.queue = sorted(set(hs.queue) | {step.index})
+            if self._zone == hs.name:
+                self._zone = None
+            self._begin_next_step(hs, t)
+
+    def _adjust_before_release(self, hs: _Hand, t: float) -> bool:
+        """Before letting go the person looks at the block in the gripper: if it is clearly
+        off where they mean to put it (tilted, or beside the spot, because the robot did not
+        follow the hand exactly), they move the hand by what they see, a few times at most."""
+        p = self.params
+        step = hs.step
+        bp = self._blocks.get(step.block) if step is not None and step.block else None
+        if bp is None or hs.target is None or hs.adjustments >= p.max_release_adjustments:
+            return False
+        r_t = hs.target.rotation
+        s = min(_SYMS, key=lambda m: _rot_angle(r_t @ m, bp.rotation))
+        r_err = (r_t @ s) @ bp.rotation.T
+        ang = math.degrees(_rot_angle(r_t @ s, bp.rotation))
+        dp = hs.target.p - bp.p
+        dp[2] = 0.0  # height is judged by contact, not by eye
+        if ang <= p.release_check_deg and float(np.linalg.norm(dp)) <= p.release_check_m:
+            return False
+        hs.adjustments += 1
+        self._event(t, "adjust", hand=hs.name, block=step.block, goal=step.goal_id,
+                    off_deg=round(ang, 2), off_m=round(float(np.linalg.norm(dp)), 4))
+        # Turn the hand about the block by the error seen, and shift it by the offset seen.
+        r_hand = Pose((0.0, 0.0, 0.0), tuple(hs.q)).rotation
+        p_new = bp.p + r_err @ (hs.p - bp.p) + dp
+        self._move(hs, t, p_new, _pose(r_err @ r_hand, p_new).q, fine=True)
+        return True
+
+    def _in_the_way(self, hs: _Hand) -> bool:
+        """Whether a waiting hand is near the assembly, where the other hand has to work."""
+        centre = self._frame.p[:2] + self._frame.rotation[:2, :2] @ np.mean(
+            [self._goal.poses[s.goal_id].p[:2] for s in self._steps], axis=0)
+        return float(np.linalg.norm(hs.p[:2] - centre)) < self.params.aside_radius_m
+
+    def _notice_disturbed(self, t: float) -> None:
+        """The person keeps an eye on what is built: a finished block that was knocked over or
+        pushed away since it was accepted is, after a reaction delay, put back (its step is
+        done again by the hand that did it, before the steps that build on it)."""
+        p = self.params
+        if p.max_repairs <= 0:
+            return
+        held = {b for b in self._grasped.values() if b}
+        for step in self._steps:
+            if step.status != "done" or step.done_pose is None or step.block is None:
+                continue
+            bp = self._blocks.get(step.block)
+            if bp is None or step.block in held:
+                continue
+            moved = float(np.linalg.norm(bp.p - step.done_pose.p))
+            turned = math.degrees(_sym_angle(bp.rotation, step.done_pose.rotation))
+            if moved <= p.tolerance_m and turned <= p.tolerance_deg:
+                step.disturbed_seen_t = None
+                continue
+            if step.repairs >= p.max_repairs:
+                continue
+            if step.disturbed_seen_t is None:
+                step.disturbed_seen_t = t + self._reaction()
+                continue
+            if t < step.disturbed_seen_t:
+                continue
+            step.disturbed_seen_t = None
+            step.repairs += 1
+            step.corrections = 0
+            step.status = "pending"
+            step.repair = True
+            hs = self._hands[step.hand]
+            hs.queue = sorted(set(hs.queue) | {step.index})
+            self._event(t, "repair", hand=hs.name, block=step.block, goal=step.goal_id,
+                        moved_m=round(moved, 4), turned_deg=round(turned, 2), repairs=step.repairs)
+            if hs.step is None and hs.phase in ("home", "idle"):
+                self._begin_next_step(hs, t)
 
     def _correct_frame(self, step: _Step, actual: Pose) -> None:
         """After the first block, the person builds relative to where it really is."""
@@ -861,6 +1000,11 @@ class SyntheticOperator(Operator):
                 if nxt == "select":
                     step = hs.step
                     assert step is not None
+                    if step.repair and step.block in self._blocks:
+                        step.repair = False
+                        self._start_reach(hs, t)  # the disturbed block itself is picked up again
+                        return
+                    step.repair = False
                     step.block = self._choose_block(hs)
                     if step.block is None:
                         self._give_up_step(hs, t)
@@ -959,13 +1103,29 @@ class SyntheticOperator(Operator):
                 self._retry(hs, t, "grasp_failed")
         elif hs.phase == "lift" and moving_done:
             hs.phase = "hover"
+        if hs.phase == "hover" and any(i < step.index and self._steps[i].status == "pending" for i in hs.queue):
+            # A finished block this hand placed was disturbed and has to be put back first:
+            # set the carried block down on this hand's side and come back for it later.
+            self._start_setdown(hs, t)
+            return
+        if hs.phase.startswith("setdown"):
+            self._update_setdown(hs, t, moving_done)
+            return
         if hs.phase == "hover":
             staging = hs.grasp is not None and hs.grasp.staging
             if staging or self._zone == hs.name or (
                     self._zone is None and self._earlier_steps_finished(step)):
                 if not staging:
                     self._zone = hs.name
+                hs.aside = False
                 self._start_transport(hs, t)
+            elif not hs.aside and moving_done and self._in_the_way(hs):
+                # Waiting for the other hand, which works at the assembly: hold the block
+                # out of its way, on this hand's side.
+                hs.aside = True
+                aside = hs.home.copy()
+                aside[2] = max(float(hs.p[2]), float(hs.home[2]))
+                self._move(hs, t, aside, hs.q)
         elif hs.phase == "transport":
             if hs.hesitate_at is not None and t >= hs.hesitate_at:
                 hs.hesitate_at = None
@@ -988,6 +1148,8 @@ class SyntheticOperator(Operator):
                 hs.phase = "place"
                 self._move(hs, t, hs.place_ee.p, hs.place_ee.q, fine=True)
         elif hs.phase == "place":
+            if moving_done and self._holds(hs) and self._adjust_before_release(hs, t):
+                return
             if moving_done or not self._holds(hs):
                 hs.grip = 0.0
                 hs.phase = "release"
@@ -1032,6 +1194,8 @@ class SyntheticOperator(Operator):
                 hs.label = "idle"
                 hs.phase = "home"
                 self._move(hs, t, hs.home, _pose(_NEUTRAL_EE, hs.home).q)
+        if not self._gave_up:
+            self._notice_disturbed(t)
         for h in HANDS:
             self._update_hand(self._hands[h], t)
         if not self._done:

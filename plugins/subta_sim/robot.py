@@ -393,8 +393,7 @@ class PybulletRobot(Robot):
         at_limit = False
         resid = math.inf
         for _ in range(prm.ik_iterations):
-            for i, j in enumerate(ARM_JOINTS):
-                p.resetJointState(arm.twin, j, float(qj[i]), physicsClientId=kc)
+            self._set_twin(arm.twin, qj)
             st = p.getLinkState(arm.twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
             e_p = pos - np.asarray(st[4], dtype=float)
             r_c = np.asarray(p.getMatrixFromQuaternion(st[5]), dtype=float).reshape(3, 3)
@@ -412,7 +411,7 @@ class PybulletRobot(Robot):
                 ax = r_e[:, k] + np.eye(3)[:, k]
                 e_w = ax / np.linalg.norm(ax) * ang
             resid = float(np.linalg.norm(e_p)) + w_rot * ang
-            if float(np.linalg.norm(e_p)) < prm.ik_residual_m and ang < 1e-3:
+            if float(np.linalg.norm(e_p)) < prm.ik_residual_m and ang < 10.0 * prm.ik_residual_m:
                 break
             lin, angj = p.calculateJacobian(arm.twin, EE_LINK, [0.0, 0.0, 0.0], [*qj.tolist(), *fingers], zeros, zeros,
                                             physicsClientId=kc)
@@ -491,9 +490,7 @@ class PybulletRobot(Robot):
         """How far (m) joint configurations ``qs`` break the arm-arm and arm-table clearances; 0 = clear."""
         p, kc, prm = self._p, self._kin_cid, self.params
         for hand, q in qs.items():
-            twin = self._arms[hand].twin
-            for i, j in enumerate(ARM_JOINTS):
-                p.resetJointState(twin, j, float(q[i]), physicsClientId=kc)
+            self._set_twin(self._arms[hand].twin, q)
         bad = 0.0
         need = prm.arm_min_distance_m
         if need > 0:
@@ -588,12 +585,16 @@ class PybulletRobot(Robot):
         sol, _r, _lim = self._solve_ik(arm, pos + step, quat, q, rest=self._rest_for(arm, pos))
         return sol
 
+    def _set_twin(self, twin: int, q: np.ndarray) -> None:
+        """Put the kinematics twin's arm joints at ``q`` (one call for all seven joints)."""
+        self._p.resetJointStatesMultiDof(twin, ARM_JOINTS, [[float(v)] for v in q[:7]],
+                                         physicsClientId=self._kin_cid)
+
     def _twin_pose(self, arm: _Arm, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """EE position and quaternion for arm joints ``q``, from the kinematics-only twin
         (the physics is untouched)."""
         p, kc = self._p, self._kin_cid
-        for i, j in enumerate(ARM_JOINTS):
-            p.resetJointState(arm.twin, j, float(q[i]), physicsClientId=kc)
+        self._set_twin(arm.twin, q)
         st = p.getLinkState(arm.twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
         return np.asarray(st[4], dtype=float), np.asarray(st[5], dtype=float)
 

@@ -121,6 +121,7 @@ class Session:
         n_ticks = int(math.ceil(cfg.timeout_s * cfg.rate_hz))
         wall0 = time.perf_counter()
         tick = 0
+        n_op_events = 0
         try:
             for tick in range(1, n_ticks + 1):
                 t = tick * dt
@@ -132,6 +133,13 @@ class Session:
                                    behaviors={h: prev.behaviors[h] for h in HANDS if h in prev.behaviors})
                 op = operator.act(world)
                 world.operator = op
+                # What the simulated person noticed and decided (retries, repairs, ...), if the
+                # operator reports it, goes into the event log beside the world's events.
+                op_events = getattr(operator, "events", None)
+                if isinstance(op_events, list) and len(op_events) > n_op_events:
+                    for ev in op_events[n_op_events:]:
+                        emit({"type": "operator", **{k: v for k, v in ev.items() if k not in ("type", "t_s")}})
+                    n_op_events = len(op_events)
                 cmd = RobotCommand(
                     ee_target={h: self.retarget.hand_to_ee(op.hands[h].pose) for h in HANDS},
                     gripper_closed={h: op.hands[h].grip >= 0.5 for h in HANDS},

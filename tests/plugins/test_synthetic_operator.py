@@ -11,7 +11,7 @@ from subta_operators.population import PopulationParams, sample_subject
 from subta_operators.synthetic import SyntheticOperator, SyntheticParams, support_order
 
 from subta.contracts import ACTIONS, HANDS, RobotObservation, SessionContext, TrackedBlock, WorldState
-from subta.geometry import Pose, quat_from_rpy
+from subta.geometry import Pose, quat_from_matrix, quat_from_rpy
 from subta.scene.graph import BlockGeometry
 from subta.session.retarget import Retarget
 from subta.tasks.library import TaskLibrary
@@ -30,6 +30,11 @@ def _sym_angle_deg(a, b):
     return math.degrees(min(_rot_angle(a @ s, b) for s in SYMS))
 
 
+def _rot_x_matrix(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
 class FakeWorld:
     """EE follows the target exactly; closing the gripper grasps a block whose (inflated)
     box contains the fingertip centre when the fingers close across a face pair that fits
@@ -37,8 +42,11 @@ class FakeWorld:
     straight down onto the table or the highest block under its footprint."""
 
     def __init__(self, n_blocks: int, seed: int = 0, rate_hz: float = 20.0, refuse_grasps: int = 0,
-                 slip_after_ticks: int | None = None):
+                 slip_after_ticks: int | None = None, held_tilt_deg: float = 0.0):
         rng = np.random.default_rng(seed)
+        # While holding a block the EE is turned this far about world x from the command (a
+        # robot that does not follow the hand's orientation exactly).
+        self.held_tilt = _rot_x_matrix(math.radians(held_tilt_deg))
         self.refuse_grasps = refuse_grasps  # the first N closings find nothing (fingers slide off)
         self.slip_after_ticks = slip_after_ticks  # the first held block slips out after N ticks
         self.held_ticks = 0
@@ -120,6 +128,9 @@ class FakeWorld:
     def step(self, out, retarget: Retarget) -> None:
         for h in HANDS:
             self.ee[h] = retarget.hand_to_ee(out.hands[h].pose)
+            if self.grasped[h] is not None:
+                e = self.ee[h]
+                self.ee[h] = Pose(tuple(e.p), tuple(quat_from_matrix(self.held_tilt @ e.rotation)))
             close = out.hands[h].grip > 0.5
             if close and not self.closed[h]:
                 self._try_grasp(h)
@@ -336,3 +347,62 @@ def test_params_are_strict():
         assert f.description, name
     for name, f in PopulationParams.model_fields.items():
         assert f.description, name
+
+
+def test_puts_back_a_finished_block_that_was_knocked_away():
+    """A block accepted earlier and pushed away later is noticed and placed again."""
+    ctx = _ctx("tower")
+    world = FakeWorld(ctx.task.n_blocks + 2)
+    op = SyntheticOperator(EXACT)
+    op.reset(ctx, world.state())
+    knocked = None
+    out = None
+    for _ in range(20 * 300):
+        out = op.act(world.state())
+        world.step(out, ctx.retarget)
+        accepted = [e for e in op.events if e["event"] == "placed" and not e["noticed"]]
+        if knocked is None and accepted:
+            knocked = accepted[0]["block"]
+            bp = world.blocks[knocked]
+            world.blocks[knocked] = Pose((bp.p[0] + 0.09, bp.p[1] - 0.05, bp.p[2]), bp.quaternion)
+        if out.done:
+            break
+    assert knocked is not None and out is not None and out.done
+    repairs = [e for e in op.events if e["event"] == "repair"]
+    assert repairs and repairs[0]["block"] == knocked and repairs[0]["moved_m"] > 0.09
+    for gid, (e_m, _) in _errors(op, world, "tower").items():
+        assert e_m < 0.005, (gid, e_m)
+
+
+def test_no_repairs_when_switched_off():
+    ctx = _ctx("tower")
+    world = FakeWorld(ctx.task.n_blocks + 2)
+    op = SyntheticOperator(SyntheticParams(noise_scale=0.0, tremor_scale=0.0, max_repairs=0))
+    op.reset(ctx, world.state())
+    moved = False
+    for _ in range(20 * 300):
+        out = op.act(world.state())
+        world.step(out, ctx.retarget)
+        accepted = [e for e in op.events if e["event"] == "placed" and not e["noticed"]]
+        if not moved and accepted:
+            moved = True
+            bp = world.blocks[accepted[0]["block"]]
+            world.blocks[accepted[0]["block"]] = Pose((bp.p[0] + 0.09, bp.p[1], bp.p[2]), bp.quaternion)
+        if out.done:
+            break
+    assert moved and not [e for e in op.events if e["event"] == "repair"]
+
+
+def test_turns_the_hand_when_the_held_block_is_seen_tilted():
+    """The robot turns a held block 8 deg off the hand: the person sees it before letting go
+    and turns the hand back, so the block still lands square."""
+    op, world, outs = _run("tower", EXACT, held_tilt_deg=8.0)
+    assert outs[-1].done
+    adjusts = [e for e in op.events if e["event"] == "adjust"]
+    assert adjusts and all(e["off_deg"] > 5.0 for e in adjusts)
+    for gid, (e_m, e_deg) in _errors(op, world, "tower").items():
+        assert e_deg < 3.0, (gid, e_deg)
+    op0, world0, _ = _run("tower", SyntheticParams(noise_scale=0.0, tremor_scale=0.0, max_release_adjustments=0),
+                          held_tilt_deg=8.0)
+    assert not [e for e in op0.events if e["event"] == "adjust"]
+    assert max(d for _, d in _errors(op0, world0, "tower").values()) > 5.0

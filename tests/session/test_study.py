@@ -52,3 +52,20 @@ def test_plot_summary_writes_a_png(tmp_path):
     out = tmp_path / "study.png"
     plot_summary(results, out)
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_overall_over_the_papers_four_tasks_beside_the_overall_over_all():
+    from subta.study import PAPER_OVERALL, summarise
+
+    def res(task, pos):
+        return {"task": task, "mode": "m1", "success": True, "progress": 1.0, "time_s": 10.0,
+                "pos_err_m": pos, "ori_err_deg": 1.0}
+
+    rows = summarise([res("arch", 0.01), res("snake", 0.03), res("horse", 0.5)])
+    by = {r["task"]: r for r in rows}
+    assert by["Overall"]["n"] == 3
+    assert by[PAPER_OVERALL]["n"] == 2
+    assert by[PAPER_OVERALL]["pos_err_m"][0] == pytest.approx(0.02)
+    # With only the paper's tasks (or none of them) there is no second overall row.
+    assert PAPER_OVERALL not in {r["task"] for r in summarise([res("arch", 0.01)])}
+    assert PAPER_OVERALL not in {r["task"] for r in summarise([res("horse", 0.01)])}
