@@ -887,7 +887,14 @@ class _Solver:
         if failed:
             # small graphs: the root assignment's completion is as good an incumbent, and cheaper
             if n1 > 8:
+                # two incumbents: set the foreign nodes aside and embed the rest, or greedy
+                ph2, us2 = list(phi), list(used)
+                self._greedy_components(ph2, us2, self._near_embed(ph2, us2, failed))
                 self._greedy_components(phi, used, failed)
+                self._isolated_assign(ph2, us2, order[ns:])
+                self._isolated_assign(phi, used, order[ns:])
+                v1, v2 = self._value(phi), self._value(ph2)
+                return (ph2, v2, False) if v2 > v1 + _EPS else (phi, v1, False)
             else:
                 for u in failed:
                     phi[u] = _DEL
@@ -909,6 +916,116 @@ class _Solver:
         k = n1 if n1 < n2 else n2
         ub = m * self.full_n + (k - m) * self.t.part_n + g1.n_edges * self.full_e
         return phi, val, val >= ub - _EPS
+
+    def _near_embed(self, phi: list[int], used: list[bool], nodes: list[int]) -> list[int]:
+        """Incumbent for components that do not embed (``nodes``, consecutive in search order):
+        per component, its nodes with a label or edge attributes the goal does not have (a
+        turned block, up to 3) are set aside, the rest is embedded exactly piece by piece and
+        the set-aside nodes go to their best free goal nodes. Returns the nodes of the
+        components where that failed (for the greedy incumbent)."""
+        g1, g2 = self.g1, self.g2
+        order, _ns, anchor = g1.structure()
+        at = {u: k for k, u in enumerate(order)}
+        labs2, attrs2 = set(g2.l), set(g2.edges.values())
+        l1 = g1.l
+        left: list[int] = []
+        start = 0
+        while start < len(nodes):
+            end = start + 1
+            while end < len(nodes) and anchor[at[nodes[end]]] is not None:
+                end += 1
+            comp = nodes[start:end]
+            start = end
+            odd = [u for u in comp if l1[u] not in labs2]
+            bad = [(i, j) for (i, j), a in g1.edges.items() if a not in attrs2 and i in at and
+                   at[i] >= at[comp[0]] and at[i] <= at[comp[-1]]]
+            oddset = set(odd)
+            bad = [(i, j) for i, j in bad if i not in oddset and j not in oddset]
+            while bad and len(odd) <= 3:  # cover the foreign edges, the endpoint with most first
+                cnt: dict[int, int] = {}
+                for i, j in bad:
+                    cnt[i] = cnt.get(i, 0) + 1
+                    cnt[j] = cnt.get(j, 0) + 1
+                x = max(cnt, key=cnt.__getitem__)
+                odd.append(x)
+                bad = [(i, j) for i, j in bad if x not in (i, j)]
+            if not odd or len(odd) > 3:
+                left.extend(comp)
+                continue
+            oddset = set(odd)
+            rest = [u for u in comp if u not in oddset]
+            if not self._embed_subset(rest, phi, used):
+                left.extend(comp)
+                continue
+            self._complete(phi, used, odd)
+        return left
+
+    def _embed_subset(self, nodes: list[int], phi: list[int], used: list[bool]) -> bool:
+        """Exact labelled embedding of ``nodes`` (each connected piece by bounded backtracking
+        along its breadth-first order); on failure nothing is left assigned."""
+        g1 = self.g1
+        succ2, pred2, bylab2 = self.g2.goal_index()
+        l1, l2, out1, in1, e2 = g1.l, self.g2.l, g1.out, g1.inn, self.g2.edges
+        inside = set(nodes)
+        seen: set[int] = set()
+        done: list[int] = []
+        for s0 in sorted(nodes, key=lambda x: -(len(out1[x]) + len(in1[x]))):
+            if s0 in seen:
+                continue
+            seen.add(s0)
+            seq: list[int] = [s0]
+            anc: list = [None]
+            k = 0
+            while k < len(seq):
+                x = seq[k]
+                k += 1
+                for y, a in out1[x]:
+                    if y in inside and y not in seen:
+                        seen.add(y)
+                        seq.append(y)
+                        anc.append((x, a, True))
+                for y, a in in1[x]:
+                    if y in inside and y not in seen:
+                        seen.add(y)
+                        seq.append(y)
+                        anc.append((x, a, False))
+            budget = [16 * len(seq) + 32]
+
+            def bt(k: int, seq=seq, anc=anc, budget=budget) -> bool:
+                if k == len(seq):
+                    return True
+                u = seq[k]
+                an = anc[k]
+                if an is None:
+                    lst = bylab2.get(l1[u], ())
+                else:
+                    x, a, fwd = an
+                    lst = (succ2 if fwd else pred2).get((phi[x], a), ())
+                lu = l1[u]
+                for w in lst:
+                    budget[0] -= 1
+                    if budget[0] < 0:
+                        return False
+                    if used[w] or l2[w] != lu:
+                        continue
+                    if any(phi[j] >= 0 and e2.get((w, phi[j])) != a for j, a in out1[u]) or \
+                            any(phi[j] >= 0 and e2.get((phi[j], w)) != a for j, a in in1[u]):
+                        continue
+                    phi[u] = w
+                    used[w] = True
+                    if bt(k + 1):
+                        return True
+                    phi[u] = _FREE
+                    used[w] = False
+                return False
+
+            if not bt(0):
+                for u in done:
+                    used[phi[u]] = False
+                    phi[u] = _FREE
+                return False
+            done.extend(seq)
+        return True
 
     def _from_hint(self, hint: Mapping[int, int | None]) -> list[int]:
         phi = [_FREE] * self.g1.n
