@@ -261,6 +261,18 @@ def _bundle_id(b: tuple[int, int]) -> int:
     return _intern(_BUNDLES, _BUNDLE_LIST, b)
 
 
+_REVERSE: dict[int, int] = {}
+
+
+def _reverse(p: int) -> int:
+    """The bundle seen from the other end (directions swapped)."""
+    q = _REVERSE.get(p)
+    if q is None:
+        a, b = _BUNDLE_LIST[p]
+        q = _REVERSE[p] = _bundle_id((b, a))
+    return q
+
+
 def _star_id(key: tuple) -> int:
     return _intern(_STAR_IDS, _STAR_KEYS, key)
 
@@ -1471,7 +1483,7 @@ class _Solver:
         # branch on the first free node (search order) that still has undecided edges
         u = next(x for x in self.order if phi[x] == _FREE and k1[x])
         iu = rows.index(u)
-        wu = w[iu]
+        wu = w[iu].tolist()
         first = wsel.get(u, _DEL)
         kids = sorted(((wu[q], v) for q, v in enumerate(cols) if v != first), reverse=True)
         order = [first] + [v for _g, v in kids] + ([_DEL] if first != _DEL else [])
@@ -1486,8 +1498,7 @@ class _Solver:
         for j, p in self.nb1[u]:
             if phi[j] == _FREE:
                 # j's bundle towards u: the same edges, directions swapped
-                a, b = _BUNDLE_LIST[p]
-                q = _bundle_id((b, a))
+                q = _reverse(p)
                 undo1.append((j, k1[j], s1[j]))
                 k1[j] = self._drop(k1[j], q)
                 s1[j] = _star_id(k1[j])
@@ -1500,11 +1511,10 @@ class _Solver:
         vdu = self._duals(w, r, c)
         udu = np.maximum((w - vdu).max(axis=1), 0.0)
         dual = cur + float(udu.sum() + vdu.sum()) - float(udu[iu])
-        ccol = {v: q for q, v in enumerate(cols)}
+        red = dict(zip(cols, (vdu - w[iu]).tolist(), strict=True))  # v_j - w_uj per goal node
         for v in order:
             if v >= 0:
-                q = ccol[v]
-                if dual - float(vdu[q]) + float(wu[q]) <= self.best_val + _EPS:
+                if dual - red[v] <= self.best_val + _EPS:
                     continue
             elif dual <= self.best_val + _EPS:
                 continue
@@ -1521,9 +1531,8 @@ class _Solver:
                 undo2 = []
                 for y, p in nb2[v]:
                     if not used[y]:
-                        a, b = _BUNDLE_LIST[p]
                         undo2.append((y, k2[y], s2[y]))
-                        k2[y] = self._drop(k2[y], _bundle_id((b, a)))
+                        k2[y] = self._drop(k2[y], _reverse(p))
                         s2[y] = _star_id(k2[y])
                 self._dfs(phi, used, f2, cur + g)
                 for y, ko, so in reversed(undo2):
