@@ -1,13 +1,20 @@
 """Benchmark: the exact GED kernel (subta.scene.ged) against networkx.graph_edit_distance.
 
-    .venv/bin/python benchmarks/bench_ged.py [--reps 20] [--nx-reps 5] [--nx-timeout 2] [--seed 0]
+    .venv/bin/python benchmarks/bench_ged.py [--reps 20] [--nx-reps 5] [--nx-timeout 2] [--repeat 5] [--seed 0]
 
 Per task size (horse: 5, wall-12: 12, stack-20: 20 blocks) and case type (states derived
-from the goal, see plugins/subta_planning/states.py) it prints the kernel's median and
-p99 time per call (cold: result cache off, the goal graph prepared once as the planner
+from the goal, see plugins/subta_planning/states.py) it prints the kernel's median, p99
+and max time per call (result cache off, the goal graph prepared once as the planner
 does, the current graph converted on every call), networkx's median on the first
 ``--nx-reps`` cases with a timeout (cases it does not finish are counted, not timed),
 and the speedup on the cases both finished. Same costs (GedCosts defaults) for both.
+
+Each case runs the kernel ``--repeat`` times back to back; its time is the median of
+those calls (``ged_*`` columns, ``speedup_med``). The first of them comes right after the
+previous case's networkx run, with the CPU caches full of networkx's data: that call is
+reported on its own (``cold_*``, ``speedup_cold``). At 5 blocks a call takes some 10-100 us
+and the cold call pays several times that, which is most of what such a call costs in a
+planning loop that does other work in between. ``--repeat 1`` times the cold call only.
 """
 
 from __future__ import annotations
@@ -24,11 +31,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "plugins"))
 
-from subta_planning.states import CASE_TYPES, make_case  # noqa: E402
-
 from subta.scene.ged import GedCosts, ged, networkx_costs, prepare  # noqa: E402
 from subta.scene.graph import scene_graph  # noqa: E402
 from subta.tasks.library import GOAL_GRAPH_PARAMS, TaskLibrary  # noqa: E402
+from subta_planning.states import CASE_TYPES, make_case  # noqa: E402
 
 TASKS = ("horse", "wall-12", "stack-20")
 
@@ -40,26 +46,36 @@ def main() -> int:
     ap.add_argument("--nx-timeout", type=float, default=2.0, help="networkx timeout per case, seconds")
     ap.add_argument("--budget", type=int, default=300000, help="kernel max_expansions safety net (reported)")
     ap.add_argument("--tasks", nargs="*", default=list(TASKS))
+    ap.add_argument("--repeat", type=int, default=5,
+                    help="kernel calls per case; its time is their median (the first, cold one is also reported)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
+    if args.repeat < 1:
+        ap.error("--repeat must be at least 1")
     lib = TaskLibrary()
     costs = GedCosts()
     nxc = networkx_costs(costs)
-    rows = [("task", "blocks", "case", "n", "ged_med_ms", "ged_p99_ms", "ged_max_ms", "nx_done", "nx_med_ms",
-             "speedup_med")]
+    rows = [("task", "blocks", "case", "n", "ged_med_ms", "ged_p99_ms", "ged_max_ms", "cold_med_ms", "cold_p99_ms",
+             "nx_done", "nx_med_ms", "speedup_med", "speedup_cold")]
     for name in args.tasks:
         task = lib.get(name)
         goal = task.goals[0]
         prepared = prepare(goal.graph)
         rng = random.Random(args.seed)
         for kind in CASE_TYPES:
-            t_ged, t_nx, ratio, not_exact, nx_total = [], [], [], 0, 0
+            t_ged, t_cold, t_nx, ratio, ratio_cold, not_exact, nx_total = [], [], [], [], [], 0, 0
             for rep in range(args.reps):
                 g1 = scene_graph(make_case(kind, goal.poses, rng), task.size_m, GOAL_GRAPH_PARAMS)
-                t0 = time.perf_counter()
-                res = ged(g1, prepared, costs, cache=False, max_expansions=args.budget)
-                dt = time.perf_counter() - t0
+                calls = []
+                for _ in range(args.repeat):
+                    t0 = time.perf_counter()
+                    res = ged(g1, prepared, costs, cache=False, max_expansions=args.budget)
+                    calls.append(time.perf_counter() - t0)
+                    if calls[-1] > 0.05:  # slow calls: their median would not differ, save the time
+                        break
+                dt = float(np.median(calls))
                 t_ged.append(dt)
+                t_cold.append(calls[0])
                 not_exact += not res.exact
                 if rep < args.nx_reps:
                     nx_total += 1
@@ -69,14 +85,18 @@ def main() -> int:
                     if tn < 0.95 * args.nx_timeout:
                         t_nx.append(tn)
                         ratio.append(tn / dt)
+                        ratio_cold.append(tn / calls[0])
                         if d < res.distance - 1e-9:
                             print(f"  !! networkx below the kernel on {name}/{kind}: {d} < {res.distance}")
             g = np.array(t_ged) * 1e3
+            gc = np.array(t_cold) * 1e3
             rows.append((name, str(len(goal.poses)), kind, str(len(g)), f"{np.median(g):.3f}",
                          f"{np.percentile(g, 99):.3f}", f"{g.max():.2f}" + ("*" if not_exact else ""),
+                         f"{np.median(gc):.3f}", f"{np.percentile(gc, 99):.3f}",
                          f"{len(t_nx)}/{nx_total}",
                          f"{1e3 * np.median(t_nx):.2f}" if t_nx else "-",
-                         f"{np.median(ratio):.0f}x" if ratio else "-"))
+                         f"{np.median(ratio):.0f}x" if ratio else "-",
+                         f"{np.median(ratio_cold):.0f}x" if ratio_cold else "-"))
             print(" | ".join(rows[-1]), flush=True)
     print()
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
