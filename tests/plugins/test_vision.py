@@ -408,7 +408,8 @@ def test_pointcloud_tracking_cloud_and_owners_match_the_plain_versions():
     pytest.importorskip("open3d")
     from subta_vision.pointcloud import box_distance
 
-    truth = {"b0": _flat(-0.06, 0.44, 0.3), "b1": _flat(0.05, 0.47, -0.4), "b2": _flat(0.0, 0.40, 1.2)}
+    truth = {"b0": _flat(-0.06, 0.44, 0.3), "b1": _flat(0.05, 0.47, -0.4), "b2": _flat(0.0, 0.40, 1.2),
+             "b3": _flat(0.15, 0.55, 0.1)}  # not predicted: outside every search region
     scene = _Scene(truth)
     try:
         from subta_vision.params import PointCloudParams
@@ -427,6 +428,14 @@ def test_pointcloud_tracking_cloud_and_owners_match_the_plain_versions():
         order_f, order_p = np.lexsort(fast.T), np.lexsort(plain.T)
         assert np.allclose(fast[order_f], plain[order_p], atol=1e-12)
         assert np.allclose(tr._origins[cam][order_f], eye[order_p])
+        # A predicted box reaching behind a camera (here: around the top camera): that image is searched
+        # whole (b3 too), the others around the boxes, as the per-pixel crop does.
+        behind = np.eye(4)
+        behind[:3, 3] = tr.cams[2].T_wc[:3, 3]
+        fast2, _cam2 = tr._track_cloud(frames, poses + [behind])
+        plain2, _eye2 = tr._cloud(frames, world, around=poses + [behind])
+        assert len(fast2) > len(fast) and len(fast2) == len(plain2)
+        assert np.allclose(fast2[np.lexsort(fast2.T)], plain2[np.lexsort(plain2.T)], atol=1e-12)
         # Plus points scattered around the blocks: some owned by none, some near two.
         pts = np.concatenate([fast, np.random.default_rng(6).uniform([-0.2, 0.3, 0.0], [0.2, 0.6, 0.1], (3000, 3))])
         dist = np.stack([box_distance((pts - t[:3, 3]) @ t[:3, :3], tr.half) for t in poses], axis=1)
