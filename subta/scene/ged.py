@@ -132,6 +132,7 @@ _FREE = -1  # not assigned yet
 _DEL = -2  # assigned to "deleted"
 _SMALL_NODES = 7  # non-isolated current nodes up to this: plain enumeration first (see _small_search)
 _SMALL_VISITS = 3000  # its budget in visited nodes
+_DUAL_ROUNDS = 4  # relaxation rounds of the duals that screen a search node's children
 
 
 class GedResult:
@@ -1332,9 +1333,11 @@ class _Solver:
     # dynamic programming over its edges (injectivity inside it relaxed), which sees that its
     # blocks need *adjacent* goal nodes to save their edges.
 
-    def _duals(self, w: np.ndarray, r: list[int], c: list[int]) -> np.ndarray:
+    def _duals(self, w: np.ndarray, r: list[int], c: list[int], rounds: int | None = None) -> np.ndarray:
         """Smallest column duals v >= 0 of the assignment (r, c) of ``w`` (rows unassigned or
-        deleted have dual 0): v_j >= w_ij - u_i for all i, with u_i = w_i,c(i) - v_c(i)."""
+        deleted have dual 0): v_j >= w_ij - u_i for all i, with u_i = w_i,c(i) - v_c(i).
+        ``rounds`` caps the relaxation rounds (then v >= 0 may fall short of that fixed point;
+        row duals max_j (w_ij - v_j) still make a feasible pair)."""
         n_r, n_c = w.shape
         un = np.ones(n_r, dtype=bool)
         un[r] = False
@@ -1346,7 +1349,7 @@ class _Solver:
         ra, ca = np.asarray(r), np.asarray(c)
         wa = w[ra]  # rows assigned
         base = wa[np.arange(len(r)), ca]
-        for _ in range(len(r) + 1):
+        for _ in range(len(r) + 1 if rounds is None else rounds):
             cand = (wa - (base - v[ca])[:, None]).max(axis=0)
             nv = np.maximum(v, cand)
             if float((nv - v).max()) <= 1e-12:
@@ -1508,7 +1511,7 @@ class _Solver:
         # the assignment bound with u forced to a column is at most the dual objective minus
         # that entry's reduced cost (duals u_i, v_j >= 0 with u_i + v_j >= w_ij), and it bounds
         # that child: children it cannot lift above the incumbent are not searched
-        vdu = self._duals(w, r, c)
+        vdu = self._duals(w, r, c, _DUAL_ROUNDS)
         udu = np.maximum((w - vdu).max(axis=1), 0.0)
         dual = cur + float(udu.sum() + vdu.sum()) - float(udu[iu])
         red = dict(zip(cols, (vdu - w[iu]).tolist(), strict=True))  # v_j - w_uj per goal node
