@@ -15,8 +15,14 @@ than networkx's generic search on scene graphs (docs/planner.md has the details)
   equal labels and equal edge attributes (bounded backtracking), the isolated nodes are
   assigned by label; when that meets the label-multiset bound (every current edge saved in
   full) it is optimal and no search runs (partial builds, the goal plus far-away blocks).
-  Components that do not embed are completed greedily (graphs over 8 nodes) and the
-  ``hint`` (the previous planning call's mapping) is completed as another incumbent;
+  Components that do not embed are completed greedily (graphs over 8 nodes; a second
+  incumbent sets aside the nodes with a label or edge attribute the goal lacks, a turned
+  block, and embeds the rest exactly) and the ``hint`` (the previous planning call's
+  mapping) is completed as another incumbent;
+* small graphs (up to 7 non-isolated current nodes): a plain pure-Python enumeration of
+  the images with a label-multiset + best-edge-saving bound, the isolated nodes assigned
+  by label at each leaf (cheaper than one numpy / scipy bound); past a budget of visits the
+  search below takes over;
 * otherwise a depth-first branch and bound assigns the nodes of ``current`` (breadth first
   through their connected components, largest first) to free goal nodes or "deleted".
   Its bound at every search node is a maximum-weight assignment (scipy's
@@ -31,7 +37,10 @@ than networkx's generic search on scene graphs (docs/planner.md has the details)
   and chains) by an exact dynamic programme over its edges, which sees that its blocks
   need adjacent goal nodes. The assignment itself, completed, is a candidate incumbent;
   when no free current node has an undecided edge left, it is optimal and the node is a
-  leaf (isolated nodes are never branched on);
+  leaf (isolated nodes are never branched on). A child whose forced assignment bound (the
+  dual objective minus the reduced cost of its entry) cannot beat the incumbent is not
+  searched. Isomorphic components (loose pairs of the same kind) are interchangeable: their
+  first nodes' images are searched in increasing order only;
 * the search stops as soon as the incumbent meets the best bound at the root.
 
 Costs are flat numbers in :class:`GedCosts`. Nothing here imports more than numpy,
