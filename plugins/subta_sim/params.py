@@ -99,6 +99,10 @@ class PybulletParams(BaseModel):
         True, description="dls: turn the rest posture's base joint toward the target, so the elbow stays in the "
         "vertical plane through base and target instead of swinging toward the other arm (used when joint 1 is "
         "in ik_nullspace_joints).")
+    ik_restart_residual_m: float = Field(
+        0.01, ge=0, description="dls: when the warm-started solution misses the target by more than this (m, plus "
+        "0.1 m per rad of orientation), a solve from the rest posture is tried and the arm moves over to it if it "
+        "gets within half the miss (0: never).")
     ik_iterations: int = Field(20, ge=1, description="maxNumIterations of pybullet's IK per command.")
     ik_residual_m: float = Field(1e-4, gt=0, description="residualThreshold of pybullet's IK.")
     ik_fallback_residual_m: float = Field(

@@ -54,6 +54,7 @@ class _Arm:
         self.target_q = np.array([0.0, 0.0, 0.0, 1.0])
         self.q_cmd = np.zeros(7)
         self.ik_seed: list[float] = []
+        self.ik_goal: np.ndarray | None = None  # a better IK branch the arm is moving over to
         self.closed = False
         self.finger_target = 0.04
         self.constraint: int | None = None
@@ -285,7 +286,7 @@ class PybulletRobot(Robot):
                 pos, q = self._limit_target(arm, pose)
                 arm.target_p, arm.target_q = pos, q
                 if prm.ik_solver == "dls":
-                    q_lim, _r, at_limit = self._solve_ik(arm, pos, q, arm.q_cmd, rest=self._rest_for(arm, pos))
+                    q_lim, at_limit = self._dls_with_restart(arm, pos, q)
                     if at_limit:
                         self.safety_counts["joint_limit"] += 1
                 else:
@@ -316,6 +317,29 @@ class PybulletRobot(Robot):
                     seed[2] += k * (arm.ik_rest[2] - seed[2])
                 arm.ik_seed = [*seed.tolist(), *arm.ik_seed[7:]]
                 self._apply_arm(arm)
+
+    def _dls_with_restart(self, arm: _Arm, pos: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Warm-started DLS; when it is stuck far from the target (a joint at its limit, a wrist
+        wound the wrong way) a second solve from the rest posture is tried, and if it gets
+        much closer the arm moves over to that branch (at the joint speed limit), seeding
+        from the new branch until it is there, so the warm start cannot pull it back."""
+        prm = self.params
+        rest = self._rest_for(arm, pos)
+        seed = arm.ik_goal if arm.ik_goal is not None else arm.q_cmd
+        q_sol, resid, at_limit = self._solve_ik(arm, pos, q, seed, rest=rest)
+        if arm.ik_goal is not None:
+            if float(np.max(np.abs(q_sol - arm.q_cmd))) < 0.05 or resid > prm.ik_restart_residual_m:
+                arm.ik_goal = None  # arrived on the new branch (or it does not serve any more)
+            else:
+                arm.ik_goal = q_sol
+            return q_sol, at_limit
+        if prm.ik_restart_residual_m > 0 and resid > prm.ik_restart_residual_m:
+            q_alt, r_alt, lim_alt = self._solve_ik(arm, pos, q, rest, rest=rest, iterations=3 * prm.ik_iterations)
+            if r_alt < 0.5 * resid:
+                self.safety_counts["ik_restart"] = self.safety_counts.get("ik_restart", 0) + 1
+                arm.ik_goal = q_alt
+                return q_alt, lim_alt
+        return q_sol, at_limit
 
     def _rest_for(self, arm: _Arm, pos: np.ndarray) -> np.ndarray:
         """Null-space rest posture for a target at ``pos``: the home posture with the base
@@ -365,7 +389,7 @@ class PybulletRobot(Robot):
             quat_angle_deg(q_ee, np.asarray(quat, dtype=float)))
 
     def _solve_ik(self, arm: _Arm, pos: Any, quat: Any, seed: np.ndarray,
-                  rest: np.ndarray | None = None) -> tuple[np.ndarray, float, bool]:
+                  rest: np.ndarray | None = None, iterations: int | None = None) -> tuple[np.ndarray, float, bool]:
         """Joint-limited damped-least-squares IK from ``seed`` on the kinematics twin.
 
         Returns the joints, the residual (position error in m plus 0.1 m per radian of
@@ -392,7 +416,7 @@ class PybulletRobot(Robot):
         rb = arm.base_rot
         at_limit = False
         resid = math.inf
-        for _ in range(prm.ik_iterations):
+        for _ in range(iterations or prm.ik_iterations):
             self._set_twin(arm.twin, qj)
             st = p.getLinkState(arm.twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
             e_p = pos - np.asarray(st[4], dtype=float)

@@ -276,3 +276,31 @@ def test_wrist_twin_only_with_open_gripper(task, closed):
             assert quat_angle_deg(np.asarray(obs.ee["right"].q), np.asarray(_yawed_top_down(-170.0))) < 5.0
     finally:
         r.close()
+
+
+def _wound_wrist_error(params: PybulletParams, task) -> tuple[float, int]:
+    """Turn a closed gripper's yaw half a turn one way, then back past the start: the
+    warm-started IK winds joint 7 into its limit. Returns the final orientation error."""
+    r = PybulletRobot(params)
+    r.connect(_ctx(task))
+    try:
+        pos = (0.25, 0.45, 0.15)
+        top_down = np.diag([1.0, -1.0, -1.0])
+        q = None
+        for yaw_deg in [*range(0, 181, 10), *range(170, -121, -10), *([-120] * 6)]:
+            a = math.radians(yaw_deg)
+            rz = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]])
+            q = tuple(quat_from_matrix(rz @ top_down))
+            _hold(r, {"right": Pose(pos, q)}, {"right": True}, 0.5)
+        obs = r.observe()
+        return quat_angle_deg(obs.ee["right"].q, q), int(r.safety_counts.get("ik_restart", 0))
+    finally:
+        r.close()
+
+
+def test_ik_restart_unwinds_a_wrist_stuck_at_its_limit(task):
+    stuck, n0 = _wound_wrist_error(PybulletParams(ik_restart_residual_m=0.0), task)
+    freed, n1 = _wound_wrist_error(PybulletParams(), task)
+    assert n0 == 0 and n1 >= 1
+    assert stuck > 5.0, stuck  # the warm start alone stays at the limit
+    assert freed < 2.0, freed
