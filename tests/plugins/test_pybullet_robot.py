@@ -11,12 +11,11 @@ import pytest
 
 pytest.importorskip("pybullet")
 
-from subta_sim.params import PybulletParams  # noqa: E402
-from subta_sim.robot import PybulletRobot  # noqa: E402
-
 from subta.contracts import DeviceNotConnectedError, RobotCommand, SessionContext  # noqa: E402
 from subta.geometry import Pose, quat_angle_deg, quat_from_matrix  # noqa: E402
 from subta.tasks.library import TaskLibrary  # noqa: E402
+from subta_sim.params import PybulletParams  # noqa: E402
+from subta_sim.robot import PybulletRobot  # noqa: E402
 
 RATE_HZ = 20.0
 DT = 1.0 / RATE_HZ

@@ -7,14 +7,14 @@ import math
 import numpy as np
 import pytest
 from pydantic import ValidationError
-from subta_operators.population import PopulationParams, sample_subject
-from subta_operators.synthetic import SyntheticOperator, SyntheticParams, support_order
 
 from subta.contracts import ACTIONS, HANDS, RobotObservation, SessionContext, TrackedBlock, WorldState
 from subta.geometry import Pose, quat_from_matrix, quat_from_rpy
 from subta.scene.graph import BlockGeometry
 from subta.session.retarget import Retarget
 from subta.tasks.library import TaskLibrary
+from subta_operators.population import PopulationParams, sample_subject
+from subta_operators.synthetic import SyntheticOperator, SyntheticParams, support_order
 
 SIZE = np.array([0.15, 0.05, 0.03])
 HALF = SIZE / 2
@@ -400,7 +400,7 @@ def test_turns_the_hand_when_the_held_block_is_seen_tilted():
     assert outs[-1].done
     adjusts = [e for e in op.events if e["event"] == "adjust"]
     assert adjusts and all(e["off_deg"] > 5.0 for e in adjusts)
-    for gid, (e_m, e_deg) in _errors(op, world, "tower").items():
+    for gid, (_e_m, e_deg) in _errors(op, world, "tower").items():
         assert e_deg < 3.0, (gid, e_deg)
     op0, world0, _ = _run("tower", SyntheticParams(noise_scale=0.0, tremor_scale=0.0, max_release_adjustments=0),
                           held_tilt_deg=8.0)

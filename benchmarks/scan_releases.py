@@ -1,0 +1,71 @@
+"""How well the robot held the commanded orientation when blocks were let go, and which
+standing blocks toppled, over the sessions of a study.
+
+    python benchmarks/scan_releases.py runs/study-DIR
+
+For every `release` event: the angle between the actual and the commanded EE orientation
+on the tick before (the gripper's half-turn symmetry taken into account), whether the
+block was standing (its long axis vertical), and whether a standing block had fallen
+(long axis no longer near vertical) 2 s later. Prints the counts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from subta.geometry import Pose, quat_angle_deg  # noqa: E402
+
+
+def _pose(row, pre: str) -> Pose:
+    return Pose(tuple(row[f"{pre}.{a}"] for a in "xyz"), tuple(row[f"{pre}.q{a}"] for a in "xyzw"))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("study", type=Path, help="a `subta study --output` folder (one sub-folder per session)")
+    ap.add_argument("--err-deg", type=float, default=5.0, help="orientation miss counted as large, deg")
+    args = ap.parse_args()
+    import pandas as pd
+
+    counts: collections.Counter = collections.Counter()
+    sessions = sorted(d for d in args.study.iterdir() if (d / "events.jsonl").is_file())
+    if not sessions:
+        print(f"{args.study}: no session folders with events.jsonl", file=sys.stderr)
+        return 2
+    for d in sessions:
+        parts = sorted((d / "log").glob("*.parquet"))
+        if not parts:
+            continue
+        df = pd.concat([pd.read_parquet(f) for f in parts]).set_index("tick")
+        for line in (d / "events.jsonl").read_text().splitlines():
+            e = json.loads(line)
+            if e.get("type") != "release":
+                continue
+            h, b, k = e["hand"], e["block"], e["tick"]
+            if k - 1 not in df.index or k + 40 not in df.index:
+                continue
+            before, after = df.loc[k - 1], df.loc[k + 40]
+            err = quat_angle_deg(_pose(before, f"{h}.ee").q, _pose(before, f"{h}.ee_cmd").q)
+            err = min(err, 180.0 - err)
+            r0 = _pose(before, f"block.{b}").rotation
+            r1 = _pose(after, f"block.{b}").rotation
+            standing = abs(r0[2, 0]) > 0.8
+            fell = standing and abs(r1[2, 0]) < 0.7
+            counts[("standing" if standing else "other", f"EE off > {args.err_deg:g} deg" if err > args.err_deg
+                    else f"EE off <= {args.err_deg:g} deg", "toppled" if fell else "stayed")] += 1
+    print(f"{len(sessions)} sessions in {args.study}")
+    print("| block | EE orientation at release | after 2 s | releases |")
+    print("|---|---|---|---|")
+    for key, n in sorted(counts.items()):
+        print(f"| {key[0]} | {key[1]} | {key[2]} | {n} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
