@@ -35,12 +35,12 @@ def main() -> int:
     args = ap.parse_args()
 
     import pandas as pd
-    from subta_sim.params import PybulletParams
-    from subta_sim.robot import PybulletRobot
 
     from subta.contracts import RobotCommand, SessionContext
     from subta.geometry import Pose, quat_angle_deg
     from subta.tasks.library import TaskLibrary
+    from subta_sim.params import PybulletParams
+    from subta_sim.robot import PybulletRobot
 
     parts = sorted(glob.glob(str(args.log / "log" / "*.parquet")))
     if not parts:
