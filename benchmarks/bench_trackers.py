@@ -10,7 +10,10 @@ Tracker time is per update with new frames (rendering excluded), wall clock and 
         [--set camera_rate_hz=10] [--baseline GITREV]
 
 ``--baseline REV`` also runs the trackers of that git revision on the very same frames, timed in
-alternating order, so a speed-up is measured under the same machine load.
+alternating order, so a speed-up is measured under the same machine load; a second table gives the
+baseline's own accuracy, swaps and all-tracked count on those frames (in a session the operator sees
+the tracker under test; the baseline, in the shadow, moves held blocks with the hand between frames
+too).
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ class Stats:
         self.pos, self.ang, self.ms, self.frames, self.full, self.swaps = [], [], [], 0, 0, 0
         self.base_ms: list[float] = []  # the baseline tracker's time on the same frames (--baseline)
         self.cpu, self.base_cpu = [], []  # the same in process CPU time
+        self.base: Stats | None = None  # the baseline tracker's accuracy on the same frames (--baseline)
 
     def add(self, out, truth):
         self.frames += 1
@@ -70,6 +74,13 @@ class Stats:
             bc = np.asarray(self.base_cpu) * 1000 if self.base_cpu else np.array([np.nan])
             row += (f"{np.median(b):.1f}", f"{np.percentile(b, 90):.1f}", f"{np.median(bc):.1f}")
         return row
+
+
+def _base_row(st, name, rev):
+    """The baseline's own row: its accuracy on the same frames, its times in the time columns."""
+    b = st.base
+    b.ms, b.cpu = st.base_ms, st.base_cpu
+    return b.row(f"{name}, baseline {rev[:7]} on the same frames")
 
 
 def _tracker(kind, renderer, extra=None):
@@ -128,6 +139,12 @@ def _shadow(tr, kind, renderer):
         holder["base"] = cls(pcls(renderer=renderer), source=tr.source)
         holder["base"].reset(ctx)
 
+    orig_carry = tr._carry
+
+    def carry(world):  # between camera frames the baseline moves held blocks with the hand too
+        orig_carry(world)
+        holder["base"]._carry(world)
+
     def process(frames, world):
         order = (0, 1) if len(tr.base_timing_s) % 2 == 0 else (1, 0)
         for which in order:
@@ -146,7 +163,8 @@ def _shadow(tr, kind, renderer):
                 base._merge(seen)
         return out
 
-    tr.reset, tr.process = reset, process
+    tr.reset, tr.process, tr._carry = reset, process, carry
+    tr.shadow = holder  # holder["base"].state: what the baseline reports after each update
     return tr
 
 
@@ -157,6 +175,7 @@ def scripted(kind, task_name, seeds, frames, renderer, images=None, extra=None, 
 
     task = TaskLibrary().get(task_name)
     st = Stats()
+    st.base = Stats() if baseline else None
     for seed in range(seeds):
         robot = PybulletRobot(PybulletParams())
         ctx = SessionContext(task=task, mode="m1", seed=seed, rate_hz=20.0, retarget=None)
@@ -170,6 +189,8 @@ def scripted(kind, task_name, seeds, frames, renderer, images=None, extra=None, 
             obs = robot.observe()
             out = tr.update(WorldState(tick=k, t_s=k / 20.0, robot=obs))
             st.add(out, obs.blocks)
+            if baseline:
+                st.base.add(dict(tr.shadow["base"].state), obs.blocks)
             robot.step(0.05)
         st.ms += getattr(tr, "own_timing_s", tr.timing_s)[1:]  # the first update acquires every block
         st.base_ms += getattr(tr, "base_timing_s", [])[1:]
@@ -193,6 +214,7 @@ def session(kind, task_name, seconds, renderer, extra=None, baseline=False):
                                 "timeout_s": seconds})
     s = Session(rc, mgr)
     st = Stats()
+    st.base = Stats() if baseline else None
     tracker = s.built["tracker"]
     if baseline:
         _shadow(tracker, kind, renderer)
@@ -201,7 +223,10 @@ def session(kind, task_name, seconds, renderer, extra=None, baseline=False):
     def update(world):
         out = orig(world)
         if world.robot is not None:
-            st.add(out, s.built["robot"].observe().blocks)
+            truth = s.built["robot"].observe().blocks
+            st.add(out, truth)
+            if baseline:
+                st.base.add(dict(tracker.shadow["base"].state), truth)
         return out
 
     tracker.update = update
@@ -298,18 +323,32 @@ def main(argv=None):
         rows[0] += (f"{a.baseline[:7]} ms med", f"{a.baseline[:7]} ms p90", f"{a.baseline[:7]} cpu ms med")
     print("| " + " | ".join(rows[0]) + " |")
     print("|" + "---|" * len(rows[0]), flush=True)
-    notes = []
+    notes, base_rows = [], []
     for kind in a.trackers:
         ex = {k: v for k, v in extra.items() if k in _fields(kind)}
         bl = bool(a.baseline)
         if a.seeds > 0 and a.frames > 0:
             st = scripted(kind, a.task, a.seeds, a.frames, a.renderer, a.images, ex, bl)
-            print("| " + " | ".join(st.row(f"{kind} scripted ({a.seeds} seeds x {a.frames})")) + " |", flush=True)
+            name = f"{kind} scripted ({a.seeds} seeds x {a.frames})"
+            print("| " + " | ".join(st.row(name)) + " |", flush=True)
+            if bl:
+                base_rows.append(_base_row(st, name, a.baseline))
         if a.session_s > 0:
             st = session(kind, a.task, a.session_s, a.renderer, ex, bl)
-            print("| " + " | ".join(st.row(f"{kind} session {a.session_s:g} s")) + " |", flush=True)
+            name = f"{kind} session {a.session_s:g} s"
+            print("| " + " | ".join(st.row(name)) + " |", flush=True)
+            if bl:
+                base_rows.append(_base_row(st, name, a.baseline))
             notes.append(f"{kind} session: {a.session_s:g} s simulated in {st.wall:.0f} s wall "
                          f"(rendering {st.render_s:.0f} s, tracker {st.track_s:.1f} s, {len(st.ms) + 1} updates)")
+    if base_rows:
+        print()
+        print(f"Baseline {a.baseline} (its default parameters) on the very same frames: accuracy, and its times "
+              "in the ms columns")
+        print("| " + " | ".join(rows[0][:10]) + " |")
+        print("|" + "---|" * 10)
+        for r in base_rows:
+            print("| " + " | ".join(r) + " |")
     for n in notes:
         print(n)
     # Other jobs on the machine slow the wall-clock figures (less so the CPU ones): say how busy it was.
