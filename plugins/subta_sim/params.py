@@ -103,6 +103,10 @@ class PybulletParams(BaseModel):
         0.01, ge=0, description="dls: when the warm-started solution misses the target by more than this (m, plus "
         "0.1 m per rad of orientation), a solve from the rest posture is tried and the arm moves over to it if it "
         "gets within half the miss (0: never).")
+    ik_stall_ratio: float = Field(
+        0.97, gt=0, description="dls: after 3 iterations, stop once an iteration leaves the miss above this share of "
+        "the previous one (no more progress: a joint at its limit, a target out of reach); 1.0 stops only when the "
+        "miss grows, a large value never.")
     ik_iterations: int = Field(20, ge=1, description="maxNumIterations of pybullet's IK per command.")
     ik_residual_m: float = Field(1e-4, gt=0, description="residualThreshold of pybullet's IK.")
     ik_fallback_residual_m: float = Field(

@@ -416,7 +416,7 @@ class PybulletRobot(Robot):
         rb = arm.base_rot
         at_limit = False
         resid = math.inf
-        for _ in range(iterations or prm.ik_iterations):
+        for it in range(iterations or prm.ik_iterations):
             self._set_twin(arm.twin, qj)
             st = p.getLinkState(arm.twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
             e_p = pos - np.asarray(st[4], dtype=float)
@@ -434,9 +434,11 @@ class PybulletRobot(Robot):
                 k = int(np.argmax(np.diag(r_e)))
                 ax = r_e[:, k] + np.eye(3)[:, k]
                 e_w = ax / np.linalg.norm(ax) * ang
-            resid = float(np.linalg.norm(e_p)) + w_rot * ang
+            prev, resid = resid, float(np.linalg.norm(e_p)) + w_rot * ang
             if float(np.linalg.norm(e_p)) < prm.ik_residual_m and ang < 10.0 * prm.ik_residual_m:
                 break
+            if it >= 3 and resid > prm.ik_stall_ratio * prev:
+                break  # no more progress (a joint at its limit, a target out of reach)
             lin, angj = p.calculateJacobian(arm.twin, EE_LINK, [0.0, 0.0, 0.0], [*qj.tolist(), *fingers], zeros, zeros,
                                             physicsClientId=kc)
             jac = np.vstack([rb @ np.asarray(lin, dtype=float)[:, :7], w_rot * (rb @ np.asarray(angj, dtype=float)[:, :7])])
