@@ -84,9 +84,11 @@ class PointCloudParams(VisionCommon):
     max_corr_m: float = Field(0.008, gt=0, description="ICP correspondence distance.")
     icp_iterations: int = Field(12, ge=1, description="Point-to-plane ICP iterations per block per frame at the "
                                                       "final cut-off (at most: 'box' stops once converged).")
-    icp_tol_m: float = Field(1e-4, gt=0, description="'box' ICP: a stage ends once a step moves the block less "
-                                                      "than this (and turns it less than icp_tol_deg).")
-    icp_tol_deg: float = Field(0.05, gt=0, description="'box' ICP: the rotation part of that convergence test.")
+    icp_tol_m: float = Field(5e-5, gt=0, description="'box' ICP: a stage ends once a step moves the block less "
+                                                      "than this (and turns it less than icp_tol_rad). Looser is "
+                                                      "faster (1e-4 m, 1e-3 rad: ~2 iterations fewer a frame) but "
+                                                      "lost a block in a few more session ticks.")
+    icp_tol_rad: float = Field(2e-4, gt=0, description="'box' ICP: the rotation part of that convergence test.")
     model_spacing_m: float = Field(0.003, gt=0, description="Spacing of the sampled block model surface.")
     min_points: int = Field(25, ge=3, description="Fewer owned points than this: the block is not seen (stale).")
     max_rmse_m: float = Field(0.004, gt=0, description="ICP inlier RMSE above this: the fit is rejected.")

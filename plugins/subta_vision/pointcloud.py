@@ -696,7 +696,7 @@ class PointCloudTracker(VisionTracker):
                 view = rows - np.take(self._origins.T, cam[every], axis=1)
             counts = [len(x) for x in sels]
             res = [r[:4] for r in _box_icp_rows(rows, counts, init, self.half, stages, mc, coarse=2,
-                                                tol_m=p.icp_tol_m, tol_rad=np.radians(p.icp_tol_deg), view=view)]
+                                                tol_m=p.icp_tol_m, tol_rad=p.icp_tol_rad, view=view)]
         else:
             groups = [pts[sel] for sel in sels]
             res = []

@@ -485,8 +485,8 @@ def test_pointcloud_tracking_removes_the_owned_points_in_the_gripper_boxes():
 
 
 def test_box_icp_looser_tolerance_stops_sooner_near_the_same_pose():
-    """The tracker's default convergence test (0.1 mm, 0.05 deg) ends the fit iterations earlier than
-    box_icp's tight one, within a fraction of the tracking error of the same pose."""
+    """A looser convergence test (0.1 mm, 1 mrad, via the tracker's icp_tol_m / icp_tol_rad, whose defaults are
+    box_icp's tight test) ends the fits sooner, within a fraction of the tracking error of the same pose."""
     from subta_vision.params import PointCloudParams
     from subta_vision.pointcloud import box_icp
 
@@ -501,8 +501,10 @@ def test_box_icp_looser_tolerance_stops_sooner_near_the_same_pose():
         init = Pose(tuple(truth[:3, 3] + [0.0006, -0.0004, 0.0002]), tuple(quat_from_rpy(0.004, 0.0, 0.5 * k + 0.01))).matrix()
         view = pts - np.array([0.6, 1.0, 0.5])
         tight = box_icp(pts, init, half, stages, 0.008, coarse=2, view=view)
-        loose = box_icp(pts, init, half, stages, 0.008, coarse=2, tol_m=p.icp_tol_m,
-                        tol_rad=math.radians(p.icp_tol_deg), view=view)
+        loose = box_icp(pts, init, half, stages, 0.008, coarse=2, tol_m=1e-4, tol_rad=1e-3, view=view)
+        default = box_icp(pts, init, half, stages, 0.008, coarse=2, tol_m=p.icp_tol_m, tol_rad=p.icp_tol_rad,
+                          view=view)
+        assert np.array_equal(default[0], tight[0])  # the tracker's defaults: box_icp's tight test
         assert loose[4] <= tight[4]
         saved += tight[4] - loose[4]
         assert np.linalg.norm(loose[0][:3, 3] - tight[0][:3, 3]) < 0.0002
