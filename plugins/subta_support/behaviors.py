@@ -81,6 +81,10 @@ class SnapParams(BaseModel):
         0.004, gt=0, description="M3: horizontal distance from the target below which the target snap lowers.")
     target_snap_height_m: float = Field(0.08, gt=0, description="M3: ... and it is at most this far above the target.")
     approach_radius_m: float = Field(0.25, gt=0, description="Behavior 1 considers blocks this close to the hand.")
+    released_clear_m: float = Field(
+        0.08, ge=0, description="The block a hand has just let go is not offered to Approach/Snap to Object again "
+        "until the hand is this far from where it let go (the withdrawal must not snap back onto it and knock it) ...")
+    released_clear_s: float = Field(1.5, ge=0, description="... or this long after the release, s.")
     snap_done_m: float = Field(0.006, gt=0, description="Snap to Object is done when the EE is this close to the grasp pose.")
     unsnap_dist_m: float = Field(0.10, gt=0, description="Moving the controller this far sideways from a snap "
                                  "leaves it (the operator's override, like lifting past delta2).")
@@ -120,6 +124,8 @@ class HandState:
     reindex: Pose | None = None
     snap_to_target: bool = False  # the current Snap to Surface drives to the planner's target (M3)
     snap_node: str | None = None  # the goal node (slot) of that target
+    released: tuple[str, np.ndarray, float] | None = None  # (block, hand position, time) of the last release
+    prev_held: str | None = None  # the block held on the previous tick
     since_s: float = 0.0
     feedback: dict = field(default_factory=dict)
 
@@ -259,10 +265,18 @@ class SnapBehaviors:
             if plan and plan.get("next_target_block"):
                 hs.feedback["target_block"] = plan["next_target_block"]
             # Held block and its relation to the EE, from the tracker.
+            if hs.prev_held is not None and held is None:
+                hs.released = (hs.prev_held, np.array(user.p, dtype=float), t)
+            hs.prev_held = held
+            if hs.released is not None and (
+                    t - hs.released[2] > p.released_clear_s
+                    or float(np.linalg.norm(user.p - hs.released[1])) > p.released_clear_m):
+                hs.released = None
+            skip = hs.released[0] if hs.released is not None else None
             if hs.state == "free":
                 if held is None and not grip and self._intends_pick(world, hand):
                     cands = [(float(np.linalg.norm(tb.pose.p - user.p)), n) for n, tb in world.blocks.items()
-                             if n not in taken and tb.pose.p[2] < 0.25]
+                             if n not in taken and n != skip and tb.pose.p[2] < 0.25]
                     cands = [c for c in cands if c[0] < p.approach_radius_m]
                     if cands:
                         hs.block = min(cands)[1]
@@ -276,7 +290,7 @@ class SnapBehaviors:
                 else:
                     # Re-aim at the nearest loose block while approaching.
                     cands = [(float(np.linalg.norm(b.pose.p - user.p)), n) for n, b in world.blocks.items()
-                             if (n not in taken or n == hs.block) and b.pose.p[2] < 0.25]
+                             if (n not in taken or n == hs.block) and n != skip and b.pose.p[2] < 0.25]
                     if cands:
                         hs.block = min(cands)[1]
                         tb = world.blocks[hs.block]
