@@ -180,3 +180,23 @@ def test_snap_keeps_an_end_grasp_inside_the_block():
     out, st = rig.tick(Pose((0.09, 0.51, 0.05), DOWN))  # aiming past the end of the 15 cm block
     assert st["state"] == "snap_to_object"
     assert np.allclose(out.ee_target["right"].p[:2], [0.075 - 0.02, 0.5], atol=1e-9)
+
+
+def test_a_block_just_let_go_is_not_snapped_to_again_until_the_hand_moved_away():
+    """The withdrawal after a release must not drive the gripper back onto the block."""
+
+    def run(**params):
+        rig = Rig(**params)
+        rig.grasped["right"] = "b0"
+        near = Pose((0.0, 0.5, 0.04), DOWN)
+        rig.tick(near, grip=True)
+        rig.grasped["right"] = None  # the fingers opened: the block is down
+        states = [rig.tick(near)[1]["state"] for _ in range(5)]  # hovering right above it
+        later = [rig.tick(Pose((0.0, 0.5, 0.04 + 0.01 * k), DOWN))[1]["state"] for k in range(40)]
+        return states, later, rig
+
+    states, later, _ = run()
+    assert "approach_object" not in states and "snap_to_object" not in states
+    assert "approach_object" in later  # after released_clear_s (1.5 s) help is offered again
+    states0, _, _ = run(released_clear_m=0.0, released_clear_s=0.0)
+    assert "snap_to_object" in states0  # without the rule it snaps straight back onto it
