@@ -81,6 +81,9 @@ class SnapParams(BaseModel):
         0.004, gt=0, description="M3: horizontal distance from the target below which the target snap lowers.")
     target_snap_height_m: float = Field(0.08, gt=0, description="M3: ... and it is at most this far above the target.")
     approach_radius_m: float = Field(0.25, gt=0, description="Behavior 1 considers blocks this close to the hand.")
+    support_manual_grasps: bool = Field(
+        True, description="A block grasped without Snap to Object (by hand) still gets the placement behaviors "
+        "(Approach / Snap to Surface, Release); off: only snapped grasps do.")
     released_clear_m: float = Field(
         0.08, ge=0, description="The block a hand has just let go is not offered to Approach/Snap to Object again "
         "until the hand is this far from where it let go (the withdrawal must not snap back onto it and knock it) ...")
@@ -273,6 +276,21 @@ class SnapBehaviors:
                     or float(np.linalg.norm(user.p - hs.released[1])) > p.released_clear_m):
                 hs.released = None
             skip = hs.released[0] if hs.released is not None else None
+            if hs.state == "free" and held is not None and grip and p.support_manual_grasps:
+                # Grasped by hand, without Snap to Object (no pick intention was seen, or the
+                # snap gave up): the placement is still supported, from where the block is.
+                tb = world.blocks.get(held)
+                bp = tb.pose if tb else obs.blocks.get(held)
+                if bp is not None:
+                    # As after a snapped grasp: on-plane until the controller is lifted past
+                    # delta2, then the safe lift, then placement support.
+                    hs.block = held
+                    hs.grasp_offset = ee_now.inverse().compose(bp)
+                    hs.hold_pose = ee_now
+                    hs.snap_hand_z = float(user.p[2])
+                    hs.reindex = None
+                    hs.no_resnap = False
+                    self._go(hs, hand, "align_with_surface", "block grasped by hand (no Snap to Object)", t)
             if hs.state == "free":
                 if held is None and not grip and self._intends_pick(world, hand):
                     cands = [(float(np.linalg.norm(tb.pose.p - user.p)), n) for n, tb in world.blocks.items()
