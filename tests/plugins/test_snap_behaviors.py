@@ -200,3 +200,21 @@ def test_a_block_just_let_go_is_not_snapped_to_again_until_the_hand_moved_away()
     assert "approach_object" in later  # after released_clear_s (1.5 s) help is offered again
     states0, _, _ = run(released_clear_m=0.0, released_clear_s=0.0)
     assert "snap_to_object" in states0  # without the rule it snaps straight back onto it
+
+
+def test_a_block_grasped_by_hand_still_gets_placement_support():
+    """M3 without a pick intention offers no Snap to Object; once the person grasps the block
+    themselves, the placement behaviors take over as after a snapped grasp."""
+
+    def run(**params):
+        rig = Rig(mode="m2", **params)
+        rig.grasped["right"] = "b0"  # fingers closed on the block by hand
+        rig.tick(Pose((0.0, 0.5, 0.02), DOWN), grip=True)
+        for k in range(1, 12):  # then the person lifts it
+            rig.tick(Pose((0.0, 0.5, 0.02 + 0.01 * k), DOWN), grip=True)
+        return rig
+
+    rig = run()
+    assert rig.states()[:3] == ["align_with_surface", "unsnap_surface", "approach_surface"]
+    assert rig.events[0]["cause"] == "block grasped by hand (no Snap to Object)"
+    assert run(support_manual_grasps=False).states() == []
