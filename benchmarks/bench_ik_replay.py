@@ -25,6 +25,8 @@ VARIANTS = {
     "dls, joints 1+3, gain 0.3 (default)": {"ik_solver": "dls"},
     "dls, joints 1+3, gain 0.1": {"ik_solver": "dls", "ik_nullspace_gain": 0.1},
     "dls, joint 3 only, gain 0.3": {"ik_solver": "dls", "ik_nullspace_joints": [3]},
+    "dls default, no stall stop": {"ik_solver": "dls", "ik_stall_ratio": 100.0},
+    "dls default, no restart": {"ik_solver": "dls", "ik_restart_residual_m": 0.0},
 }
 
 
@@ -54,9 +56,21 @@ def main() -> int:
     rate = float(cfg.get("rate_hz", 20.0))
 
     print(f"replay of {args.log} ({len(df)} ticks, task {task.name}, seed {cfg.get('seed', 0)})")
-    print("| setting | pos median (m) | pos p90 (m) | ori median (deg) | ori p90 (deg) | clearance clips | wall s |")
-    print("|---|---|---|---|---|---|---|")
+    print("| setting | pos median (m) | pos p90 (m) | ori median (deg) | ori p90 (deg) | clearance clips | "
+          "Jacobians / tick | wall s |")
+    print("|---|---|---|---|---|---|---|---|")
+    import pybullet
+
+    real_jacobian = pybullet.calculateJacobian
+    n_jac = [0]
+
+    def counted_jacobian(*a, **kw):  # the DLS iterations, counted (one Jacobian per iteration)
+        n_jac[0] += 1
+        return real_jacobian(*a, **kw)
+
     for name, params in VARIANTS.items():
+        n_jac[0] = 0
+        pybullet.calculateJacobian = counted_jacobian
         robot = PybulletRobot(PybulletParams(**params))
         robot.connect(SessionContext(task=task, mode="m1", seed=int(cfg.get("seed", 0)), rate_hz=rate,
                                      retarget=None))
@@ -74,9 +88,10 @@ def main() -> int:
         wall = time.perf_counter() - t0
         clips = robot.safety_counts.get("clearance", 0)
         robot.close()
+        pybullet.calculateJacobian = real_jacobian
         p, o = np.asarray(e_pos), np.asarray(e_ori)
         print(f"| {name} | {np.median(p):.3f} | {np.percentile(p, 90):.3f} | {np.median(o):.1f} | "
-              f"{np.percentile(o, 90):.1f} | {clips} | {wall:.1f} |", flush=True)
+              f"{np.percentile(o, 90):.1f} | {clips} | {n_jac[0] / len(df):.1f} | {wall:.1f} |", flush=True)
     return 0
 
 

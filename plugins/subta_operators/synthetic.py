@@ -784,11 +784,7 @@ class SyntheticOperator(Operator):
         place = _pose(r_t, target.p).compose(hs.offset_actual)
         hs.place_ee = place
         # Lowest point of the carried block below the EE, in the place orientation.
-        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * self._half
-        block_in_ee = hs.offset_actual.inverse()
-        r_be = place.rotation @ block_in_ee.rotation
-        pts = place.p + (place.rotation @ block_in_ee.p) + corners @ r_be.T
-        hang = float(place.p[2] - pts[:, 2].min())
+        hang = self._hang(place, hs.offset_actual)
         tops = [0.0]
         for name, bp in self._blocks.items():
             if name == step.block:
@@ -845,16 +841,19 @@ class SyntheticOperator(Operator):
             self._correct_frame(step, bp)
         self._begin_next_step(hs, t)
 
+    def _hang(self, ee: Pose, offset: Pose) -> float:
+        """How far the lowest corner of a block held with ``offset`` (block -> EE) is below
+        the EE at pose ``ee``."""
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * self._half
+        block = ee.compose(offset.inverse())
+        return float(ee.p[2] - (block.p + corners @ block.rotation.T)[:, 2].min())
+
     def _start_setdown(self, hs: _Hand, t: float) -> None:
         step = hs.step
         assert step is not None and hs.offset_actual is not None
         self._event(t, "set_down", hand=hs.name, block=step.block, goal=step.goal_id)
-        # Lowest point of the carried block below the EE, as it is held now.
         ee = Pose(tuple(hs.p), tuple(hs.q))
-        block = ee.compose(hs.offset_actual.inverse())
-        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * self._half
-        low = float((block.p + corners @ block.rotation.T)[:, 2].min())
-        hang = float(hs.p[2]) - low
+        hang = self._hang(ee, hs.offset_actual)
         above = hs.home.copy()
         above[2] = max(float(hs.p[2]), hang + 0.06)
         hs.place_ee = _pose(ee.rotation, np.array([above[0], above[1], hang + self.params.release_clearance_m]))

@@ -305,12 +305,14 @@ class PybulletRobot(Robot):
                     self._detach(arm)
                 self._apply_gripper(arm)
         if moved:
+            before = {h: self._arms[h].q_cmd.copy() for h in moved}
             self._keep_clear(previous)
             for hand in moved:
                 arm = self._arms[hand]
-                # The clearance guard's escape and its partial moves come after the speed
-                # limit: bound the EE sweep once more, so the limit holds whatever they chose.
-                arm.q_cmd = self._limit_joint_step_by_ee_speed(arm, arm.q_cmd)
+                if not np.array_equal(arm.q_cmd, before[hand]):
+                    # The clearance guard's escape and partial moves come after the speed
+                    # limit: bound the EE step again, so the limit holds whatever they chose.
+                    arm.q_cmd = self._limit_joint_step_by_ee_speed(arm, arm.q_cmd)
                 seed = arm.q_cmd.copy()
                 # Null-space bias: the IK is local and warm-started, so the arm's redundant
                 # elbow rotation (joint 3) would drift; pull the seed a little toward the rest
@@ -643,20 +645,13 @@ class PybulletRobot(Robot):
         dmax = self.params.max_ee_speed_m_s * self._period
         x0 = self._fk(arm, q_act)
         step = q_new - q_act
-
-        def sweep(a: float) -> float:
-            # The EE's farthest point from where it is, along the joint move (not only at its
-            # end: a large joint move, e.g. onto another IK branch, can swing the hand out
-            # and back within one period).
-            return max(float(np.linalg.norm(self._fk(arm, q_act + a * s * step) - x0)) for s in (0.25, 0.5, 0.75, 1.0))
-
-        if sweep(1.0) <= dmax:
+        if float(np.linalg.norm(self._fk(arm, q_new) - x0)) <= dmax:
             return q_new
         self.safety_counts["ee_speed_joint"] += 1
         lo, hi = 0.0, 1.0
         for _ in range(10):
             mid = 0.5 * (lo + hi)
-            if sweep(mid) <= dmax:
+            if float(np.linalg.norm(self._fk(arm, q_act + mid * step) - x0)) <= dmax:
                 lo = mid
             else:
                 hi = mid

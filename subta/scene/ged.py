@@ -775,20 +775,25 @@ class _Solver:
             if choice >= 0:
                 used[choice] = True
 
+    def _split_components(self, nodes: list[int]) -> list[list[int]]:
+        """``nodes`` (in the current graph's search order) cut into its connected components:
+        a component starts at each node with no anchor."""
+        order, _ns, anchor = self.g1.structure()
+        at = {u: k for k, u in enumerate(order)}
+        comps: list[list[int]] = []
+        for u in nodes:
+            if not comps or anchor[at[u]] is None:
+                comps.append([u])
+            else:
+                comps[-1].append(u)
+        return comps
+
     def _greedy_components(self, phi: list[int], used: list[bool], nodes: list[int]) -> None:
         """Greedy incumbent for the components (``nodes``, consecutive in search order) that have
         no exact embedding: per component, one greedy pass from every free goal node with the
         first node's label (every free goal node if none has it); the best pass is kept."""
-        order, _ns, anchor = self.g1.structure()
-        at = {u: k for k, u in enumerate(order)}
         l1, l2 = self.g1.l, self.g2.l
-        start = 0
-        while start < len(nodes):
-            end = start + 1
-            while end < len(nodes) and anchor[at[nodes[end]]] is not None:
-                end += 1
-            comp = nodes[start:end]
-            start = end
+        for comp in self._split_components(nodes):
             lab = l1[comp[0]]
             roots = [v for v in range(self.g2.n) if not used[v] and l2[v] == lab] or \
                 [v for v in range(self.g2.n) if not used[v]]
@@ -946,18 +951,12 @@ class _Solver:
         the set-aside nodes go to their best free goal nodes. Returns the nodes of the
         components where that failed (for the greedy incumbent)."""
         g1, g2 = self.g1, self.g2
-        order, _ns, anchor = g1.structure()
+        order, _ns, _anchor = g1.structure()
         at = {u: k for k, u in enumerate(order)}
         labs2, attrs2 = set(g2.l), set(g2.edges.values())
         l1 = g1.l
         left: list[int] = []
-        start = 0
-        while start < len(nodes):
-            end = start + 1
-            while end < len(nodes) and anchor[at[nodes[end]]] is not None:
-                end += 1
-            comp = nodes[start:end]
-            start = end
+        for comp in self._split_components(nodes):
             odd = [u for u in comp if l1[u] not in labs2]
             bad = [(i, j) for (i, j), a in g1.edges.items() if a not in attrs2 and i in at and
                    at[i] >= at[comp[0]] and at[i] <= at[comp[-1]]]
