@@ -38,6 +38,9 @@ SAFETY_KEYS = ("invalid_target", "workspace", "ee_speed", "ee_angular_speed", "j
 _slerp = quat_slerp  # shared implementation in subta.geometry
 
 
+_EYE = [np.eye(k) for k in range(8)]
+
+
 class _Arm:
     """Per-arm state: body id, limits, last commanded target and joint targets."""
 
@@ -55,6 +58,8 @@ class _Arm:
         self.q_cmd = np.zeros(7)
         self.ik_seed: list[float] = []
         self.ik_goal: np.ndarray | None = None  # a better IK branch the arm is moving over to
+        self.blocked_ticks = 0  # control periods in a row the clearance guard shortened this arm's move
+        self.blocked_restart_at = -1e9  # sim time of the last restart tried for that reason
         self.closed = False
         self.finger_target = 0.04
         self.constraint: int | None = None
@@ -89,6 +94,7 @@ class PybulletRobot(Robot):
         self._blocks: dict[str, int] = {}
         self._block_names: dict[int, str] = {}
         self._period = 0.05
+        self._twin_q: dict[int, bytes] = {}  # kinematics twin body -> the joints it is at
         self.sim_time_s = 0.0
         self.initial_block_poses: dict[str, Pose] = {}
 
@@ -111,6 +117,7 @@ class PybulletRobot(Robot):
             raise RuntimeError("pybullet: could not start a DIRECT physics client")
         self._cid = cid
         self._kin_cid = p.connect(p.DIRECT)  # kinematics-only twin for the EE speed guard; never stepped
+        self._twin_q = {}
         self._period = 1.0 / float(ctx.rate_hz) if ctx.rate_hz else 0.05
         self.safety_counts = {k: 0 for k in SAFETY_KEYS}
         self.sim_time_s = 0.0
@@ -309,6 +316,7 @@ class PybulletRobot(Robot):
             self._keep_clear(previous)
             for hand in moved:
                 arm = self._arms[hand]
+                arm.blocked_ticks = 0 if np.array_equal(arm.q_cmd, before[hand]) else arm.blocked_ticks + 1
                 if not np.array_equal(arm.q_cmd, before[hand]):
                     # The clearance guard's escape and partial moves come after the speed
                     # limit: bound the EE step again, so the limit holds whatever they chose.
@@ -342,6 +350,17 @@ class PybulletRobot(Robot):
             q_alt, r_alt, lim_alt = self._solve_ik(arm, pos, q, rest, rest=rest, iterations=3 * prm.ik_iterations)
             if r_alt < 0.5 * resid:
                 self.safety_counts["ik_restart"] = self.safety_counts.get("ik_restart", 0) + 1
+                arm.ik_goal = q_alt
+                return q_alt, lim_alt
+        elif (prm.ik_blocked_restart_ticks > 0 and arm.blocked_ticks >= prm.ik_blocked_restart_ticks
+              and self.sim_time_s - arm.blocked_restart_at >= 1.0):
+            # The target is reachable on this branch, but the way there is blocked (an elbow on
+            # the table, a forearm against the other arm): another branch may reach it clear.
+            arm.blocked_restart_at = self.sim_time_s
+            q_alt, r_alt, lim_alt = self._solve_ik(arm, pos, q, rest, rest=rest, iterations=3 * prm.ik_iterations)
+            if (r_alt <= prm.ik_restart_residual_m and float(np.max(np.abs(q_alt - arm.q_cmd))) > 0.3
+                    and self._violation({h: (q_alt if a is arm else a.q_cmd) for h, a in self._arms.items()}) <= 1e-9):
+                self.safety_counts["ik_restart_blocked"] = self.safety_counts.get("ik_restart_blocked", 0) + 1
                 arm.ik_goal = q_alt
                 return q_alt, lim_alt
         return q_sol, at_limit
@@ -418,6 +437,7 @@ class PybulletRobot(Robot):
         zeros = [0.0] * 9
         w_rot = 0.1  # m per rad
         lam2 = 0.03 ** 2
+        damp = lam2 * _EYE[6]
         rb = arm.base_rot
         at_limit = False
         resid = math.inf
@@ -452,10 +472,10 @@ class PybulletRobot(Robot):
             dq = np.zeros(7)
             for _ in range(3):
                 jf = jac[:, free]
-                pinv = jf.T @ np.linalg.inv(jf @ jf.T + lam2 * np.eye(6))
+                pinv = jf.T @ np.linalg.inv(jf @ jf.T + damp)
                 d = pinv @ err
                 # Pull toward the rest posture in the null space (keeps the elbow up).
-                d += (np.eye(int(free.sum())) - pinv @ jf) @ (gain[free] * (rest[free] - qj[free]))
+                d += (_EYE[jf.shape[1]] - pinv @ jf) @ (gain[free] * (rest[free] - qj[free]))
                 dq = np.zeros(7)
                 dq[free] = d
                 blocked = free & (((qj + dq) < lo) & (dq < 0) & (qj <= lo + 1e-6) |
@@ -537,7 +557,8 @@ class PybulletRobot(Robot):
     def _keep_clear(self, previous: dict[str, np.ndarray]) -> None:
         """Shorten the joint moves so the arms keep clear of each other and of the table."""
         new = {h: a.q_cmd.copy() for h, a in self._arms.items()}
-        if self._violation(new) <= 1e-9:
+        v_new = self._violation(new)
+        if v_new <= 1e-9:
             return
         self.safety_counts["clearance"] += 1
         old = previous
@@ -546,7 +567,7 @@ class PybulletRobot(Robot):
             # Already too close: accept the move only if it does not make things worse; else
             # let each arm make its own move if that alone does not (so one arm can back
             # away while the other holds, instead of both freezing for good).
-            if self._violation(new) <= v_old:
+            if v_new <= v_old:
                 return
             keep = dict(old)
             for h in self._arms:
@@ -559,11 +580,13 @@ class PybulletRobot(Robot):
                 # Its own move makes things worse: back the hand straight up and away from
                 # the table and the other arm instead (a person would lift out too), so an
                 # arm that got too close is never held there for good.
-                trial[h] = self._escape(h, keep)
-                v = self._violation(trial)
-                if v < v_old:
-                    keep, v_old = trial, v
-                    self.safety_counts["clearance_escape"] = self.safety_counts.get("clearance_escape", 0) + 1
+                for cand in (self._escape(h, keep), self._shoulder_up(h, keep), self._toward_rest(h, keep)):
+                    trial[h] = cand
+                    v = self._violation(trial)
+                    if v < v_old:
+                        keep, v_old = trial, v
+                        self.safety_counts["clearance_escape"] = self.safety_counts.get("clearance_escape", 0) + 1
+                        break
             for h, a in self._arms.items():
                 a.q_cmd = keep[h].copy()
             return
@@ -594,14 +617,34 @@ class PybulletRobot(Robot):
             keep[h] = old[h] + lo_h * (new[h] - old[h])
             if lo_h < 1e-3:
                 # Stuck against the table or the other arm (the way to the target leads
-                # through it): back up and away instead, if that stays clear.
-                trial = dict(keep)
-                trial[h] = self._escape(h, keep)
-                if self._violation(trial) <= 1e-9:
-                    keep = trial
-                    self.safety_counts["clearance_escape"] = self.safety_counts.get("clearance_escape", 0) + 1
+                # through it): back up and away instead, if that stays clear; if lifting
+                # the hand does not clear it, raise the shoulder, or fold toward home.
+                for cand in (self._escape(h, keep), self._shoulder_up(h, keep), self._toward_rest(h, keep)):
+                    trial = dict(keep)
+                    trial[h] = cand
+                    if self._violation(trial) <= 1e-9:
+                        keep = trial
+                        self.safety_counts["clearance_escape"] = self.safety_counts.get("clearance_escape", 0) + 1
+                        break
         for h, a in self._arms.items():
             a.q_cmd = keep[h].copy()
+
+    def _shoulder_up(self, hand: str, qs: dict[str, np.ndarray]) -> np.ndarray:
+        """Joints with the shoulder (joint 2) one joint-speed-limited step back toward upright:
+        everything in front of the shoulder rises, an elbow resting on the table first."""
+        q = qs[hand].copy()
+        dq_max = self.params.max_joint_speed_rad_s * self._period
+        q[1] -= float(np.clip(q[1], -dq_max, dq_max))
+        return q
+
+    def _toward_rest(self, hand: str, qs: dict[str, np.ndarray]) -> np.ndarray:
+        """Joints one joint-speed-limited step from ``qs[hand]`` toward the home posture (elbow up):
+        the way out when lifting the hand does not lift an elbow off the table or the other arm."""
+        arm = self._arms[hand]
+        q = qs[hand]
+        rest = np.asarray(arm.ik_rest[:7], dtype=float)
+        dq_max = self.params.max_joint_speed_rad_s * self._period
+        return q + np.clip(rest - q, -dq_max, dq_max)
 
     def _escape(self, hand: str, qs: dict[str, np.ndarray]) -> np.ndarray:
         """Joints that move ``hand``'s EE 1.5 cm up and away from the other arm, same orientation."""
@@ -617,9 +660,17 @@ class PybulletRobot(Robot):
         return sol
 
     def _set_twin(self, twin: int, q: np.ndarray) -> None:
-        """Put the kinematics twin's arm joints at ``q`` (one call for all seven joints)."""
+        """Put the kinematics twin's arm joints at ``q`` (one call for all seven joints).
+
+        The twin's joints are only ever set here, so a call with the joints it already has
+        is skipped (the clearance and speed checks ask for the same posture several times).
+        """
+        key = np.asarray(q[:7], dtype=float).tobytes()
+        if self._twin_q.get(twin) == key:
+            return
         self._p.resetJointStatesMultiDof(twin, ARM_JOINTS, [[float(v)] for v in q[:7]],
                                          physicsClientId=self._kin_cid)
+        self._twin_q[twin] = key
 
     def _twin_pose(self, arm: _Arm, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """EE position and quaternion for arm joints ``q``, from the kinematics-only twin

@@ -88,7 +88,8 @@ class Recorder:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        table = pa.Table.from_pylist(self._rows)
+        cols = list(self._rows[0])
+        table = pa.Table.from_pydict({c: [r[c] for r in self._rows] for c in cols})
         tmp = self.log_dir / f".part-{self._part:05d}.tmp"
         pq.write_table(table, tmp)
         tmp.rename(self.log_dir / f"part-{self._part:05d}.parquet")  # atomic: readers never see half a part

@@ -20,7 +20,7 @@ import numpy as np
 
 from subta.config.loader import ResolvedConfig, resolve_components
 from subta.contracts import HANDS, RobotCommand, SessionContext, WorldState
-from subta.geometry import Pose
+from subta.geometry import Pose, quat_angle_deg
 from subta.metrics import box_angle_deg, placement_metrics
 from subta.session.recorder import Recorder
 from subta.session.retarget import Retarget
@@ -178,7 +178,10 @@ class Session:
                     else:
                         ref = rest[b]
                         moved = float(np.linalg.norm(pose.p - ref.p))
-                        if moved > MOVED_M or box_angle_deg(pose, ref) > 10.0:
+                        # box_angle_deg <= the plain quaternion angle (the identity is one
+                        # of the box's symmetries), so the cheap test settles most ticks.
+                        if moved > MOVED_M or (quat_angle_deg(pose.q, ref.q) > 10.0
+                                               and box_angle_deg(pose, ref) > 10.0):
                             knocked.append({"block": b, "t_s": round(t, 3)})
                             emit({"type": "knocked", "block": b, "moved_m": round(moved, 4)})
                             rest[b] = None
