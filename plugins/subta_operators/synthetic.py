@@ -125,6 +125,10 @@ class SyntheticParams(BaseModel):
         "means to put it (the robot did not follow the hand) makes them turn the hand by what they see, deg.")
     release_check_m: float = Field(
         0.02, ge=0, description="Likewise for a block held this far beside the spot (horizontally), m.")
+    release_gap_m: float = Field(
+        0.015, ge=0, description="Likewise for a block still held this far above where it should rest (a visible "
+        "gap under it: the robot did not follow the hand down); the person moves the hand down by the gap seen "
+        "(0: height is not checked), m.")
     max_release_adjustments: int = Field(
         2, ge=0, description="Such corrections before one release at most (0: the person lets go without looking).")
     aside_radius_m: float = Field(
@@ -903,12 +907,16 @@ class SyntheticOperator(Operator):
         r_err = (r_t @ s) @ bp.rotation.T
         ang = math.degrees(_rot_angle(r_t @ s, bp.rotation))
         dp = hs.target.p - bp.p
-        dp[2] = 0.0  # height is judged by contact, not by eye
-        if ang <= p.release_check_deg and float(np.linalg.norm(dp)) <= p.release_check_m:
+        gap = -float(dp[2])  # how far the block is still above where it should rest
+        dp[2] = 0.0
+        low = p.release_gap_m <= 0 or gap <= p.release_gap_m
+        if ang <= p.release_check_deg and float(np.linalg.norm(dp)) <= p.release_check_m and low:
             return False
+        if not low:
+            dp[2] = -gap  # a visible gap under the block: move the hand down by it
         hs.adjustments += 1
         self._event(t, "adjust", hand=hs.name, block=step.block, goal=step.goal_id,
-                    off_deg=round(ang, 2), off_m=round(float(np.linalg.norm(dp)), 4))
+                    off_deg=round(ang, 2), off_m=round(float(np.linalg.norm(dp[:2])), 4), gap_m=round(gap, 4))
         # Turn the hand about the block by the error seen, and shift it by the offset seen.
         r_hand = Pose((0.0, 0.0, 0.0), tuple(hs.q)).rotation
         p_new = bp.p + r_err @ (hs.p - bp.p) + dp

@@ -102,6 +102,9 @@ class SnapParams(BaseModel):
     use_intention: bool = Field(True, description="M3: gate behavior 1 by the intention estimate when there is one.")
     pick_threshold: float = Field(0.25, ge=0, le=1, description="M3: a hand intends to pick when the estimator's "
                                   "top action is pick-up or its pick-up probability is at least this.")
+    pick_hold_s: float = Field(0.5, ge=0, description="M3: Approach Object ends for want of a pick intention only "
+                               "once the estimate has shown none for this long (the estimate flickers from tick "
+                               "to tick; 0: it ends on the first tick without one).")
     use_plan: bool = Field(True, description="M3: snap placement to the planner's target pose when there is one.")
     reindex_on_grasp: bool = Field(
         True, description="After a snapped grasp, the EE follows the hand by the hand-to-EE offset it had at the grasp "
@@ -121,6 +124,7 @@ class HandState:
     last_user: Pose | None = None  # the operator's EE-mapped hand pose on the previous tick
     hand_vel: np.ndarray | None = None  # its velocity, m/s
     no_resnap: bool = False  # the operator left a surface snap: no new one until the block is let go
+    no_pick_since: float | None = None  # since when the intention estimate has shown no pick (M3)
     # Re-indexed hand-to-EE mapping while a block is held: the snap moved the EE to its grasp
     # pose, away from where the hand is, so from the grasp on the EE follows the hand by the
     # offset it had then (EE = hand * reindex), as a clutch does, instead of jumping back.
@@ -178,6 +182,7 @@ class SnapBehaviors:
                             "block": hs.block})
         hs.state = new
         hs.since_s = t
+        hs.no_pick_since = None
         if new == "free":
             hs.reindex = None
 
@@ -302,9 +307,16 @@ class SnapBehaviors:
                         self._go(hs, hand, "approach_object", "pick intention and block detected", t)
             if hs.state == "approach_object":
                 tb = world.blocks.get(hs.block or "")
-                if held is not None or grip or tb is None or not self._intends_pick(world, hand):
+                intends = self._intends_pick(world, hand)
+                if intends:
+                    hs.no_pick_since = None
+                elif hs.no_pick_since is None:
+                    hs.no_pick_since = t
+                if held is not None or grip or tb is None or (
+                        not intends and t - float(hs.no_pick_since or t) >= p.pick_hold_s - 1e-9):
                     self._go(hs, hand, "free", "intention to pick ended", t)
                     hs.block = None
+                    hs.no_pick_since = None
                 else:
                     # Re-aim at the nearest loose block while approaching.
                     cands = [(float(np.linalg.norm(b.pose.p - user.p)), n) for n, b in world.blocks.items()

@@ -218,3 +218,29 @@ def test_a_block_grasped_by_hand_still_gets_placement_support():
     assert rig.states()[:3] == ["align_with_surface", "unsnap_surface", "approach_surface"]
     assert rig.events[0]["cause"] == "block grasped by hand (no Snap to Object)"
     assert run(support_manual_grasps=False).states() == []
+
+
+def _m3_tick(rig, t, action, hand_pose):
+    obs = RobotObservation(ee=dict(rig.ee), gripper_width_m={h: 0.08 for h in HANDS}, joints={},
+                           grasped={h: None for h in HANDS}, blocks={"b0": rig.block})
+    w = WorldState(tick=int(round(t * 20)), t_s=t, robot=obs, blocks={"b0": TrackedBlock(rig.block)},
+                   intention={"right": {"action": action}, "left": {"action": "idle"}})
+    rig.b.adjust(w, RobotCommand({"left": rig.ee["left"], "right": hand_pose}, {"left": False, "right": False}))
+    return w.behaviors["right"]["state"]
+
+
+def test_m3_approach_outlasts_a_flickering_pick_estimate():
+    far = Pose((0, 0.5, 0.15), DOWN)  # within the approach radius, beyond delta1
+    for hold, expect in ((0.5, ["approach_object"] * 6 + ["free"]), (0.0, ["approach_object", "free"])):
+        rig = Rig(mode="m3", pick_hold_s=hold)
+        seen = [_m3_tick(rig, 0.05, "pick-up", far)]
+        # The estimate drops to withdraw and stays there: with a 0.5 s hold the approach
+        # survives the first 0.5 s of it (calls 0.1 s apart here), then ends.
+        for k in range(1, len(expect)):
+            seen.append(_m3_tick(rig, 0.05 + 0.1 * k, "withdraw", far))
+        assert seen == expect, (hold, seen)
+    # A flicker shorter than the hold changes nothing.
+    rig = Rig(mode="m3")
+    states = [_m3_tick(rig, 0.05 * (k + 1), a, far) for k, a in enumerate(
+        ["pick-up", "withdraw", "withdraw", "pick-up", "withdraw", "pick-up", "pick-up"])]
+    assert states == ["approach_object"] * 7

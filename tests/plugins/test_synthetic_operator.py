@@ -42,8 +42,12 @@ class FakeWorld:
     straight down onto the table or the highest block under its footprint."""
 
     def __init__(self, n_blocks: int, seed: int = 0, rate_hz: float = 20.0, refuse_grasps: int = 0,
-                 slip_after_ticks: int | None = None, held_tilt_deg: float = 0.0):
+                 slip_after_ticks: int | None = None, held_tilt_deg: float = 0.0, held_lift_m: float = 0.0):
         rng = np.random.default_rng(seed)
+        # While holding a block the EE stays this far above the command (a robot that does
+        # not follow the hand all the way down); drops records how far released blocks fell.
+        self.held_lift = held_lift_m
+        self.drops: list[float] = []
         # While holding a block the EE is turned this far about world x from the command (a
         # robot that does not follow the hand's orientation exactly).
         self.held_tilt = _rot_x_matrix(math.radians(held_tilt_deg))
@@ -120,6 +124,7 @@ class FakeWorld:
                 support = max(support, go.top)
         p = bp.p.copy()
         p[2] = support + g.half_world[2]
+        self.drops.append(float(bp.p[2] - p[2]))
         if self.shove_m:
             p[0] += self.shove_m
             self.shove_m = 0.0
@@ -130,7 +135,8 @@ class FakeWorld:
             self.ee[h] = retarget.hand_to_ee(out.hands[h].pose)
             if self.grasped[h] is not None:
                 e = self.ee[h]
-                self.ee[h] = Pose(tuple(e.p), tuple(quat_from_matrix(self.held_tilt @ e.rotation)))
+                self.ee[h] = Pose((e.p[0], e.p[1], e.p[2] + self.held_lift),
+                                  tuple(quat_from_matrix(self.held_tilt @ e.rotation)))
             close = out.hands[h].grip > 0.5
             if close and not self.closed[h]:
                 self._try_grasp(h)
@@ -406,3 +412,17 @@ def test_turns_the_hand_when_the_held_block_is_seen_tilted():
                           held_tilt_deg=8.0)
     assert not [e for e in op0.events if e["event"] == "adjust"]
     assert max(d for _, d in _errors(op0, world0, "tower").values()) > 5.0
+
+
+def test_lowers_the_hand_when_the_held_block_is_seen_above_its_spot():
+    """The robot keeps a held block 3 cm above the hand's command: the person sees the gap
+    under it before letting go and moves the hand down, so the block is not dropped."""
+    op, world, outs = _run("tower", EXACT, held_lift_m=0.03)
+    assert outs[-1].done
+    gaps = [e["gap_m"] for e in op.events if e["event"] == "adjust"]
+    assert gaps and all(g > 0.015 for g in gaps)
+    assert max(world.drops) < 0.01, world.drops
+    op0, world0, _ = _run("tower", SyntheticParams(noise_scale=0.0, tremor_scale=0.0, release_gap_m=0.0),
+                          held_lift_m=0.03)
+    assert not [e for e in op0.events if e["event"] == "adjust"]
+    assert min(world0.drops) > 0.02, world0.drops  # without the look, every block falls the 3 cm
