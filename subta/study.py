@@ -16,7 +16,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["StudySpec", "run_study", "summarise", "table_markdown"]
+__all__ = ["StudySpec", "run_study", "summarise", "table_markdown", "study_markdown"]
 
 
 @dataclass(frozen=True)
@@ -246,3 +246,14 @@ def plot_summary(results: list[dict], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def study_markdown(results: list[dict]) -> str:
+    """The three tables of a study: all sessions (Table III style), correctly placed blocks
+    only, and successful sessions only (the errors of the placements a session finished
+    with, apart from sessions that failed)."""
+    ok = [r for r in results if r["success"]]
+    out = table_markdown(summarise(results)) + "\n\nCorrectly placed blocks only:\n\n" + \
+        precision_markdown(precision_rows(results))
+    out += "\n\nSuccessful sessions only:\n\n" + (table_markdown(summarise(ok)) if ok else "(none)")
+    return out

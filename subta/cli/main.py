@@ -240,18 +240,14 @@ def cmd_study(args) -> int:
         StudySpec,
         load_results,
         plot_summary,
-        precision_markdown,
-        precision_rows,
         run_study,
+        study_markdown,
         summarise,
-        table_markdown,
     )
 
     if args.summarise:  # re-make the tables of an earlier study, run nothing
         results = [r for d in args.summarise for r in load_results(Path(d))]
-        md = table_markdown(summarise(results)) + "\n\nCorrectly placed blocks only:\n\n" + \
-            precision_markdown(precision_rows(results))
-        print(md)
+        print(study_markdown(results))
         if args.plot:
             plot_summary(results, Path(args.plot))
             print(f"\nwrote {args.plot}")
@@ -278,7 +274,7 @@ def cmd_study(args) -> int:
                      tuple(args.tasks_dir or []))
     results = run_study(spec, jobs=args.jobs)
     rows = summarise(results)
-    md = table_markdown(rows) + "\n\nCorrectly placed blocks only:\n\n" + precision_markdown(precision_rows(results))
+    md = study_markdown(results)
     (Path(args.output) / "table.md").write_text(md + "\n")
     (Path(args.output) / "summary.json").write_text(json.dumps(rows, indent=2))
     if args.plot:

@@ -69,3 +69,17 @@ def test_overall_over_the_papers_four_tasks_beside_the_overall_over_all():
     # With only the paper's tasks (or none of them) there is no second overall row.
     assert PAPER_OVERALL not in {r["task"] for r in summarise([res("arch", 0.01)])}
     assert PAPER_OVERALL not in {r["task"] for r in summarise([res("horse", 0.01)])}
+
+
+def test_study_tables_include_the_successful_sessions_only():
+    from subta.study import study_markdown
+
+    def res(task, ok, ori):
+        return {"task": task, "mode": "m1", "success": ok, "progress": 1.0 if ok else 0.5, "time_s": 10.0,
+                "pos_err_m": 0.01, "ori_err_deg": ori, "per_block": []}
+
+    md = study_markdown([res("arch", True, 2.0), res("arch", False, 90.0), res("arch", True, 4.0)])
+    head, ok_part = md.split("Successful sessions only:")
+    assert "| arch | M1 | 3 |" in head and "32.000" in head  # all sessions: (2 + 90 + 4) / 3
+    assert "| arch | M1 | 2 |" in ok_part and "| 3.000 ± " in ok_part  # the successful two: (2 + 4) / 2
+    assert "(none)" in study_markdown([res("arch", False, 90.0)])
