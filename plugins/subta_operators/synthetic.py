@@ -385,6 +385,8 @@ class SyntheticOperator(Operator):
     def reset(self, ctx: SessionContext, first: WorldState) -> None:
         p = self.params
         self._ctx = ctx
+        self._blocks: dict[str, Pose] = {}
+        self._prev_blocks: dict[str, Pose] = {}
         if p.subject is None:
             self.subject_id = int(ctx.seed) & 0xFFFFFFFF
             self.subject = sample_subject(self.subject_id, p.population_seed, p.population)
@@ -474,6 +476,7 @@ class SyntheticOperator(Operator):
 
     # -- helpers ----------------------------------------------------------------------------
     def _observe(self, world: WorldState) -> None:
+        self._prev_blocks = self._blocks  # what the person saw a tick ago
         self._blocks = {k: v.pose for k, v in world.blocks.items()}
         # What the digital twin shows: behavior states and highlights, the planner's target.
         self._support = {h: (world.behaviors.get(h) or {}) for h in HANDS}
@@ -909,7 +912,11 @@ class SyntheticOperator(Operator):
         dp = hs.target.p - bp.p
         gap = -float(dp[2])  # how far the block is still above where it should rest
         dp[2] = 0.0
-        low = p.release_gap_m <= 0 or gap <= p.release_gap_m
+        # A gap is judged on a block that has come to rest: one still coming down behind a
+        # lagging arm is seen above its spot a moment before it gets there.
+        prev = self._prev_blocks.get(step.block)
+        still = prev is not None and abs(float(bp.p[2]) - float(prev.p[2])) <= 0.002
+        low = p.release_gap_m <= 0 or gap <= p.release_gap_m or not still
         if ang <= p.release_check_deg and float(np.linalg.norm(dp)) <= p.release_check_m and low:
             return False
         if not low:

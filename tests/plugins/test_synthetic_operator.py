@@ -42,11 +42,18 @@ class FakeWorld:
     straight down onto the table or the highest block under its footprint."""
 
     def __init__(self, n_blocks: int, seed: int = 0, rate_hz: float = 20.0, refuse_grasps: int = 0,
-                 slip_after_ticks: int | None = None, held_tilt_deg: float = 0.0, held_lift_m: float = 0.0):
+                 slip_after_ticks: int | None = None, held_tilt_deg: float = 0.0, held_lift_m: float = 0.0,
+                 lag_ticks: int = 0, seen_lag_ticks: int = 0):
         rng = np.random.default_rng(seed)
         # While holding a block the EE stays this far above the command (a robot that does
         # not follow the hand all the way down); drops records how far released blocks fell.
         self.held_lift = held_lift_m
+        # The EE goes where the hand was this many ticks ago (a robot that lags the hand).
+        self.lag_ticks = lag_ticks
+        self._cmd_hist: dict[str, list] = {h: [] for h in HANDS}
+        # The blocks are reported as they were this many ticks ago (a tracker's latency).
+        self.seen_lag_ticks = seen_lag_ticks
+        self._seen_hist: list[dict[str, Pose]] = []
         self.drops: list[float] = []
         # While holding a block the EE is turned this far about world x from the command (a
         # robot that does not follow the hand's orientation exactly).
@@ -80,8 +87,9 @@ class FakeWorld:
             joints={h: [] for h in HANDS},
             grasped=dict(self.grasped),
         )
+        self._seen_hist = [*self._seen_hist, dict(self.blocks)][-(self.seen_lag_ticks + 1):]
         return WorldState(tick=self.tick, t_s=self.tick * self.dt, robot=robot,
-                          blocks={k: TrackedBlock(v) for k, v in self.blocks.items()})
+                          blocks={k: TrackedBlock(v) for k, v in self._seen_hist[0].items()})
 
     def _try_grasp(self, hand: str) -> None:
         if self.refuse_grasps > 0:
@@ -132,7 +140,9 @@ class FakeWorld:
 
     def step(self, out, retarget: Retarget) -> None:
         for h in HANDS:
-            self.ee[h] = retarget.hand_to_ee(out.hands[h].pose)
+            self._cmd_hist[h].append(retarget.hand_to_ee(out.hands[h].pose))
+            self._cmd_hist[h] = self._cmd_hist[h][-(self.lag_ticks + 1):]
+            self.ee[h] = self._cmd_hist[h][0]
             if self.grasped[h] is not None:
                 e = self.ee[h]
                 self.ee[h] = Pose((e.p[0], e.p[1], e.p[2] + self.held_lift),
@@ -426,3 +436,14 @@ def test_lowers_the_hand_when_the_held_block_is_seen_above_its_spot():
                           held_lift_m=0.03)
     assert not [e for e in op0.events if e["event"] == "adjust"]
     assert min(world0.drops) > 0.02, world0.drops  # without the look, every block falls the 3 cm
+
+
+def test_does_not_press_down_a_block_seen_late_while_it_still_comes_down():
+    """The arm lags the hand by 4 ticks and the person sees the blocks 4 ticks late: at the
+    end of the place move the held block is seen above its spot while it is still coming
+    down. A gap is only judged on a block at rest, so the hand is not pushed down after it
+    (judged on the stale view it went 2-4 cm too low and pressed the block into its support)."""
+    op, world, outs = _run("tower", EXACT, lag_ticks=4, seen_lag_ticks=4)
+    assert outs[-1].done
+    assert not [e for e in op.events if e["event"] == "adjust" and e.get("gap_m", 0.0) > 0.015]
+    assert min(world.drops) > -0.005, world.drops  # no block let go pressed below its rest
