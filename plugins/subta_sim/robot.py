@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -316,8 +317,9 @@ class PybulletRobot(Robot):
             self._keep_clear(previous)
             for hand in moved:
                 arm = self._arms[hand]
-                arm.blocked_ticks = 0 if np.array_equal(arm.q_cmd, before[hand]) else arm.blocked_ticks + 1
-                if not np.array_equal(arm.q_cmd, before[hand]):
+                guarded = not np.array_equal(arm.q_cmd, before[hand])
+                arm.blocked_ticks = arm.blocked_ticks + 1 if guarded else 0
+                if guarded:
                     # The clearance guard's escape and partial moves come after the speed
                     # limit: bound the EE step again, so the limit holds whatever they chose.
                     arm.q_cmd = self._limit_joint_step_by_ee_speed(arm, arm.q_cmd)
@@ -580,13 +582,9 @@ class PybulletRobot(Robot):
                 # Its own move makes things worse: back the hand straight up and away from
                 # the table and the other arm instead (a person would lift out too), so an
                 # arm that got too close is never held there for good.
-                for cand in (self._escape(h, keep), self._shoulder_up(h, keep), self._toward_rest(h, keep)):
-                    trial[h] = cand
-                    v = self._violation(trial)
-                    if v < v_old:
-                        keep, v_old = trial, v
-                        self.safety_counts["clearance_escape"] = self.safety_counts.get("clearance_escape", 0) + 1
-                        break
+                out = self._way_out(h, keep, lambda v, v_old=v_old: v < v_old)
+                if out is not None:
+                    keep, v_old = out
             for h, a in self._arms.items():
                 a.q_cmd = keep[h].copy()
             return
@@ -619,15 +617,23 @@ class PybulletRobot(Robot):
                 # Stuck against the table or the other arm (the way to the target leads
                 # through it): back up and away instead, if that stays clear; if lifting
                 # the hand does not clear it, raise the shoulder, or fold toward home.
-                for cand in (self._escape(h, keep), self._shoulder_up(h, keep), self._toward_rest(h, keep)):
-                    trial = dict(keep)
-                    trial[h] = cand
-                    if self._violation(trial) <= 1e-9:
-                        keep = trial
-                        self.safety_counts["clearance_escape"] = self.safety_counts.get("clearance_escape", 0) + 1
-                        break
+                out = self._way_out(h, keep, lambda v: v <= 1e-9)
+                if out is not None:
+                    keep = out[0]
         for h, a in self._arms.items():
             a.q_cmd = keep[h].copy()
+
+    def _way_out(self, hand: str, keep: dict[str, np.ndarray],
+                 accept: Callable[[float], bool]) -> tuple[dict[str, np.ndarray], float] | None:
+        """The first of the guard's ways out for ``hand`` (lift the hand, raise the shoulder,
+        step toward home) whose clearance violation ``accept`` takes, with that violation."""
+        for cand in (self._escape(hand, keep), self._shoulder_up(hand, keep), self._toward_rest(hand, keep)):
+            trial = {**keep, hand: cand}
+            v = self._violation(trial)
+            if accept(v):
+                self.safety_counts["clearance_escape"] = self.safety_counts.get("clearance_escape", 0) + 1
+                return trial, v
+        return None
 
     def _shoulder_up(self, hand: str, qs: dict[str, np.ndarray]) -> np.ndarray:
         """Joints with the shoulder (joint 2) one joint-speed-limited step back toward upright:

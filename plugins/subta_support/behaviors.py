@@ -313,10 +313,9 @@ class SnapBehaviors:
                 elif hs.no_pick_since is None:
                     hs.no_pick_since = t
                 if held is not None or grip or tb is None or (
-                        not intends and t - float(hs.no_pick_since or t) >= p.pick_hold_s - 1e-9):
+                        hs.no_pick_since is not None and t - hs.no_pick_since >= p.pick_hold_s - 1e-9):
                     self._go(hs, hand, "free", "intention to pick ended", t)
                     hs.block = None
-                    hs.no_pick_since = None
                 else:
                     # Re-aim at the nearest loose block while approaching.
                     cands = [(float(np.linalg.norm(b.pose.p - user.p)), n) for n, b in world.blocks.items()
