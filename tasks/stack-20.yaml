@@ -10,18 +10,18 @@ goals:
       - {id: l2_b, orientation: lie, rests_on: [l1_a, l1_b], front: perpendicular, offset_m: 0.025}
       - {id: l3_a, orientation: lie, rests_on: [l2_a, l2_b], front: perpendicular, offset_m: -0.025}
       - {id: l3_b, orientation: lie, rests_on: [l2_a, l2_b], front: perpendicular, offset_m: 0.025}
-      - {id: l4_a, orientation: lie, rests_on: [l3_a, l3_b], front: perpendicular, offset_m: -0.025}
-      - {id: l4_b, orientation: lie, rests_on: [l3_a, l3_b], front: perpendicular, offset_m: 0.025}
-      - {id: l5_a, orientation: lie, rests_on: [l4_a, l4_b], front: perpendicular, offset_m: -0.025}
-      - {id: l5_b, orientation: lie, rests_on: [l4_a, l4_b], front: perpendicular, offset_m: 0.025}
+      - {id: l4_a, orientation: lie, rests_on: [l3_a, l3_b], front: perpendicular, offset_m: 0.025}
+      - {id: l4_b, orientation: lie, rests_on: [l3_a, l3_b], front: perpendicular, offset_m: -0.025}
+      - {id: l5_a, orientation: lie, rests_on: [l4_a, l4_b], front: perpendicular, offset_m: 0.025}
+      - {id: l5_b, orientation: lie, rests_on: [l4_a, l4_b], front: perpendicular, offset_m: -0.025}
       - {id: l6_a, orientation: lie, rests_on: [l5_a, l5_b], front: perpendicular, offset_m: -0.025}
       - {id: l6_b, orientation: lie, rests_on: [l5_a, l5_b], front: perpendicular, offset_m: 0.025}
       - {id: l7_a, orientation: lie, rests_on: [l6_a, l6_b], front: perpendicular, offset_m: -0.025}
       - {id: l7_b, orientation: lie, rests_on: [l6_a, l6_b], front: perpendicular, offset_m: 0.025}
-      - {id: l8_a, orientation: lie, rests_on: [l7_a, l7_b], front: perpendicular, offset_m: -0.025}
-      - {id: l8_b, orientation: lie, rests_on: [l7_a, l7_b], front: perpendicular, offset_m: 0.025}
-      - {id: l9_a, orientation: lie, rests_on: [l8_a, l8_b], front: perpendicular, offset_m: -0.025}
-      - {id: l9_b, orientation: lie, rests_on: [l8_a, l8_b], front: perpendicular, offset_m: 0.025}
+      - {id: l8_a, orientation: lie, rests_on: [l7_a, l7_b], front: perpendicular, offset_m: 0.025}
+      - {id: l8_b, orientation: lie, rests_on: [l7_a, l7_b], front: perpendicular, offset_m: -0.025}
+      - {id: l9_a, orientation: lie, rests_on: [l8_a, l8_b], front: perpendicular, offset_m: 0.025}
+      - {id: l9_b, orientation: lie, rests_on: [l8_a, l8_b], front: perpendicular, offset_m: -0.025}
       - {id: l10_a, orientation: lie, rests_on: [l9_a, l9_b], front: perpendicular, offset_m: -0.025}
       - {id: l10_b, orientation: lie, rests_on: [l9_a, l9_b], front: perpendicular, offset_m: 0.025}
 notes: >

@@ -108,6 +108,10 @@ class SyntheticParams(BaseModel):
     max_grasp_retries: int = Field(
         3, ge=0, description="Failed grasps (or drops) of one block before the person takes another block.")
     max_blocks_per_step: int = Field(3, ge=1, description="Blocks tried for one step before the step is given up.")
+    handover_gap_m: float = Field(
+        0.10, ge=0, description="A grasp that failed because the robot's gripper never came this close to the hand "
+        "(the arm could not reach the block), on a block across the midline, is handed over to the other hand "
+        "once per step; it sets down a block it holds for a later step first (0: never hand over).")
     tolerance_m: float = Field(
         0.04, gt=0, description="Position error of a placed block the person notices as wrong, m.")
     tolerance_deg: float = Field(15.0, gt=0, description="Orientation error the person notices as wrong, deg.")
@@ -288,6 +292,7 @@ class _Step:
     repairs: int = 0
     disturbed_seen_t: float | None = None  # when the person will notice that it was disturbed
     repair: bool = False  # re-placing its own block (not choosing another)
+    handed_over: bool = False  # the other hand took this step after this hand's arm could not reach
 
 
 @dataclass
@@ -760,10 +765,41 @@ class SyntheticOperator(Operator):
             self._zone = None
         self._begin_next_step(hs, t)
 
+    def _hand_over(self, hs: _Hand, t: float) -> bool:
+        """The gripper never got near the hand (the arm cannot reach a block on the other
+        side): the person gives this block to the other hand, and this hand goes on."""
+        step = hs.step
+        p = self.params
+        assert step is not None
+        if p.handover_gap_m <= 0 or step.handed_over or step.block is None:
+            return False
+        bp = self._blocks.get(step.block)
+        gap = float(np.linalg.norm(self._actual_ee(hs).p - hs.p))
+        sign = -1.0 if hs.name == "left" else 1.0
+        if bp is None or gap < p.handover_gap_m or sign * float(bp.p[0]) >= 0.0:
+            return False
+        other = self._hands["right" if hs.name == "left" else "left"]
+        step.handed_over = True
+        step.hand = other.name
+        step.status = "pending"
+        step.repair = True  # the other hand fetches this very block
+        other.queue = sorted(set(other.queue) | {step.index})
+        self._event(t, "hand_over", hand=hs.name, to=other.name, block=step.block, goal=step.goal_id,
+                    gap_m=round(gap, 3))
+        if self._zone == hs.name:
+            self._zone = None
+        hs.grip = 0.0
+        self._begin_next_step(hs, t)
+        if other.step is None and other.phase in ("home", "idle"):
+            self._begin_next_step(other, t)
+        return True
+
     def _retry(self, hs: _Hand, t: float, why: str) -> None:
         """A grasp failed or the block was lost: open, wait, reach for it again."""
         step = hs.step
         assert step is not None
+        if why == "grasp_failed" and self._hand_over(hs, t):
+            return
         hs.retries += 1
         hs.grip = 0.0
         self._event(t, why, hand=hs.name, block=step.block, goal=step.goal_id, retries=hs.retries)

@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from subta.contracts import SessionContext, WorldState
 from subta.geometry import Pose, rotation_z, yaw_of
-from subta.scene.ged import GedCosts, GedResult, ged, prepare
+from subta.scene.ged import GedCosts, GedResult, edge_subst_cost, ged, node_subst_cost, prepare
 from subta.scene.graph import BlockGeometry, SceneGraphParams, scene_graph
 
 __all__ = ["GedPlannerParams", "GedPlanner", "plan_scene", "current_graph", "graph_to_json"]
@@ -41,6 +41,14 @@ class GedPlannerParams(BaseModel):
         "the variant's task in world.intention['task'] (p = 1 when there is no estimate).")
     max_expansions: int | None = Field(
         None, ge=1, description="Search budget per goal; None keeps the distance exact (the default).")
+    reread_max_nodes: int = Field(
+        6, ge=0, description="Identical blocks make some structures readable in several ways at the same edit cost "
+        "(two blocks at right angles are a handle and its crossbar, or a crossbar and its prong): with at most this "
+        "many goal nodes, every reading of the placed blocks that costs no more is tried and the one whose goal "
+        "poses fit the blocks best is kept (0: keep the search's first optimum).")
+    reread_gain_m: float = Field(
+        0.01, ge=0, description="... a reading replaces the search's only if it fits the placed blocks this much "
+        "better (summed centre distances, m).")
 
 
 def _sg_params(p: GedPlannerParams) -> SceneGraphParams:
@@ -110,12 +118,80 @@ def _frame(anchor: str, placed: list[str], mapping: dict, cur_poses: dict[str, P
     return best
 
 
+def _induced_cost(sig: dict, placed: list[str], g, gg, costs: GedCosts) -> float:
+    """Edit cost of reading the placed blocks as goal nodes ``sig``, over their own nodes
+    and the edges among them."""
+    c = 0.0
+    for b in placed:
+        c += node_subst_cost(g.nodes[b], gg.nodes[sig[b]], costs)
+    for a in placed:
+        for b in placed:
+            if a == b:
+                continue
+            e1, e2 = g.has_edge(a, b), gg.has_edge(sig[a], sig[b])
+            if e1 and e2:
+                c += min(edge_subst_cost(g.edges[a, b]["attr"], gg.edges[sig[a], sig[b]]["attr"], costs),
+                         costs.edge_del + costs.edge_ins)
+            elif e1:
+                c += costs.edge_del
+            elif e2:
+                c += costs.edge_ins
+    return c
+
+
+def _fit(sig: dict, anchor: str, placed: list[str], cur_poses, goal_poses, size_m) -> float:
+    fr = _frame(anchor, placed, sig, cur_poses, goal_poses, size_m)
+    return sum(float(np.linalg.norm(fr.compose(goal_poses[sig[b]]).p - cur_poses[b].p)) for b in placed)
+
+
+def _reread(mapping: dict, anchor: str, placed: list[str], reserved: set, g, gg, cur_poses, goal_poses,
+            params: "GedPlannerParams", size_m) -> dict:
+    """Of the readings of the placed blocks as goal nodes that cost no more than the
+    search's, the one whose goal poses (in the frame of the anchor) fit the blocks best."""
+    import itertools
+
+    nodes = [n for n in goal_poses if n not in reserved]
+    if len(placed) < 2 or len(goal_poses) > params.reread_max_nodes:
+        return mapping
+    order = [anchor, *sorted(b for b in placed if b != anchor)]
+    base = {b: mapping[b] for b in order}
+    base_cost = _induced_cost(base, order, g, gg, params.costs)
+    base_fit = _fit(base, anchor, order, cur_poses, goal_poses, size_m)
+    best = (base_fit - params.reread_gain_m, base)
+    for perm in itertools.permutations(nodes, len(order)):
+        sig = dict(zip(order, perm, strict=True))
+        if sig == base or _induced_cost(sig, order, g, gg, params.costs) > base_cost + 1e-9:
+            continue
+        f = _fit(sig, anchor, order, cur_poses, goal_poses, size_m)
+        if f < best[0] - 1e-9:
+            best = (f, sig)
+    sig = best[1]
+    if sig is base:
+        return mapping
+    # the other blocks take over the nodes the placed ones gave up
+    freed = [n for n in base.values() if n not in sig.values()]
+    out = {}
+    for b, n in mapping.items():
+        if b in sig:
+            out[b] = sig[b]
+        elif n in sig.values():
+            out[b] = freed.pop(0) if freed else None
+        else:
+            out[b] = n
+    return {b: n for b, n in out.items() if n is not None}
+
+
 def plan_scene(cur_graph, cur_poses: dict[str, Pose], all_poses: dict[str, Pose], goals: list, params: GedPlannerParams,
-               size_m, intention: Any = None, hints: dict | None = None, origin: Pose | None = None) -> dict:
+               size_m, intention: Any = None, hints: dict | None = None, origin: Pose | None = None,
+               placed_order: list[str] | None = None) -> dict:
     """The plan for one scene. ``goals``: [(task name, GoalVariant, PreparedGraph)].
 
     ``cur_poses``: poses in ``cur_graph``; ``all_poses``: every tracked block (held ones
     too, they are candidates to place). ``origin``: the frame used while nothing is placed.
+    ``placed_order``: blocks in the order they were first set down after being carried
+    (the planner's memory); the earliest one still correctly in the structure anchors the
+    frame, as the first placed block does in the paper and in ``subta.metrics``. Without
+    it (a single state, ``subta plan``) the anchor is the earliest goal node in build order.
     """
     probs = {}
     if isinstance(intention, dict) and isinstance(intention.get("task"), dict):
@@ -133,7 +209,7 @@ def plan_scene(cur_graph, cur_poses: dict[str, Pose], all_poses: dict[str, Pose]
     score, task_name, variant, prepared, res = best
     if hints is not None:
         hints[(task_name, variant.name)] = res.mapping
-    step = _next_step(cur_graph, cur_poses, all_poses, variant, res, params, origin, size_m)
+    step = _next_step(cur_graph, cur_poses, all_poses, variant, res, params, origin, size_m, placed_order)
     return {
         "distance": res.distance,
         "exact": res.exact,
@@ -148,10 +224,17 @@ def plan_scene(cur_graph, cur_poses: dict[str, Pose], all_poses: dict[str, Pose]
 
 
 def _next_step(g, cur_poses, all_poses, variant, res: GedResult, params: GedPlannerParams, origin: Pose | None,
-               size_m) -> dict:
+               size_m, placed_order: list[str] | None = None) -> dict:
     gg = variant.graph
     order = list(variant.poses)  # build order
     rank = {n: i for i, n in enumerate(order)}
+    first = {b: i for i, b in enumerate(placed_order or [])}
+
+    def anchor_key(c: str) -> tuple:
+        # the first block set down anchors the frame (its yaw and place carry the whole
+        # structure: a later block read as the anchor turns the frame by its own error)
+        return (first.get(c, len(first)), rank[mapping[c]])
+
     mapping = {c: t for c, t in res.mapping.items() if t is not None}
     # Blocks touched by a costly edit: node substitution, edge deletion or substitution.
     bad: set[str] = set()
@@ -174,10 +257,9 @@ def _next_step(g, cur_poses, all_poses, variant, res: GedResult, params: GedPlan
     origin = origin or Pose(tuple(params.assembly_spot_m))
     structure: set[str] = set()
     anchor = None
-    cands = sorted((c for c in mapping if c in good_edge_nodes and c not in bad), key=lambda c: rank[mapping[c]])
+    cands = sorted((c for c in mapping if c in good_edge_nodes and c not in bad), key=anchor_key)
     if not cands:  # no correct relation yet: a matched block related to another matched (misplaced) one
-        cands = sorted((c for c in mapping if c not in bad and any(n in mapping for n in und[c])),
-                       key=lambda c: rank[mapping[c]])
+        cands = sorted((c for c in mapping if c not in bad and any(n in mapping for n in und[c])), key=anchor_key)
     if cands:
         anchor = cands[0]
         import networkx as nx
@@ -194,6 +276,12 @@ def _next_step(g, cur_poses, all_poses, variant, res: GedResult, params: GedPlan
     placed = [c for c in structure if c in mapping and c not in bad]
     misplaced = sorted((c for c in structure if c in bad and c in mapping), key=lambda c: rank[mapping[c]])
     carried = [all_poses[c] for c in all_poses if c not in cur_poses]  # held blocks (not resting)
+    reread = False
+    if anchor is not None and len(placed) >= 2 and params.reread_max_nodes > 0:
+        new = _reread(mapping, anchor, placed, {mapping[c] for c in misplaced}, g, gg, cur_poses, variant.poses,
+                      params, size_m)
+        reread = new != mapping
+        mapping = new
     if anchor is not None and structure == {anchor} and carried and params.disambiguate_anchor:
         # One block down is any goal node of its kind: take the reading under which a slot
         # that could be built next lies nearest a block a hand is carrying (the person's
@@ -270,6 +358,8 @@ def _next_step(g, cur_poses, all_poses, variant, res: GedResult, params: GedPlan
         "anchor_block": anchor,
         "placed": sorted(placed),
         "misplaced": misplaced,
+        "reading": {c: mapping[c] for c in sorted(placed)},
+        "reread": reread,
         "done": res.distance == 0.0 and not misplaced,
     }
 
@@ -286,6 +376,8 @@ class GedPlanner:
         self._plan: dict | None = None
         self.hints: dict = {}
         self.recomputed = 0
+        self._carried: set[str] = set()  # blocks seen in the air (held) and not yet set down
+        self.placed_order: list[str] = []  # blocks in the order they were first set down
 
     def reset(self, ctx: SessionContext) -> None:
         self.set_task(ctx.task)
@@ -296,6 +388,8 @@ class GedPlanner:
         self._key = None
         self._plan = None
         self.hints = {}
+        self._carried = set()
+        self.placed_order = []
 
     def plan(self, world: WorldState) -> dict | None:
         if self.task is None:
@@ -309,11 +403,16 @@ class GedPlanner:
         if isinstance(world.intention, dict) and isinstance(world.intention.get("task"), dict):
             probs = tuple(sorted((str(k), round(float(v), 2)) for k, v in world.intention["task"].items()))
         held = tuple(sorted(set(all_poses) - set(poses)))
+        for b in sorted(self._carried - set(held)):
+            if b in poses and b not in self.placed_order:
+                self.placed_order.append(b)
+        # (a block the tracker lost while it was carried stays carried until seen again)
+        self._carried = set(held) | {b for b in self._carried if b not in all_poses}
         key = (_labels_key(g), probs, held)
         if key == self._key and self._plan is not None:
             return self._plan
         self._key = key
         self.recomputed += 1
         self._plan = plan_scene(g, poses, all_poses, self.goals, self.params, self.task.size_m, world.intention,
-                                self.hints)
+                                self.hints, placed_order=self.placed_order)
         return self._plan

@@ -13,9 +13,13 @@
   (``b``'s long horizontal axis against ``a``'s); ``pos_parent`` 1 center, 2 left,
   3 right; ``pos_neighbor`` 1 left, 2 right.
 
-Left and right are measured along ``a``'s own long horizontal axis (left is its negative
-side), so ``h`` does not change when the whole scene is translated or rotated about the
-vertical axis. The same function runs on goal poses and on tracked poses.
+Left and right are measured along ``a``'s long horizontal axis (left is its negative
+side), with that axis pointed into a fixed half-turn of the table's frame (heading in
+[-45, 135) degrees). A box looks the same turned by 180 degrees, so the sign of its own
+axis is arbitrary (it depends on how the block was grasped, or on what the tracker
+reports); read along the pointed axis, ``h`` does not change when a block is replaced by a
+symmetric copy of itself, nor when the scene is translated or turned about the vertical
+by less than 45 degrees. The same function runs on goal poses and on tracked poses.
 """
 
 from __future__ import annotations
@@ -99,6 +103,15 @@ def _footprint_separation(a: BlockGeometry, b: BlockGeometry) -> float:
     return best
 
 
+_CUT = math.radians(-45.0)
+
+
+def pointed_axis(u: np.ndarray) -> np.ndarray:
+    """``u`` or ``-u``, whichever heads into [-45, 135) degrees (see the module doc)."""
+    a = math.atan2(float(u[1]), float(u[0]))
+    return u if _CUT - 1e-9 <= a < math.pi + _CUT - 1e-9 else -u
+
+
 def _front(a: BlockGeometry, b: BlockGeometry) -> int:
     return 1 if abs(float(a.u @ b.u)) >= _COS45 else 2
 
@@ -122,7 +135,7 @@ def scene_graph(
             ga, gb = geo[a], geo[b]
             sep = _footprint_separation(ga, gb)
             if abs(gb.bottom - ga.top) <= params.contact_tol_m and sep < -1e-4:
-                offset = float((gb.c - ga.c) @ ga.u)
+                offset = float((gb.c - ga.c) @ pointed_axis(ga.u))
                 if abs(offset) < params.center_tol_m:
                     pos = 1
                 else:
@@ -141,9 +154,10 @@ def scene_graph(
             if sep > params.neighbor_gap_m:
                 continue
             d = gb.c - ga.c
-            along = float(d @ ga.u)
+            ua = pointed_axis(ga.u)
+            along = float(d @ ua)
             if abs(along) < params.center_tol_m:
-                along = float(d @ ga.v)
+                along = float(d @ np.array([-ua[1], ua[0], 0.0]))
             side = 2 if along > 0 else 1
             g.add_edge(a, b, attr=(gb.orientation, _front(ga, gb), 0, side), kind="neighbor")
     if params.table_z_m is not None:

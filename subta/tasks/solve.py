@@ -14,7 +14,7 @@ import numpy as np
 
 from subta.errors import Problem
 from subta.geometry import Pose, quat_from_rpy, rotation_z
-from subta.scene.graph import BlockGeometry, SceneGraphParams, scene_graph
+from subta.scene.graph import BlockGeometry, SceneGraphParams, pointed_axis, scene_graph
 from subta.tasks.schema import (
     FRONTS,
     NEIGHBOR_SIDES,
@@ -128,8 +128,12 @@ def solve_goal(goal: Goal, size_m: tuple[float, float, float]) -> tuple[dict[str
                 yaw_b = yaw[ref] + turn
                 rot = orientation_rotation(blk.orientation, yaw_b)
                 probe = BlockGeometry(Pose.from_matrix(rot, np.zeros(3)), size_m)
-                ext_child = probe.extent_along(gr.u)
-                ext_ref = gr.extent_along(gr.u)
+                # left/right/offset along the reference's long axis, pointed as h reads it
+                # (subta.scene.graph.pointed_axis: a box's own axis sign is arbitrary)
+                gu = pointed_axis(gr.u)
+                gv = np.array([-gu[1], gu[0], 0.0])
+                ext_child = probe.extent_along(gu)
+                ext_ref = gr.extent_along(gu)
                 if blk.parents:
                     parents = [geo[p] for p in blk.parents]
                     base = np.mean([p.c for p in parents], axis=0)
@@ -143,14 +147,14 @@ def solve_goal(goal: Goal, size_m: tuple[float, float, float]) -> tuple[dict[str
                             shift = -abs(mag) if at == "left" else abs(mag)
                     elif blk.offset_m is not None:
                         shift = blk.offset_m
-                    centre = base + shift * gr.u + blk.lateral_m * gr.v
+                    centre = base + shift * gu + blk.lateral_m * gv
                     centre[2] = top + hh
                 else:
                     sign = 1.0 if blk.side == "right" else -1.0
                     dist = (ext_ref + ext_child) / 2 + blk.gap_m
                     if blk.offset_m is not None:
                         dist = abs(blk.offset_m)
-                    centre = gr.c + sign * dist * gr.u + blk.lateral_m * gr.v
+                    centre = gr.c + sign * dist * gu + blk.lateral_m * gv
                     centre[2] = gr.bottom + hh
             pose = Pose.from_matrix(rot, centre)
         if j == 0:

@@ -163,3 +163,49 @@ def test_bad_state_file_exits_2_with_location(tmp_path, capsys, text, line, fiel
     assert str(state) in err
     if line is not None:
         assert f"{state}:{line}" in err and f"field '{field}'" in err
+
+
+def _turned(p: Pose, yaw: float) -> Pose:
+    """``p`` turned about its own vertical axis (by pi: the same box, a symmetric copy)."""
+    return Pose(p.position, tuple(quat_multiply(p.q, quat_from_rpy(0, 0, yaw))))
+
+
+def test_a_prong_set_down_the_other_way_round_is_still_a_prong():
+    """tuningfork-ly M3 seed 2: the person laid prong_b turned by 180 degrees (the same box)
+    and then the crossbar. h read left and right along each block's own axis, so the planner
+    took the prong for the crossbar and showed a prong slot turned by 90 degrees. Two blocks
+    at right angles are also, at the same edit cost, a handle and its crossbar: the reading
+    whose goal poses fit the blocks is the one kept."""
+    goal = LIB.get("tuningfork-ly").goals[0]
+    built = transform({"b3": _turned(goal.poses["prong_b"], math.pi), "b2": goal.poses["crossbar"]}, YAW, AT)
+    scene = {**built, **loose_band(["b0", "b1"], random.Random(3), spacing_m=0.3)}
+    plan = planner("tuningfork-ly").plan(world(scene))
+    assert plan["reading"] == {"b2": "crossbar", "b3": "prong_b"}
+    slots = {f["node"]: f["pose"] for f in plan["frontier"]}
+    assert set(slots) == {"handle", "prong_a"}
+    for node, pose in slots.items():
+        close(pose, transform({"x": goal.poses[node]}, YAW, AT)["x"])
+
+
+def test_the_first_block_set_down_anchors_the_frame():
+    """snake M3 seed 7: the tail, placed last of three and turned by 9 degrees, anchored the
+    frame (it is first in build order), which swung the head's target 7 cm sideways. The
+    block set down first anchors it, as in the paper and in subta.metrics."""
+    goal = LIB.get("snake").goals[0]
+    exact = transform(goal.poses, YAW, AT)
+    p = planner("snake")
+    order = [("b0", "body_2"), ("b1", "body_1"), ("b2", "tail")]
+    scene = dict(loose_band(["b0", "b1", "b2", "b3"], random.Random(4)))
+    for name, node in order:
+        scene[name] = Pose((0.3, 0.3, 0.2))  # carried
+        p.plan(world(scene))
+        scene[name] = _turned(exact[node], math.radians(9.0)) if node == "tail" else exact[node]
+        plan = p.plan(world(scene))
+    assert p.placed_order == ["b0", "b1", "b2"]
+    assert plan["anchor_block"] == "b0"
+    assert plan["next_goal_node"] == "head"
+    close(plan["next_target_pose"], exact["head"], tol_m=2e-3, tol_deg=1.0)
+    # without the memory (a single state, as `subta plan` sees it) the tail anchors
+    single = planner("snake").plan(world(scene))
+    assert single["anchor_block"] == "b2"
+    assert np.linalg.norm(np.asarray(single["next_target_pose"][:3]) - exact["head"].p) > 0.03

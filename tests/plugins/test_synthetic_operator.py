@@ -43,8 +43,11 @@ class FakeWorld:
 
     def __init__(self, n_blocks: int, seed: int = 0, rate_hz: float = 20.0, refuse_grasps: int = 0,
                  slip_after_ticks: int | None = None, held_tilt_deg: float = 0.0, held_lift_m: float = 0.0,
-                 lag_ticks: int = 0, seen_lag_ticks: int = 0):
+                 lag_ticks: int = 0, seen_lag_ticks: int = 0, reach_x: dict[str, float] | None = None):
         rng = np.random.default_rng(seed)
+        # An arm that cannot reach across: the right EE stops where it was when sent left of
+        # reach_x["right"] (the left one right of reach_x["left"]), as a real arm at full stretch.
+        self.reach_x = reach_x or {}
         # While holding a block the EE stays this far above the command (a robot that does
         # not follow the hand all the way down); drops records how far released blocks fell.
         self.held_lift = held_lift_m
@@ -142,7 +145,10 @@ class FakeWorld:
         for h in HANDS:
             self._cmd_hist[h].append(retarget.hand_to_ee(out.hands[h].pose))
             self._cmd_hist[h] = self._cmd_hist[h][-(self.lag_ticks + 1):]
-            self.ee[h] = self._cmd_hist[h][0]
+            lim = self.reach_x.get(h)
+            want = self._cmd_hist[h][0]
+            if lim is None or (want.p[0] >= lim if h == "right" else want.p[0] <= lim):
+                self.ee[h] = want
             if self.grasped[h] is not None:
                 e = self.ee[h]
                 self.ee[h] = Pose((e.p[0], e.p[1], e.p[2] + self.held_lift),
@@ -447,3 +453,23 @@ def test_does_not_press_down_a_block_seen_late_while_it_still_comes_down():
     assert outs[-1].done
     assert not [e for e in op.events if e["event"] == "adjust" and e.get("gap_m", 0.0) > 0.015]
     assert min(world.drops) > -0.005, world.drops  # no block let go pressed below its rest
+
+
+def test_hands_a_block_the_arm_cannot_reach_to_the_other_hand():
+    """tuningfork-ly M1/M3 seed 2: the right arm could not reach a prong lying far on the
+    left; the person tried four times, gave the step up and left the fork unfinished. They
+    now see the gripper stay far from their hand and give the block to the left hand."""
+    kw = dict(world_seed=1, reach_x={"right": 0.0}, max_ticks=20 * 300)
+    op, world, outs = _run("tuningfork-ly", EXACT, **kw)
+    kinds = [e["event"] for e in op.events]
+    over = [e for e in op.events if e["event"] == "hand_over"]
+    assert len(over) == 1 and over[0]["hand"] == "right" and over[0]["to"] == "left"
+    assert over[0]["gap_m"] >= EXACT.handover_gap_m
+    assert "give_up_step" not in kinds and outs[-1].done
+    for gid, (e_m, e_deg) in _errors(op, world, "tuningfork-ly").items():
+        assert e_m < 0.005 and e_deg < 2.0, (gid, e_m, e_deg)
+    # the same person who never hands over gives the step up
+    op, _, outs = _run("tuningfork-ly", SyntheticParams(noise_scale=0.0, tremor_scale=0.0, handover_gap_m=0.0), **kw)
+    kinds = [e["event"] for e in op.events]
+    assert "hand_over" not in kinds and "give_up_step" in kinds
+    assert sum(v is not None for v in op.assignment.values()) < 4
