@@ -145,7 +145,7 @@ def _fit(sig: dict, anchor: str, placed: list[str], cur_poses, goal_poses, size_
 
 
 def _reread(mapping: dict, anchor: str, placed: list[str], reserved: set, g, gg, cur_poses, goal_poses,
-            params: "GedPlannerParams", size_m) -> dict:
+            params: GedPlannerParams, size_m) -> dict:
     """Of the readings of the placed blocks as goal nodes that cost no more than the
     search's, the one whose goal poses (in the frame of the anchor) fit the blocks best."""
     import itertools
