@@ -46,6 +46,14 @@ class GedPlannerParams(BaseModel):
         "(two blocks at right angles are a handle and its crossbar, or a crossbar and its prong): with at most this "
         "many goal nodes, every reading of the placed blocks that costs no more is tried and the one whose goal "
         "poses fit the blocks best is kept (0: keep the search's first optimum).")
+    rest_average: int = Field(
+        40, ge=1, description="A resting block's pose is the mean of up to this many tracked poses since it came to "
+        "rest (the tracker's noise averages out of the frame and the targets; 1: the latest pose only).")
+    rest_tol_m: float = Field(0.004, gt=0, description="... it counts as resting while it stays this close to that "
+                              "mean (and within 2 degrees of it).")
+    refresh_ticks: int = Field(10, ge=0, description="With the scene graph unchanged, the next step (frame, target "
+                               "poses) is derived again from the newest poses every this many ticks, without a new "
+                               "search (0: only when the graph changes).")
     reread_gain_m: float = Field(
         0.01, ge=0, description="... a reading replaces the search's only if it fits the placed blocks this much "
         "better (summed centre distances, m).")
@@ -183,7 +191,7 @@ def _reread(mapping: dict, anchor: str, placed: list[str], reserved: set, g, gg,
 
 def plan_scene(cur_graph, cur_poses: dict[str, Pose], all_poses: dict[str, Pose], goals: list, params: GedPlannerParams,
                size_m, intention: Any = None, hints: dict | None = None, origin: Pose | None = None,
-               placed_order: list[str] | None = None) -> dict:
+               placed_order: list[str] | None = None, memo: dict | None = None) -> dict:
     """The plan for one scene. ``goals``: [(task name, GoalVariant, PreparedGraph)].
 
     ``cur_poses``: poses in ``cur_graph``; ``all_poses``: every tracked block (held ones
@@ -192,20 +200,28 @@ def plan_scene(cur_graph, cur_poses: dict[str, Pose], all_poses: dict[str, Pose]
     (the planner's memory); the earliest one still correctly in the structure anchors the
     frame, as the first placed block does in the paper and in ``subta.metrics``. Without
     it (a single state, ``subta plan``) the anchor is the earliest goal node in build order.
+    ``memo``: with ``memo["chosen"]`` set (the search result of an earlier call on the same
+    labels) the search is skipped and only the step is derived from the new poses; the
+    chosen result is stored there.
     """
-    probs = {}
-    if isinstance(intention, dict) and isinstance(intention.get("task"), dict):
-        probs = {str(k): float(v) for k, v in intention["task"].items()}
-    p1 = prepare(cur_graph)
-    best = None
-    for task_name, variant, prepared in goals:
-        hint = (hints or {}).get((task_name, variant.name))
-        res = ged(p1, prepared, params.costs, hint=hint, max_expansions=params.max_expansions)
-        p = probs.get(task_name, 1.0) if probs else 1.0
-        score = res.distance + params.intention_weight * (1.0 - p)
-        if best is None or score < best[0] - 1e-9:
-            best = (score, task_name, variant, prepared, res)
-    assert best is not None
+    if memo is not None and memo.get("chosen") is not None:
+        best = memo["chosen"]
+    else:
+        probs = {}
+        if isinstance(intention, dict) and isinstance(intention.get("task"), dict):
+            probs = {str(k): float(v) for k, v in intention["task"].items()}
+        p1 = prepare(cur_graph)
+        best = None
+        for task_name, variant, prepared in goals:
+            hint = (hints or {}).get((task_name, variant.name))
+            res = ged(p1, prepared, params.costs, hint=hint, max_expansions=params.max_expansions)
+            p = probs.get(task_name, 1.0) if probs else 1.0
+            score = res.distance + params.intention_weight * (1.0 - p)
+            if best is None or score < best[0] - 1e-9:
+                best = (score, task_name, variant, prepared, res)
+        assert best is not None
+        if memo is not None:
+            memo["chosen"] = best
     score, task_name, variant, prepared, res = best
     if hints is not None:
         hints[(task_name, variant.name)] = res.mapping
@@ -378,6 +394,9 @@ class GedPlanner:
         self.recomputed = 0
         self._carried: set[str] = set()  # blocks seen in the air (held) and not yet set down
         self.placed_order: list[str] = []  # blocks in the order they were first set down
+        self._rest: dict[str, tuple[np.ndarray, np.ndarray, int]] = {}  # block -> (mean p, mean q, n)
+        self._memo: dict = {}
+        self._since = 0  # ticks since the step was last derived
 
     def reset(self, ctx: SessionContext) -> None:
         self.set_task(ctx.task)
@@ -390,6 +409,9 @@ class GedPlanner:
         self.hints = {}
         self._carried = set()
         self.placed_order = []
+        self._rest = {}
+        self._memo = {}
+        self._since = 0
 
     def plan(self, world: WorldState) -> dict | None:
         if self.task is None:
@@ -397,7 +419,7 @@ class GedPlanner:
             if ctx_task is None:
                 return None
             self.set_task(ctx_task)
-        all_poses = {n: tb.pose for n, tb in world.blocks.items()}
+        all_poses = self._averaged({n: tb.pose for n, tb in world.blocks.items()})
         g, poses = current_graph(all_poses, self.task.size_m, self.sg)
         probs = None
         if isinstance(world.intention, dict) and isinstance(world.intention.get("task"), dict):
@@ -409,10 +431,41 @@ class GedPlanner:
         # (a block the tracker lost while it was carried stays carried until seen again)
         self._carried = set(held) | {b for b in self._carried if b not in all_poses}
         key = (_labels_key(g), probs, held)
+        self._since += 1
         if key == self._key and self._plan is not None:
-            return self._plan
-        self._key = key
-        self.recomputed += 1
+            if not self.params.refresh_ticks or self._since < self.params.refresh_ticks:
+                return self._plan
+        else:
+            self._key = key
+            self._memo = {}
+            self.recomputed += 1
+        self._since = 0
         self._plan = plan_scene(g, poses, all_poses, self.goals, self.params, self.task.size_m, world.intention,
-                                self.hints, placed_order=self.placed_order)
+                                self.hints, placed_order=self.placed_order, memo=self._memo)
         return self._plan
+
+    def _averaged(self, raw: dict[str, Pose]) -> dict[str, Pose]:
+        """Resting blocks at the mean of their tracked poses since they came to rest."""
+        p = self.params
+        out = {}
+        for n, pose in raw.items():
+            pos, q = np.asarray(pose.p, dtype=float), np.asarray(pose.q, dtype=float)
+            prev = self._rest.get(n)
+            if prev is not None and p.rest_average > 1:
+                mp, mq, k = prev
+                if float(mq @ q) < 0.0:
+                    q = -q
+                if float(np.linalg.norm(pos - mp)) < p.rest_tol_m and abs(float(mq @ q)) > math.cos(
+                        math.radians(1.0)):  # half-angle: 2 degrees apart
+                    k = min(k + 1, p.rest_average)
+                    mp = mp + (pos - mp) / k
+                    mq = mq + (q - mq) / k
+                    mq = mq / np.linalg.norm(mq)
+                    self._rest[n] = (mp, mq, k)
+                    out[n] = Pose(tuple(mp), tuple(mq))
+                    continue
+            self._rest[n] = (pos, q, 1)
+            out[n] = pose
+        for n in set(self._rest) - set(raw):
+            del self._rest[n]
+        return out
