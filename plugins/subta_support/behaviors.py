@@ -85,8 +85,9 @@ class SnapParams(BaseModel):
         True, description="A block grasped without Snap to Object (by hand) still gets the placement behaviors "
         "(Approach / Snap to Surface, Release); off: only snapped grasps do.")
     released_clear_m: float = Field(
-        0.08, ge=0, description="The block a hand has just let go is not offered to Approach/Snap to Object again "
-        "until the hand is this far from where it let go (the withdrawal must not snap back onto it and knock it) ...")
+        0.08, ge=0, description="After a hand lets go of a block it is offered no block for Approach/Snap to Object "
+        "until it is this far from where it let go (the withdrawal must not snap back onto that block, nor onto the "
+        "one under or beside it, and knock them) ...")
     released_clear_s: float = Field(1.5, ge=0, description="... or this long after the release, s.")
     snap_done_m: float = Field(0.006, gt=0, description="Snap to Object is done when the EE is this close to the grasp pose.")
     unsnap_dist_m: float = Field(0.10, gt=0, description="Moving the controller this far sideways from a snap "
@@ -245,6 +246,22 @@ class SnapBehaviors:
                 best_z, best_name, best_geo = o.top, name, o
         return best_z, best_name, best_geo
 
+    def _supporting(self, world: WorldState) -> set[str]:
+        """Blocks with another block resting on their top face."""
+        geo = {n: BlockGeometry(tb.pose, tuple(self.size)) for n, tb in world.blocks.items()}
+        out = set()
+        for a, ga in geo.items():
+            for b, gb in geo.items():
+                if a == b or abs(gb.bottom - ga.top) > 0.015:
+                    continue
+                # b's centre over a's footprint (a's own axes)
+                d = gb.c[:2] - ga.c[:2]
+                if abs(float(d @ ga.u[:2])) <= 0.5 * ga.extent_along(ga.u) and \
+                        abs(float(d @ ga.v[:2])) <= 0.5 * ga.extent_along(ga.v):
+                    out.add(a)
+                    break
+        return out
+
     def _ee_for_block(self, hs: HandState, block_pose: Pose) -> Pose:
         assert hs.grasp_offset is not None
         return block_pose.compose(hs.grasp_offset.inverse())
@@ -259,6 +276,7 @@ class SnapBehaviors:
         grip_out = dict(cmd.gripper_closed)
         taken = {hs.block for hs in self.hands.values() if hs.block}
         plan = world.plan if (self.mode == "m3" and self.params.use_plan and isinstance(world.plan, dict)) else None
+        supports: set[str] | None = None  # blocks another block rests on (computed when needed)
         for hand in HANDS:
             hs = self.hands[hand]
             user = cmd.ee_target[hand]
@@ -297,9 +315,14 @@ class SnapBehaviors:
                     hs.no_resnap = False
                     self._go(hs, hand, "align_with_surface", "block grasped by hand (no Snap to Object)", t)
             if hs.state == "free":
-                if held is None and not grip and self._intends_pick(world, hand):
+                # Not while the hand withdraws from a block it has just let go (it would snap onto
+                # that block or the one under or beside it), and never onto a block that carries
+                # another one (it is part of the structure, not a block to pick up).
+                if held is None and not grip and hs.released is None and self._intends_pick(world, hand):
+                    if supports is None:
+                        supports = self._supporting(world)
                     cands = [(float(np.linalg.norm(tb.pose.p - user.p)), n) for n, tb in world.blocks.items()
-                             if n not in taken and n != skip and tb.pose.p[2] < 0.25]
+                             if n not in taken and n not in supports and tb.pose.p[2] < 0.25]
                     cands = [c for c in cands if c[0] < p.approach_radius_m]
                     if cands:
                         hs.block = min(cands)[1]
@@ -318,8 +341,11 @@ class SnapBehaviors:
                     hs.block = None
                 else:
                     # Re-aim at the nearest loose block while approaching.
+                    if supports is None:
+                        supports = self._supporting(world)
                     cands = [(float(np.linalg.norm(b.pose.p - user.p)), n) for n, b in world.blocks.items()
-                             if (n not in taken or n == hs.block) and n != skip and b.pose.p[2] < 0.25]
+                             if (n not in taken or n == hs.block) and n != skip and n not in supports
+                             and b.pose.p[2] < 0.25]
                     if cands:
                         hs.block = min(cands)[1]
                         tb = world.blocks[hs.block]

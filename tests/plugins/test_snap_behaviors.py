@@ -18,22 +18,24 @@ TASK = TaskLibrary().get("arch")
 class Rig:
     """A world with one block on the table and a perfect robot: the EE goes where commanded."""
 
-    def __init__(self, mode="m2", plan=None, **params):
+    def __init__(self, mode="m2", plan=None, extra=None, **params):
         self.b = SnapBehaviors(SnapParams(**params))
         self.b.reset(SessionContext(task=TASK, mode=mode, seed=0, rate_hz=20.0, retarget=None))
         self.block = Pose((0.0, 0.5, 0.015))
         self.ee = {h: Pose((0.3 * (1 if h == "right" else -1), 0.3, 0.25), DOWN) for h in HANDS}
         self.grasped = {h: None for h in HANDS}
         self.plan = plan
+        self.extra = dict(extra or {})  # more blocks, by name
         self.t = 0.0
         self.events = []
 
     def tick(self, right_pose, grip=False):
         self.t += 0.05
+        blocks = {"b0": self.block, **self.extra}
         obs = RobotObservation(ee=dict(self.ee), gripper_width_m={h: 0.0 if self.grasped[h] else 0.08 for h in HANDS},
-                               joints={}, grasped=dict(self.grasped), blocks={"b0": self.block})
-        world = WorldState(tick=int(self.t * 20), t_s=self.t, robot=obs, blocks={"b0": TrackedBlock(self.block)},
-                           plan=self.plan)
+                               joints={}, grasped=dict(self.grasped), blocks=blocks)
+        world = WorldState(tick=int(self.t * 20), t_s=self.t, robot=obs,
+                           blocks={n: TrackedBlock(p) for n, p in blocks.items()}, plan=self.plan)
         cmd = RobotCommand(ee_target={"left": self.ee["left"], "right": right_pose},
                            gripper_closed={"left": False, "right": grip})
         out = self.b.adjust(world, cmd)
@@ -200,6 +202,26 @@ def test_a_block_just_let_go_is_not_snapped_to_again_until_the_hand_moved_away()
     assert "approach_object" in later  # after released_clear_s (1.5 s) help is offered again
     states0, _, _ = run(released_clear_m=0.0, released_clear_s=0.0)
     assert "snap_to_object" in states0  # without the rule it snaps straight back onto it
+
+
+def test_no_snap_onto_the_block_under_one_just_let_go_nor_onto_any_block_that_carries_one():
+    """tower M2 seed 0: the right hand let go of level 3 on level 2; on the next tick Snap to
+    Object drove the open gripper onto level 2 under it and knocked the tower apart."""
+    top = Pose((0.0, 0.5, 0.045), tuple(quat_from_rpy(0, 0, math.pi / 2)))  # crosswise on b0
+    rig = Rig(extra={"b1": top})
+    rig.grasped["right"] = "b1"
+    near = Pose((0.0, 0.5, 0.07), DOWN)
+    rig.tick(near, grip=True)
+    rig.grasped["right"] = None  # let go of b1 on b0
+    for _ in range(5):
+        rig.tick(near)
+    assert "approach_object" not in rig.states()
+    # later, with the hand well away and back: b0 (it carries b1) is never offered, b1 is
+    for k in range(40):
+        rig.tick(Pose((0.0, 0.5, 0.07 + 0.01 * k), DOWN))
+    rig.tick(Pose((0.0, 0.5, 0.2), DOWN))
+    blocks = [e["block"] for e in rig.events if e["type"] == "behavior" and e["to"] == "approach_object"]
+    assert blocks and set(blocks) == {"b1"}
 
 
 def test_a_block_grasped_by_hand_still_gets_placement_support():
