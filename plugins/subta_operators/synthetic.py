@@ -123,7 +123,10 @@ class SyntheticParams(BaseModel):
         "relative to placing it on the table: the support's edges are a direct visual reference.")
     correction_p: float = Field(
         0.6, ge=0, le=1, description="Probability that the person corrects a block noticed as wrong.")
-    max_corrections: int = Field(1, ge=0, description="Corrections of one block at most.")
+    correction_p_gross: float = Field(
+        0.9, ge=0, le=1, description="... and one off by more than twice the tolerance (position or orientation): "
+        "a block clearly out of place is rarely let be.")
+    max_corrections: int = Field(2, ge=0, description="Corrections of one block at most.")
     release_check_deg: float = Field(
         5.0, ge=0, description="Before letting go, a block in the gripper turned more than this from where the person "
         "means to put it (the robot did not follow the hand) makes them turn the hand by what they see, deg.")
@@ -868,8 +871,9 @@ class SyntheticOperator(Operator):
             # it toppled (a leg that fell over, a lintel that slid off its supports).
             self._retry(hs, t, "placement_failed")
             return
+        gross = err_m > 2.0 * p.tolerance_m or err_deg > 2.0 * p.tolerance_deg
         if bad and step.corrections < p.max_corrections and \
-                self._rng_move.random() < p.correction_p:
+                self._rng_move.random() < (p.correction_p_gross if gross else p.correction_p):
             step.corrections += 1
             hs.retries = 0
             self._event(t, "correct", hand=hs.name, block=step.block, goal=step.goal_id)
