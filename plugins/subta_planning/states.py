@@ -59,7 +59,9 @@ def add_loose(poses: dict[str, Pose], rng: random.Random, n: int = 2) -> dict[st
 
 
 def loose_band(names: list[str], rng: random.Random, spacing_m: float = 0.20) -> dict[str, Pose]:
-    """Blocks lying flat in a pick-up band in front of the structure, 20 cm apart (no relations)."""
+    """Blocks lying flat in a pick-up band in front of the structure, 20 cm apart, at random
+    headings. 15 cm blocks at random headings can come within `h`'s neighbour gap, so some
+    of them are related (the benchmark's `partial+loose` states rely on that)."""
     out = {}
     cols = 6
     for i, n in enumerate(names):
