@@ -1,6 +1,7 @@
 """Benchmark: the exact GED kernel (subta.scene.ged) against networkx.graph_edit_distance.
 
     .venv/bin/python benchmarks/bench_ged.py [--reps 20] [--nx-reps 5] [--nx-timeout 2] [--repeat 5] [--seed 0]
+        [--tasks stack-20] [--cases misplaced] [--per-case]
 
 Per task size (horse: 5, wall-12: 12, stack-20: 20 blocks) and case type (states derived
 from the goal, see plugins/subta_planning/states.py) it prints the kernel's median, p99
@@ -49,6 +50,9 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=5,
                     help="kernel calls per case; its time is their median (the first, cold one is also reported)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--cases", nargs="*", default=None,
+                    help="only these case types (the states are drawn as in a full run, so they are the same)")
+    ap.add_argument("--per-case", action="store_true", help="also print each case's median time")
     args = ap.parse_args()
     if args.repeat < 1:
         ap.error("--repeat must be at least 1")
@@ -66,6 +70,8 @@ def main() -> int:
             t_ged, t_cold, t_nx, ratio, ratio_cold, not_exact, nx_total = [], [], [], [], [], 0, 0
             for rep in range(args.reps):
                 g1 = scene_graph(make_case(kind, goal.poses, rng), task.size_m, GOAL_GRAPH_PARAMS)
+                if args.cases is not None and kind not in args.cases:
+                    continue  # drawn all the same, so the states of the other case types stay the same
                 calls = []
                 for _ in range(args.repeat):
                     t0 = time.perf_counter()
@@ -74,6 +80,8 @@ def main() -> int:
                     if calls[-1] > 0.05:  # slow calls: their median would not differ, save the time
                         break
                 dt = float(np.median(calls))
+                if args.per_case:
+                    print(f"  {name} {kind} #{rep}: {1e3 * dt:.2f} ms, distance {res.distance}", flush=True)
                 t_ged.append(dt)
                 t_cold.append(calls[0])
                 not_exact += not res.exact
@@ -88,6 +96,8 @@ def main() -> int:
                         ratio_cold.append(tn / calls[0])
                         if d < res.distance - 1e-9:
                             print(f"  !! networkx below the kernel on {name}/{kind}: {d} < {res.distance}")
+            if args.cases is not None and kind not in args.cases:
+                continue
             g = np.array(t_ged) * 1e3
             gc = np.array(t_cold) * 1e3
             rows.append((name, str(len(goal.poses)), kind, str(len(g)), f"{np.median(g):.3f}",
