@@ -8,6 +8,7 @@ derives the next step from the optimal mapping. docs/planner.md describes the ru
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 from typing import Any
@@ -57,6 +58,9 @@ class GedPlannerParams(BaseModel):
     reread_gain_m: float = Field(
         0.01, ge=0, description="... a reading replaces the search's only if it fits the placed blocks this much "
         "better (summed centre distances, m).")
+
+
+_COS_1DEG = math.cos(math.radians(1.0))  # quaternion dot of two poses 2 degrees apart (half-angle)
 
 
 def _sg_params(p: GedPlannerParams) -> SceneGraphParams:
@@ -156,11 +160,9 @@ def _reread(mapping: dict, anchor: str, placed: list[str], reserved: set, g, gg,
             params: GedPlannerParams, size_m) -> dict:
     """Of the readings of the placed blocks as goal nodes that cost no more than the
     search's, the one whose goal poses (in the frame of the anchor) fit the blocks best."""
-    import itertools
-
-    nodes = [n for n in goal_poses if n not in reserved]
     if len(placed) < 2 or len(goal_poses) > params.reread_max_nodes:
         return mapping
+    nodes = [n for n in goal_poses if n not in reserved]
     order = [anchor, *sorted(b for b in placed if b != anchor)]
     base = {b: mapping[b] for b in order}
     base_cost = _induced_cost(base, order, g, gg, params.costs)
@@ -293,7 +295,7 @@ def _next_step(g, cur_poses, all_poses, variant, res: GedResult, params: GedPlan
     misplaced = sorted((c for c in structure if c in bad and c in mapping), key=lambda c: rank[mapping[c]])
     carried = [all_poses[c] for c in all_poses if c not in cur_poses]  # held blocks (not resting)
     reread = False
-    if anchor is not None and len(placed) >= 2 and params.reread_max_nodes > 0:
+    if anchor is not None:
         new = _reread(mapping, anchor, placed, {mapping[c] for c in misplaced}, g, gg, cur_poses, variant.poses,
                       params, size_m)
         reread = new != mapping
@@ -455,8 +457,7 @@ class GedPlanner:
                 mp, mq, k = prev
                 if float(mq @ q) < 0.0:
                     q = -q
-                if float(np.linalg.norm(pos - mp)) < p.rest_tol_m and abs(float(mq @ q)) > math.cos(
-                        math.radians(1.0)):  # half-angle: 2 degrees apart
+                if float(np.linalg.norm(pos - mp)) < p.rest_tol_m and abs(float(mq @ q)) > _COS_1DEG:
                     k = min(k + 1, p.rest_average)
                     mp = mp + (pos - mp) / k
                     mq = mq + (q - mq) / k

@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cached_property
 
 import networkx as nx
 import numpy as np
@@ -76,6 +77,16 @@ class BlockGeometry:
         self.v = np.array([-self.u[1], self.u[0], 0.0])
         corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
         self.corners_xy = (self.c + corners @ self.r.T)[:, :2]
+
+    @cached_property
+    def pu(self) -> np.ndarray:
+        """``u`` pointed as ``h`` reads left and right (see the module doc, ``pointed_axis``)."""
+        return pointed_axis(self.u)
+
+    @cached_property
+    def pv(self) -> np.ndarray:
+        """``pu`` turned by +90 degrees about the vertical."""
+        return np.array([-self.pu[1], self.pu[0], 0.0])
 
     @property
     def orientation(self) -> int:
@@ -135,7 +146,7 @@ def scene_graph(
             ga, gb = geo[a], geo[b]
             sep = _footprint_separation(ga, gb)
             if abs(gb.bottom - ga.top) <= params.contact_tol_m and sep < -1e-4:
-                offset = float((gb.c - ga.c) @ pointed_axis(ga.u))
+                offset = float((gb.c - ga.c) @ ga.pu)
                 if abs(offset) < params.center_tol_m:
                     pos = 1
                 else:
@@ -154,10 +165,9 @@ def scene_graph(
             if sep > params.neighbor_gap_m:
                 continue
             d = gb.c - ga.c
-            ua = pointed_axis(ga.u)
-            along = float(d @ ua)
+            along = float(d @ ga.pu)
             if abs(along) < params.center_tol_m:
-                along = float(d @ np.array([-ua[1], ua[0], 0.0]))
+                along = float(d @ ga.pv)
             side = 2 if along > 0 else 1
             g.add_edge(a, b, attr=(gb.orientation, _front(ga, gb), 0, side), kind="neighbor")
     if params.table_z_m is not None:

@@ -14,7 +14,7 @@ import numpy as np
 
 from subta.errors import Problem
 from subta.geometry import Pose, quat_from_rpy, rotation_z
-from subta.scene.graph import BlockGeometry, SceneGraphParams, pointed_axis, scene_graph
+from subta.scene.graph import BlockGeometry, SceneGraphParams, scene_graph
 from subta.tasks.schema import (
     FRONTS,
     NEIGHBOR_SIDES,
@@ -130,8 +130,7 @@ def solve_goal(goal: Goal, size_m: tuple[float, float, float]) -> tuple[dict[str
                 probe = BlockGeometry(Pose.from_matrix(rot, np.zeros(3)), size_m)
                 # left/right/offset along the reference's long axis, pointed as h reads it
                 # (subta.scene.graph.pointed_axis: a box's own axis sign is arbitrary)
-                gu = pointed_axis(gr.u)
-                gv = np.array([-gu[1], gu[0], 0.0])
+                gu, gv = gr.pu, gr.pv
                 ext_child = probe.extent_along(gu)
                 ext_ref = gr.extent_along(gu)
                 if blk.parents:
