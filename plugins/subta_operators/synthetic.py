@@ -138,6 +138,14 @@ class SyntheticParams(BaseModel):
         "(0: height is not checked), m.")
     max_release_adjustments: int = Field(
         2, ge=0, description="Such corrections before one release at most (0: the person lets go without looking).")
+    release_max_gap_m: float = Field(
+        0.04, ge=0, description="After those corrections, a block still held this far above its spot (the arm is "
+        "held up: the other arm or the table is in the way) is not dropped: the person lifts it, waves the other "
+        "hand out of the way and places it again (0: they let go wherever it is), m.")
+    release_max_off_m: float = Field(
+        0.06, ge=0, description="Likewise for a block still held this far beside its spot (horizontally), m.")
+    max_place_tries: int = Field(
+        2, ge=0, description="Such second tries of one placement at most; after them the person lets go.")
     aside_radius_m: float = Field(
         0.20, ge=0, description="A hand that holds a block and waits for its turn while it is within this distance "
         "of the assembly's centre first moves out of the way, to its own side (0: it waits where it is), m.")
@@ -338,6 +346,7 @@ class _Hand:
     snap_seen_t: float | None = None  # when the person noticed the current snap
     adjustments: int = 0  # corrections of the hand before this release
     aside: bool = False  # holding the block out of the other hand's way while waiting
+    place_tries: int = 0  # placements begun again because the block was held up far from its spot
 
 
 # Behavior states (plugins/subta_support) in which the system, not the hand, drives the gripper.
@@ -826,6 +835,7 @@ class SyntheticOperator(Operator):
             sym = min(_SYMS, key=lambda s: _rot_angle(target.rotation @ s @ hs.offset_actual.rotation, ref))
         hs.target = target
         hs.adjustments = 0
+        hs.place_tries = 0
         r_t = target.rotation @ sym
         place = _pose(r_t, target.p).compose(hs.offset_actual)
         hs.place_ee = place
@@ -971,10 +981,43 @@ class SyntheticOperator(Operator):
         return True
 
     def _in_the_way(self, hs: _Hand) -> bool:
-        """Whether a waiting hand is near the assembly, where the other hand has to work."""
+        """Whether a waiting hand is near the assembly, where the other hand has to work, or
+        reaches across the midline into the other arm's half of the table."""
         centre = self._frame.p[:2] + self._frame.rotation[:2, :2] @ np.mean(
             [self._goal.poses[s.goal_id].p[:2] for s in self._steps], axis=0)
-        return float(np.linalg.norm(hs.p[:2] - centre)) < self.params.aside_radius_m
+        if float(np.linalg.norm(hs.p[:2] - centre)) < self.params.aside_radius_m:
+            return True
+        sign = -1.0 if hs.name == "left" else 1.0
+        return self.params.aside_radius_m > 0 and sign * float(hs.p[0]) < -self.params.middle_band_m
+
+    def _held_up(self, hs: _Hand, t: float) -> bool:
+        """After the corrections before a release, the block is still held far above or beside
+        its spot (the arm does not follow the hand there): the person does not let go but lifts
+        the block, has the other hand move out of the way, and places it again."""
+        p = self.params
+        step = hs.step
+        bp = self._blocks.get(step.block) if step is not None and step.block else None
+        if bp is None or hs.target is None or hs.place_tries >= p.max_place_tries:
+            return False
+        dp = hs.target.p - bp.p
+        gap = -float(dp[2])
+        off = float(np.linalg.norm(dp[:2]))
+        if not ((p.release_max_gap_m > 0 and gap > p.release_max_gap_m)
+                or (p.release_max_off_m > 0 and off > p.release_max_off_m)):
+            return False
+        hs.place_tries += 1
+        hs.adjustments = 0
+        self._event(t, "held_up", hand=hs.name, block=step.block, goal=step.goal_id,
+                    gap_m=round(gap, 4), off_m=round(off, 4), tries=hs.place_tries)
+        other = self._hands["right" if hs.name == "left" else "left"]
+        if other.phase in ("hover", "idle", "home"):
+            aside = other.home.copy()
+            aside[2] = max(float(other.p[2]), float(other.home[2]))
+            other.aside = True
+            self._move(other, t, aside, other.q)
+        hs.phase = "approach"
+        self._move(hs, t, hs.place_ee.p + _UP * p.preplace_height_m, hs.place_ee.q)
+        return True
 
     def _notice_disturbed(self, t: float) -> None:
         """The person keeps an eye on what is built: a finished block that was knocked over or
@@ -1203,6 +1246,8 @@ class SyntheticOperator(Operator):
                 self._move(hs, t, hs.place_ee.p, hs.place_ee.q, fine=True)
         elif hs.phase == "place":
             if moving_done and self._holds(hs) and self._adjust_before_release(hs, t):
+                return
+            if moving_done and self._holds(hs) and self._held_up(hs, t):
                 return
             if moving_done or not self._holds(hs):
                 hs.grip = 0.0

@@ -43,8 +43,13 @@ class FakeWorld:
 
     def __init__(self, n_blocks: int, seed: int = 0, rate_hz: float = 20.0, refuse_grasps: int = 0,
                  slip_after_ticks: int | None = None, held_tilt_deg: float = 0.0, held_lift_m: float = 0.0,
-                 lag_ticks: int = 0, seen_lag_ticks: int = 0, reach_x: dict[str, float] | None = None):
+                 lag_ticks: int = 0, seen_lag_ticks: int = 0, reach_x: dict[str, float] | None = None,
+                 held_floor_m: float = 0.0, held_floor_ticks: tuple[int, int] = (0, 0)):
         rng = np.random.default_rng(seed)
+        # While holding a block the EE cannot go below held_floor_m during the ticks
+        # [held_floor_ticks) (an arm held up by the other arm).
+        self.held_floor = held_floor_m
+        self.held_floor_ticks = held_floor_ticks
         # An arm that cannot reach across: the right EE stops where it was when sent left of
         # reach_x["right"] (the left one right of reach_x["left"]), as a real arm at full stretch.
         self.reach_x = reach_x or {}
@@ -149,6 +154,10 @@ class FakeWorld:
             want = self._cmd_hist[h][0]
             if lim is None or (want.p[0] >= lim if h == "right" else want.p[0] <= lim):
                 self.ee[h] = want
+            t0, t1 = self.held_floor_ticks
+            if self.grasped[h] is not None and t0 <= self.tick < t1 and self.ee[h].p[2] < self.held_floor:
+                e = self.ee[h]
+                self.ee[h] = Pose((e.p[0], e.p[1], self.held_floor), e.quaternion)
             if self.grasped[h] is not None:
                 e = self.ee[h]
                 self.ee[h] = Pose((e.p[0], e.p[1], e.p[2] + self.held_lift),
@@ -473,3 +482,36 @@ def test_hands_a_block_the_arm_cannot_reach_to_the_other_hand():
     kinds = [e["event"] for e in op.events]
     assert "hand_over" not in kinds and "give_up_step" in kinds
     assert sum(v is not None for v in op.assignment.values()) < 4
+
+
+def test_does_not_drop_a_block_the_arm_holds_up_far_above_its_spot():
+    """arch M1 seed 6: the right arm, holding the lintel while it waited, reached across the
+    midline; the left arm was held 30 cm above the leg's spot and the person, after their two
+    corrections, let go there: the leg fell and lay flat. They now lift the block, have the
+    other hand move aside and place it again."""
+    kw = dict(held_floor_m=0.20, held_floor_ticks=(100, 400))
+    op, world, outs = _run("tower", EXACT, **kw)
+    held = [e for e in op.events if e["event"] == "held_up"]
+    assert held and held[0]["gap_m"] > EXACT.release_max_gap_m
+    assert outs[-1].done and max(world.drops) < 0.01, world.drops
+    # the same person who lets go after the corrections drops the block from the floor height
+    op0, world0, _ = _run("tower", SyntheticParams(noise_scale=0.0, tremor_scale=0.0, max_place_tries=0), **kw)
+    assert not [e for e in op0.events if e["event"] == "held_up"]
+    assert max(world0.drops) > 0.05, world0.drops
+
+
+def test_a_waiting_hand_across_the_midline_is_in_the_way():
+    """A hand that waits with its block on the other arm's half of the table keeps that arm
+    from its work (arch M1 seed 6), as one near the assembly does."""
+    ctx = _ctx("arch")
+    world = FakeWorld(ctx.task.n_blocks + 2)
+    op = SyntheticOperator(EXACT)
+    op.reset(ctx, world.state())
+    right = op._hands["right"]
+    right.p = np.array([0.30, 0.30, 0.25])
+    assert not op._in_the_way(right)
+    right.p = np.array([-0.36, 0.43, 0.12])
+    assert op._in_the_way(right)
+    left = op._hands["left"]
+    left.p = np.array([-0.30, 0.30, 0.25])
+    assert not op._in_the_way(left)
