@@ -91,7 +91,9 @@ class Recorder:
         cols = list(self._rows[0])
         table = pa.Table.from_pydict({c: [r[c] for r in self._rows] for c in cols})
         tmp = self.log_dir / f".part-{self._part:05d}.tmp"
-        pq.write_table(table, tmp)
+        # One part holds a second of ticks (20 rows at 20 Hz): compression, dictionaries and
+        # column statistics cost most of the write at that size and save nothing.
+        pq.write_table(table, tmp, compression="none", use_dictionary=False, write_statistics=False)
         tmp.rename(self.log_dir / f"part-{self._part:05d}.parquet")  # atomic: readers never see half a part
         self._part += 1
         self._rows = []
