@@ -208,6 +208,67 @@ def precision_markdown(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+# The paper's Table III, Overall row (over PAPER_TASKS): facts to compare a study with.
+# Time and the errors are "mean ± sd" over the paper's trials; where a task had one
+# successful trial (tuningfork-ly M1 and M2, success 1/9 and 1/8) its time *and* errors
+# have no sd ("± --"), so both are over successful trials only.
+PAPER_TABLE3_OVERALL = {
+    "m1": {"time_s": 83.71, "success_rate": 0.556, "progress": 0.736, "ori_err_deg": 4.947, "pos_err_m": 0.033},
+    "m2": {"time_s": 78.45, "success_rate": 0.697, "progress": 0.831, "ori_err_deg": 2.399, "pos_err_m": 0.021},
+    "m3": {"time_s": 79.18, "success_rate": 0.750, "progress": 0.854, "ori_err_deg": 1.927, "pos_err_m": 0.016},
+}
+PAPER_BAND = 0.30  # "within 30 % of the paper's figures" (the calibration target of the M1 operator)
+
+
+def paper_rows(results: list[dict]) -> list[dict]:
+    """Per mode, the study's paper's-four-task means beside Table III's Overall: errors over
+    all sessions and over the successful sessions only (the paper's), each with whether it
+    lies within ``PAPER_BAND`` of the paper's figure."""
+    rows = []
+    for mode in sorted({r["mode"] for r in results}):
+        paper = PAPER_TABLE3_OVERALL.get(mode)
+        rs = [r for r in results if r["mode"] == mode and r["task"] in PAPER_TASKS]
+        if paper is None or not rs:
+            continue
+        ok = [r for r in rs if r["success"]]
+        for key in ("time_s", "success_rate", "progress", "ori_err_deg", "pos_err_m"):
+            if key == "success_rate":
+                all_v, ok_v = len(ok) / len(rs), None
+            elif key == "progress":
+                all_v, ok_v = _mean_std([r["progress"] for r in rs])[0], None
+            elif key == "time_s":
+                all_v, ok_v = None, _mean_std([r["time_s"] for r in ok])[0]
+            else:
+                all_v, ok_v = _mean_std([r[key] for r in rs])[0], _mean_std([r[key] for r in ok])[0]
+
+            def within(v: float | None, ref: float = paper[key]) -> bool | None:
+                return None if v is None else abs(v - ref) <= PAPER_BAND * ref
+
+            rows.append({"mode": mode, "measure": key, "paper": paper[key], "n": len(rs), "n_ok": len(ok),
+                         "all": all_v, "all_within": within(all_v), "ok": ok_v, "ok_within": within(ok_v)})
+    return rows
+
+
+def paper_markdown(rows: list[dict]) -> str:
+    fmt = {"time_s": ".1f", "ori_err_deg": ".2f", "pos_err_m": ".4f"}
+    names = {"time_s": "time (s)", "success_rate": "success rate", "progress": "progress",
+             "ori_err_deg": "orientation error (deg)", "pos_err_m": "position error (m)"}
+
+    def cell(v, key, w):
+        if v is None:
+            return "-"
+        txt = f"{v * 100:.1f}%" if key in ("success_rate", "progress") else f"{v:{fmt[key]}}"
+        return txt + ("" if w is None else (" (within 30 %)" if w else " (outside 30 %)"))
+
+    out = ["| Mode | Measure | Paper (Table III Overall) | All sessions | Successful sessions only |",
+           "|---|---|---|---|---|"]
+    for r in rows:
+        k = r["measure"]
+        out.append(f"| {r['mode'].upper()} | {names[k]} | {cell(r['paper'], k, None)} | "
+                   f"{cell(r['all'], k, r['all_within'])} | {cell(r['ok'], k, r['ok_within'])} |")
+    return "\n".join(out)
+
+
 def plot_summary(results: list[dict], path: Path) -> None:
     """A picture of a study: per task and mode, success rate, and the position and
     orientation errors over correctly placed blocks (mean, with the std as error bar)."""
@@ -249,11 +310,16 @@ def plot_summary(results: list[dict], path: Path) -> None:
 
 
 def study_markdown(results: list[dict]) -> str:
-    """The three tables of a study: all sessions (Table III style), correctly placed blocks
-    only, and successful sessions only (the errors of the placements a session finished
-    with, apart from sessions that failed)."""
+    """The tables of a study: all sessions (Table III style), correctly placed blocks only,
+    successful sessions only (the errors of the placements a session finished with, apart
+    from sessions that failed), and, where it has the paper's tasks, the paper's figures
+    beside its own."""
     ok = [r for r in results if r["success"]]
     out = table_markdown(summarise(results)) + "\n\nCorrectly placed blocks only:\n\n" + \
         precision_markdown(precision_rows(results))
     out += "\n\nSuccessful sessions only:\n\n" + (table_markdown(summarise(ok)) if ok else "(none)")
+    prows = paper_rows(results)
+    if prows:
+        out += ("\n\nAgainst the paper (its four Table III tasks; its time and errors are over successful "
+                "trials):\n\n" + paper_markdown(prows))
     return out

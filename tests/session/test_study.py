@@ -83,3 +83,29 @@ def test_study_tables_include_the_successful_sessions_only():
     assert "| arch | M1 | 3 |" in head and "32.000" in head  # all sessions: (2 + 90 + 4) / 3
     assert "| arch | M1 | 2 |" in ok_part and "| 3.000 ± " in ok_part  # the successful two: (2 + 4) / 2
     assert "(none)" in study_markdown([res("arch", False, 90.0)])
+
+
+def test_paper_comparison_over_all_and_over_successful_sessions():
+    """The paper's figures beside the study's, over the paper's four tasks only: errors over
+    all sessions and over the successful ones, each checked against the 30 % band."""
+    from subta.study import PAPER_TABLE3_OVERALL, paper_markdown, paper_rows
+
+    def res(task, ok, ori, pos):
+        return {"task": task, "mode": "m1", "success": ok, "progress": 1.0 if ok else 0.5, "time_s": 80.0,
+                "pos_err_m": pos, "ori_err_deg": ori, "per_block": []}
+
+    results = [res("arch", True, 5.0, 0.030), res("snake", True, 5.0, 0.036), res("frame", False, 89.0, 0.3),
+               res("horse", True, 50.0, 0.5)]  # horse is not one of the paper's tasks
+    rows = {r["measure"]: r for r in paper_rows(results)}
+    assert rows["ori_err_deg"]["n"] == 3 and rows["ori_err_deg"]["n_ok"] == 2
+    assert rows["ori_err_deg"]["paper"] == PAPER_TABLE3_OVERALL["m1"]["ori_err_deg"]
+    assert rows["ori_err_deg"]["all"] == pytest.approx(33.0) and rows["ori_err_deg"]["all_within"] is False
+    assert rows["ori_err_deg"]["ok"] == pytest.approx(5.0) and rows["ori_err_deg"]["ok_within"] is True
+    assert rows["pos_err_m"]["ok"] == pytest.approx(0.033) and rows["pos_err_m"]["ok_within"] is True
+    assert rows["success_rate"]["all"] == pytest.approx(2 / 3) and rows["success_rate"]["all_within"] is True
+    assert rows["time_s"]["all"] is None and rows["time_s"]["ok"] == pytest.approx(80.0)
+    md = paper_markdown(paper_rows(results))
+    assert "| M1 | orientation error (deg) | 4.95 | 33.00 (outside 30 %) | 5.00 (within 30 %) |" in md
+    # a mode the paper has no figures for, or a study without the paper's tasks, gives no rows
+    assert paper_rows([{**res("arch", True, 1.0, 0.01), "mode": "m9"}]) == []
+    assert paper_rows([res("horse", True, 1.0, 0.01)]) == []
