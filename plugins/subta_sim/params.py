@@ -75,6 +75,10 @@ class PybulletParams(BaseModel):
     table_clearance_m: float = Field(
         0.01, ge=0, description="Arm links 2 to the hand are kept at least this far above the table top "
         "(checked on the commanded joints).")
+    arm_block_clearance_m: float = Field(
+        0.0, ge=0, description="Arm links 3 to the hand (upper arm, forearm, wrist and hand; not the fingers) are "
+        "kept at least this far from every block the arm does not hold, by the same guard (checked on the commanded "
+        "joints against the blocks where they are now); 0: off, the arms may knock blocks over.")
     arm_force_n: float = Field(
         240.0, gt=0, description="Maximum motor force/torque of the arm joints (clipped to the URDF effort).")
 

@@ -96,6 +96,7 @@ class PybulletRobot(Robot):
         self._block_names: dict[int, str] = {}
         self._period = 0.05
         self._twin_q: dict[int, bytes] = {}  # kinematics twin body -> the joints it is at
+        self._kin_blocks: dict[str, int] = {}  # block copies in the kinematics client (block clearance)
         self.sim_time_s = 0.0
         self.initial_block_poses: dict[str, Pose] = {}
 
@@ -213,6 +214,14 @@ class PybulletRobot(Robot):
                              rollingFriction=0.0, **kw)
             self._blocks[name] = bid
             self._block_names[bid] = name
+        self._kin_blocks = {}
+        if prm.arm_block_clearance_m > 0:
+            # Collision-only copies of the blocks in the kinematics client, moved to where the
+            # blocks are before every guard check.
+            kbcol = p.createCollisionShape(p.GEOM_BOX, halfExtents=bhalf, physicsClientId=self._kin_cid)
+            for name, pose in poses.items():
+                self._kin_blocks[name] = p.createMultiBody(0.0, kbcol, -1, list(pose.position), list(pose.quaternion),
+                                                           physicsClientId=self._kin_cid)
         return self.observe()
 
     def close(self) -> None:
@@ -225,6 +234,7 @@ class PybulletRobot(Robot):
         self._arms = {}
         self._blocks = {}
         self._block_names = {}
+        self._kin_blocks = {}
 
     def __del__(self) -> None:  # best effort; never raise from a finalizer
         with contextlib.suppress(Exception):
@@ -313,6 +323,10 @@ class PybulletRobot(Robot):
                     self._detach(arm)
                 self._apply_gripper(arm)
         if moved:
+            if self._kin_blocks:
+                for name, kb in self._kin_blocks.items():
+                    bp, bq = self._p.getBasePositionAndOrientation(self._blocks[name], physicsClientId=self._cid)
+                    self._p.resetBasePositionAndOrientation(kb, bp, bq, physicsClientId=self._kin_cid)
             before = {h: self._arms[h].q_cmd.copy() for h in moved}
             self._keep_clear(previous)
             for hand in moved:
@@ -554,6 +568,15 @@ class PybulletRobot(Robot):
             pts = p.getClosestPoints(self._arms[hand].twin, self._kin_table, need_t, physicsClientId=kc)
             # Links 0-1 sit on the table by design; fingers may touch it (the EE box keeps them above).
             bad += max((need_t - c[8] for c in pts if 2 <= c[3] <= HAND_LINK), default=0.0)
+        need_b = prm.arm_block_clearance_m
+        if need_b > 0:
+            for hand in qs:
+                arm = self._arms[hand]
+                for name, kb in self._kin_blocks.items():
+                    if name == arm.grasped or name == arm.attached:
+                        continue  # its own block
+                    pts = p.getClosestPoints(arm.twin, kb, need_b, physicsClientId=kc)
+                    bad += max((need_b - c[8] for c in pts if 3 <= c[3] <= HAND_LINK), default=0.0)
         return max(bad, 0.0)
 
     def _keep_clear(self, previous: dict[str, np.ndarray]) -> None:
