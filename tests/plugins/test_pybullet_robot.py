@@ -303,3 +303,55 @@ def test_ik_restart_unwinds_a_wrist_stuck_at_its_limit(task):
     assert n0 == 0 and n1 >= 1
     assert stuck > 5.0, stuck  # the warm start alone stays at the limit
     assert freed < 2.0, freed
+
+
+@pytest.mark.parametrize("guard", [0.0, 0.01])
+def test_arm_block_clearance_keeps_the_hand_off_a_block_in_its_way(task, guard):
+    """arm_block_clearance_m: joint moves that would drive the hand into a block the arm
+    does not hold are shortened (the arms knocked blocks over in M1-M3 sessions); off (0)
+    the same moves go into the block. The block it holds is no obstacle to it."""
+    from subta.geometry import quat_from_rpy
+    from subta_sim.robot import HAND_LINK
+
+    robot = PybulletRobot(PybulletParams(arm_block_clearance_m=guard))
+    obs = robot.connect(_ctx(task, seed=0))
+    try:
+        p, kc = robot._p, robot._kin_cid
+        arm = robot._arms["right"]
+        hand = p.getLinkState(arm.body, HAND_LINK, physicsClientId=robot._cid)[0]
+        # A block (long axis along y) floats 14 cm beside the hand, 1.1 cm clear of it; the
+        # hand is then sent 6 cm toward it (command() does not step the physics: it stays).
+        spot, turned = (hand[0] - 0.14, hand[1], hand[2]), tuple(float(v) for v in quat_from_rpy(0, 0, math.pi / 2))
+        name = sorted(obs.blocks)[0]
+        p.resetBasePositionAndOrientation(robot._blocks[name], spot, turned, physicsClientId=robot._cid)
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=[s / 2 for s in task.size_m], physicsClientId=kc)
+        probe = p.createMultiBody(0.0, col, -1, spot, turned, physicsClientId=kc)
+
+        def gap() -> float:
+            robot._set_twin(arm.twin, arm.q_cmd)
+            return min((c[8] for c in p.getClosestPoints(arm.twin, probe, 0.2, physicsClientId=kc)
+                        if 3 <= c[3] <= HAND_LINK), default=0.2)
+
+        assert gap() > guard
+        start = obs.ee["right"]
+        for k in range(3):
+            target = Pose((start.p[0] - 0.02 * (k + 1), start.p[1], start.p[2]), start.quaternion)
+            robot.command(RobotCommand(ee_target={"left": obs.ee["left"], "right": target},
+                                       gripper_closed={"left": False, "right": False}))
+        if guard > 0:
+            assert gap() >= guard - 1e-3
+            assert robot.safety_counts["clearance"] >= 1
+            qs = {h: a.q_cmd for h, a in robot._arms.items()}
+            assert robot._violation(qs) <= 1e-9
+            # 3 cm closer it is in the way, unless this arm holds it
+            p.resetBasePositionAndOrientation(robot._kin_blocks[name], (spot[0] + 0.03, *spot[1:]), turned,
+                                              physicsClientId=kc)
+            arm.attached = name
+            assert robot._violation(qs) <= 1e-9
+            arm.attached = None
+            assert robot._violation(qs) > 0
+        else:
+            assert gap() < 0.0  # into the block
+            assert robot.safety_counts["clearance"] == 0
+    finally:
+        robot.close()
