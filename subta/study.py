@@ -223,28 +223,31 @@ PAPER_BAND = 0.30  # "within 30 % of the paper's figures" (the calibration targe
 def paper_rows(results: list[dict]) -> list[dict]:
     """Per mode, the study's paper's-four-task means beside Table III's Overall: errors over
     all sessions and over the successful sessions only (the paper's), each with whether it
-    lies within ``PAPER_BAND`` of the paper's figure."""
+    lies within ``PAPER_BAND`` of the paper's figure (the "Overall" rows of ``summarise``
+    over those tasks)."""
+    sub = [r for r in results if r["task"] in PAPER_TASKS]
+    every = {r["mode"]: r for r in summarise(sub) if r["task"] == "Overall"}
+    ok = {r["mode"]: r for r in summarise([r for r in sub if r["success"]]) if r["task"] == "Overall"}
     rows = []
-    for mode in sorted({r["mode"] for r in results}):
+    for mode, a in every.items():
         paper = PAPER_TABLE3_OVERALL.get(mode)
-        rs = [r for r in results if r["mode"] == mode and r["task"] in PAPER_TASKS]
-        if paper is None or not rs:
+        if paper is None:
             continue
-        ok = [r for r in rs if r["success"]]
+        o = ok.get(mode)
         for key in ("time_s", "success_rate", "progress", "ori_err_deg", "pos_err_m"):
             if key == "success_rate":
-                all_v, ok_v = len(ok) / len(rs), None
+                all_v, ok_v = a[key], None
             elif key == "progress":
-                all_v, ok_v = _mean_std([r["progress"] for r in rs])[0], None
-            elif key == "time_s":
-                all_v, ok_v = None, _mean_std([r["time_s"] for r in ok])[0]
+                all_v, ok_v = a[key][0], None
+            elif key == "time_s":  # summarise's time is already over the successful sessions
+                all_v, ok_v = None, a[key][0]
             else:
-                all_v, ok_v = _mean_std([r[key] for r in rs])[0], _mean_std([r[key] for r in ok])[0]
+                all_v, ok_v = a[key][0], (o[key][0] if o else None)
 
             def within(v: float | None, ref: float = paper[key]) -> bool | None:
                 return None if v is None else abs(v - ref) <= PAPER_BAND * ref
 
-            rows.append({"mode": mode, "measure": key, "paper": paper[key], "n": len(rs), "n_ok": len(ok),
+            rows.append({"mode": mode, "measure": key, "paper": paper[key], "n": a["n"], "n_ok": o["n"] if o else 0,
                          "all": all_v, "all_within": within(all_v), "ok": ok_v, "ok_within": within(ok_v)})
     return rows
 

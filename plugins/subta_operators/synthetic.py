@@ -990,6 +990,13 @@ class SyntheticOperator(Operator):
         sign = -1.0 if hs.name == "left" else 1.0
         return self.params.aside_radius_m > 0 and sign * float(hs.p[0]) < -self.params.middle_band_m
 
+    def _move_aside(self, hs: _Hand, t: float) -> None:
+        """Move a waiting hand (with whatever it holds) to its own home, no lower than it is."""
+        hs.aside = True
+        aside = hs.home.copy()
+        aside[2] = max(float(hs.p[2]), float(hs.home[2]))
+        self._move(hs, t, aside, hs.q)
+
     def _held_up(self, hs: _Hand, t: float) -> bool:
         """After the corrections before a release, the block is still held far above or beside
         its spot (the arm does not follow the hand there): the person does not let go but lifts
@@ -1011,10 +1018,7 @@ class SyntheticOperator(Operator):
                     gap_m=round(gap, 4), off_m=round(off, 4), tries=hs.place_tries)
         other = self._hands["right" if hs.name == "left" else "left"]
         if other.phase in ("hover", "idle", "home"):
-            aside = other.home.copy()
-            aside[2] = max(float(other.p[2]), float(other.home[2]))
-            other.aside = True
-            self._move(other, t, aside, other.q)
+            self._move_aside(other, t)
         hs.phase = "approach"
         self._move(hs, t, hs.place_ee.p + _UP * p.preplace_height_m, hs.place_ee.q)
         return True
@@ -1219,10 +1223,7 @@ class SyntheticOperator(Operator):
             elif not hs.aside and moving_done and self._in_the_way(hs):
                 # Waiting for the other hand, which works at the assembly: hold the block
                 # out of its way, on this hand's side.
-                hs.aside = True
-                aside = hs.home.copy()
-                aside[2] = max(float(hs.p[2]), float(hs.home[2]))
-                self._move(hs, t, aside, hs.q)
+                self._move_aside(hs, t)
         elif hs.phase == "transport":
             if hs.hesitate_at is not None and t >= hs.hesitate_at:
                 hs.hesitate_at = None

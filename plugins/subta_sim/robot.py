@@ -573,8 +573,8 @@ class PybulletRobot(Robot):
             for hand in qs:
                 arm = self._arms[hand]
                 for name, kb in self._kin_blocks.items():
-                    if name == arm.grasped or name == arm.attached:
-                        continue  # its own block
+                    if name == arm.grasped:
+                        continue  # its own block (an attached block is also the grasped one)
                     pts = p.getClosestPoints(arm.twin, kb, need_b, physicsClientId=kc)
                     bad += max((need_b - c[8] for c in pts if 3 <= c[3] <= HAND_LINK), default=0.0)
         return max(bad, 0.0)

@@ -346,9 +346,9 @@ def test_arm_block_clearance_keeps_the_hand_off_a_block_in_its_way(task, guard):
             # 3 cm closer it is in the way, unless this arm holds it
             p.resetBasePositionAndOrientation(robot._kin_blocks[name], (spot[0] + 0.03, *spot[1:]), turned,
                                               physicsClientId=kc)
-            arm.attached = name
+            arm.grasped = name
             assert robot._violation(qs) <= 1e-9
-            arm.attached = None
+            arm.grasped = None
             assert robot._violation(qs) > 0
         else:
             assert gap() < 0.0  # into the block
