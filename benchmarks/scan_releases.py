@@ -7,6 +7,10 @@ For every `release` event: the angle between the actual and the commanded EE ori
 on the tick before (the gripper's half-turn symmetry taken into account), whether the
 block was standing (its long axis vertical), and whether a standing block had fallen
 (long axis no longer near vertical) 2 s later. Prints the counts.
+
+It also counts, from the operator's events, the placements whose last `adjust` look before
+letting go still saw the block more than `--off-m` off its spot (above or beside it: the arm
+held it away), and how many of those the person then saw more than 30 deg off (`placed`).
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("study", type=Path, help="a `subta study --output` folder (one sub-folder per session)")
     ap.add_argument("--err-deg", type=float, default=5.0, help="orientation miss counted as large, deg")
+    ap.add_argument("--off-m", type=float, default=0.05, help="a last look this far off counts as held away, m")
     args = ap.parse_args()
     import pandas as pd
 
@@ -38,7 +43,20 @@ def main() -> int:
     if not sessions:
         print(f"{args.study}: no session folders with events.jsonl", file=sys.stderr)
         return 2
+    held_away, held_away_off = 0, 0
     for d in sessions:
+        last: dict[str, dict] = {}
+        for line in (d / "events.jsonl").read_text().splitlines():
+            e = json.loads(line)
+            if e.get("type") != "operator":
+                continue
+            if e["event"] == "adjust":
+                last[e["hand"]] = e
+            elif e["event"] == "placed":
+                a = last.pop(e["hand"], None)
+                if a is not None and (a["gap_m"] > args.off_m or a["off_m"] > args.off_m):
+                    held_away += 1
+                    held_away_off += e["error_deg"] > 30.0
         parts = sorted((d / "log").glob("*.parquet"))
         if not parts:
             continue
@@ -64,6 +82,8 @@ def main() -> int:
     print("|---|---|---|---|")
     for key, n in sorted(counts.items()):
         print(f"| {key[0]} | {key[1]} | {key[2]} | {n} |")
+    print(f"\nplacements let go after a last look still more than {args.off_m:g} m off: {held_away} "
+          f"({held_away_off} of them then more than 30 deg off)")
     return 0
 
 
