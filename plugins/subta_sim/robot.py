@@ -42,6 +42,14 @@ _slerp = quat_slerp  # shared implementation in subta.geometry
 _EYE = [np.eye(k) for k in range(8)]
 
 
+def _box_gap(a: np.ndarray, b: np.ndarray) -> float:
+    """Smallest distance between any box of ``a`` (n, 2, 3: lower and upper corners) and any of ``b``."""
+    lo_a, hi_a = a[:, None, 0, :], a[:, None, 1, :]
+    lo_b, hi_b = b[None, :, 0, :], b[None, :, 1, :]
+    gap = np.maximum(np.maximum(lo_b - hi_a, lo_a - hi_b), 0.0)
+    return float(np.sqrt(np.min(np.sum(gap * gap, axis=-1))))
+
+
 class _Arm:
     """Per-arm state: body id, limits, last commanded target and joint targets."""
 
@@ -96,6 +104,8 @@ class PybulletRobot(Robot):
         self._block_names: dict[int, str] = {}
         self._period = 0.05
         self._twin_q: dict[int, bytes] = {}  # kinematics twin body -> the joints it is at
+        self._clear_memo: dict[tuple, Any] = {}  # clearance parts and link boxes per posture (see _violation)
+        self._n_links = 0
         self._kin_blocks: dict[str, int] = {}  # block copies in the kinematics client (block clearance)
         self.sim_time_s = 0.0
         self.initial_block_poses: dict[str, Pose] = {}
@@ -120,6 +130,7 @@ class PybulletRobot(Robot):
         self._cid = cid
         self._kin_cid = p.connect(p.DIRECT)  # kinematics-only twin for the EE speed guard; never stepped
         self._twin_q = {}
+        self._clear_memo = {}
         self._period = 1.0 / float(ctx.rate_hz) if ctx.rate_hz else 0.05
         self.safety_counts = {k: 0 for k in SAFETY_KEYS}
         self.sim_time_s = 0.0
@@ -156,6 +167,7 @@ class PybulletRobot(Robot):
                               flags=p.URDF_ENABLE_CACHED_GRAPHICS_SHAPES, **kw)
             arm = _Arm(body)
             arm.twin = p.loadURDF(urdf, list(base), list(base_q), useFixedBase=True, physicsClientId=self._kin_cid)
+            self._n_links = p.getNumJoints(arm.twin, physicsClientId=self._kin_cid)
             # The IK works in the base link's inertial (COM) frame, which pybullet reports as the base pose.
             com_p, com_q = p.getBasePositionAndOrientation(body, **kw)
             arm.base_inv_p, arm.base_inv_q = p.invertTransform(com_p, com_q)
@@ -375,7 +387,8 @@ class PybulletRobot(Robot):
             arm.blocked_restart_at = self.sim_time_s
             q_alt, r_alt, lim_alt = self._solve_ik(arm, pos, q, rest, rest=rest, iterations=3 * prm.ik_iterations)
             if (r_alt <= prm.ik_restart_residual_m and float(np.max(np.abs(q_alt - arm.q_cmd))) > 0.3
-                    and self._violation({h: (q_alt if a is arm else a.q_cmd) for h, a in self._arms.items()}) <= 1e-9):
+                    and self._violation({h: (q_alt if a is arm else a.q_cmd) for h, a in self._arms.items()},
+                                        clear_only=True) <= 1e-9):
                 self.safety_counts["ik_restart_blocked"] = self.safety_counts.get("ik_restart_blocked", 0) + 1
                 arm.ik_goal = q_alt
                 return q_alt, lim_alt
@@ -553,24 +566,37 @@ class PybulletRobot(Robot):
             self.safety_counts["wrist_flip"] = self.safety_counts.get("wrist_flip", 0) + 1
         return Pose(pose.position, tuple(float(v) for v in cands[arm.flipped]))  # type: ignore[arg-type]
 
-    def _violation(self, qs: dict[str, np.ndarray]) -> float:
-        """How far (m) joint configurations ``qs`` break the arm-arm and arm-table clearances; 0 = clear."""
-        p, kc, prm = self._p, self._kin_cid, self.params
-        for hand, q in qs.items():
-            self._set_twin(self._arms[hand].twin, q)
-        bad = 0.0
-        need = prm.arm_min_distance_m
-        if need > 0:
-            pts = p.getClosestPoints(self._arms["left"].twin, self._arms["right"].twin, need, physicsClientId=kc)
-            bad += max((need - c[8] for c in pts), default=0.0)
-        need_t = prm.table_clearance_m
-        for hand in qs:
-            pts = p.getClosestPoints(self._arms[hand].twin, self._kin_table, need_t, physicsClientId=kc)
-            # Links 0-1 sit on the table by design; fingers may touch it (the EE box keeps them above).
-            bad += max((need_t - c[8] for c in pts if 2 <= c[3] <= HAND_LINK), default=0.0)
-        need_b = prm.arm_block_clearance_m
-        if need_b > 0:
+    def _violation(self, qs: dict[str, np.ndarray], clear_only: bool = False) -> float:
+        """How far (m) joint configurations ``qs`` break the arm-arm and arm-table clearances; 0 = clear.
+
+        The arm-arm part depends only on the two arms' joints and each arm-table part only on
+        that arm's, so both are remembered per posture (the guard asks for the same postures
+        several times a tick). ``clear_only``: the caller only asks whether the result is 0
+        (<= 1e-9), so the cheap table parts go first and the first part over that returns at
+        once (every part is >= 0, so the sum is over it too). Otherwise, and when all parts
+        are clear, the parts are summed in the same order as always, so the value is the same.
+        """
+        memo = self._clear_memo
+        if len(memo) > 4096:
+            memo.clear()
+        keys = {hand: np.asarray(q[:7], dtype=float).tobytes() for hand, q in qs.items()}
+        prm = self.params
+        if clear_only:
             for hand in qs:
+                if self._table_part(hand, qs, keys) > 1e-9:
+                    return 1.0
+            if self._arms_part(qs, keys) > 1e-9:
+                return 1.0
+        bad = 0.0
+        if prm.arm_min_distance_m > 0:
+            bad += self._arms_part(qs, keys)
+        for hand in qs:
+            bad += self._table_part(hand, qs, keys)
+        need_b = prm.arm_block_clearance_m
+        if need_b > 0:  # the blocks move: not remembered
+            p, kc = self._p, self._kin_cid
+            for hand, q in qs.items():
+                self._set_twin(self._arms[hand].twin, q)
                 arm = self._arms[hand]
                 for name, kb in self._kin_blocks.items():
                     if name == arm.grasped:
@@ -578,6 +604,59 @@ class PybulletRobot(Robot):
                     pts = p.getClosestPoints(arm.twin, kb, need_b, physicsClientId=kc)
                     bad += max((need_b - c[8] for c in pts if 3 <= c[3] <= HAND_LINK), default=0.0)
         return max(bad, 0.0)
+
+    def _table_part(self, hand: str, qs: dict[str, np.ndarray], keys: dict[str, bytes]) -> float:
+        """Arm-table part of :meth:`_violation` for ``hand`` (remembered per posture)."""
+        k = ("table", hand, keys[hand])
+        part = self._clear_memo.get(k)
+        if part is None:
+            need_t = self.params.table_clearance_m
+            twin = self._arms[hand].twin
+            self._set_twin(twin, qs[hand])
+            pts = self._p.getClosestPoints(twin, self._kin_table, need_t, physicsClientId=self._kin_cid)
+            # Links 0-1 sit on the table by design; fingers may touch it (the EE box keeps them above).
+            part = max((need_t - c[8] for c in pts if 2 <= c[3] <= HAND_LINK), default=0.0)
+            self._clear_memo[k] = part
+        return part
+
+    def _arms_part(self, qs: dict[str, np.ndarray], keys: dict[str, bytes]) -> float:
+        """Arm-arm part of :meth:`_violation` (remembered per pair of postures).
+
+        pybullet's closest-point query between the two arms costs about ten times a
+        bounding-box read, so the links' boxes are read first: when no box of one arm comes
+        within the clearance (plus 1 cm to spare) of a box of the other, no point of the arms
+        can, the query would find nothing, and the part is 0 without it.
+        """
+        need = self.params.arm_min_distance_m
+        if need <= 0:
+            return 0.0
+        k = ("arms", keys["left"], keys["right"])
+        part = self._clear_memo.get(k)
+        if part is not None:
+            return part
+        boxes = [self._link_boxes(h, qs, keys) for h in ("left", "right")]
+        if _box_gap(boxes[0], boxes[1]) > need + 0.01:
+            part = 0.0
+        else:
+            p, kc = self._p, self._kin_cid
+            for hand in ("left", "right"):
+                self._set_twin(self._arms[hand].twin, qs[hand])
+            pts = p.getClosestPoints(self._arms["left"].twin, self._arms["right"].twin, need, physicsClientId=kc)
+            part = max((need - c[8] for c in pts), default=0.0)
+        self._clear_memo[k] = part
+        return part
+
+    def _link_boxes(self, hand: str, qs: dict[str, np.ndarray], keys: dict[str, bytes]) -> np.ndarray:
+        """World bounding boxes (n, 2, 3) of the kinematics twin's links at ``qs[hand]``."""
+        k = ("boxes", hand, keys[hand])
+        boxes = self._clear_memo.get(k)
+        if boxes is None:
+            twin = self._arms[hand].twin
+            self._set_twin(twin, qs[hand])
+            p, kc = self._p, self._kin_cid
+            boxes = np.array([p.getAABB(twin, link, physicsClientId=kc) for link in range(-1, self._n_links)])
+            self._clear_memo[k] = boxes
+        return boxes
 
     def _keep_clear(self, previous: dict[str, np.ndarray]) -> None:
         """Shorten the joint moves so the arms keep clear of each other and of the table."""
@@ -614,7 +693,7 @@ class PybulletRobot(Robot):
         lo, hi = 0.0, 1.0
         for _ in range(8):
             mid = 0.5 * (lo + hi)
-            if self._violation({h: old[h] + mid * (new[h] - old[h]) for h in new}) <= 1e-9:
+            if self._violation({h: old[h] + mid * (new[h] - old[h]) for h in new}, clear_only=True) <= 1e-9:
                 lo = mid
             else:
                 hi = mid
@@ -631,7 +710,7 @@ class PybulletRobot(Robot):
                 mid = 0.5 * (lo_h + hi_h)
                 trial = dict(keep)
                 trial[h] = old[h] + mid * (new[h] - old[h])
-                if self._violation(trial) <= 1e-9:
+                if self._violation(trial, clear_only=True) <= 1e-9:
                     lo_h = mid
                 else:
                     hi_h = mid
