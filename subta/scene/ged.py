@@ -50,6 +50,7 @@ networkx and pydantic (and scipy's ``linear_sum_assignment`` when installed).
 from __future__ import annotations
 
 import itertools
+import math
 from collections import OrderedDict
 from collections.abc import Hashable, Mapping
 from typing import Any, Literal
@@ -466,6 +467,7 @@ class _Tables:
             self.se = [[fe - min(edge_subst_cost(a, b, c), fe) for b in _ATTR_LIST] for a in _ATTR_LIST]
             # sx[a + 1][b + 1] = se[a][b]; row / column 0: one side has no edge (saves nothing)
             self.sx = [[0.0] * (self.n_attr + 1)] + [[0.0] + row for row in self.se]
+        self.quantum = _quantum([x for row in self.lab_sav for x in row] + [x for row in self.se for x in row])
 
     def star_matrix(self) -> np.ndarray:
         m = self.stars
@@ -501,6 +503,27 @@ class _Tables:
 
 
 _TABLES: dict[GedCosts, _Tables] = {}
+
+
+def _quantum(values: list[float]) -> float:
+    """The largest q > 0 of which every value is an integer multiple (to 1e-9; every mapping's
+    savings are sums of these values, so a multiple of q too), or 0 when there is none with a
+    denominator up to 1000 (then bounds are not rounded)."""
+    from fractions import Fraction
+    from math import gcd
+
+    num, den = 0, 1
+    for x in values:
+        if abs(x) <= 1e-12:
+            continue
+        f = Fraction(x).limit_denominator(1000)
+        if abs(float(f) - x) > 1e-9:
+            return 0.0
+        # gcd of num/den and f: gcd of the numerators over the lcm of the denominators
+        lcm = den * f.denominator // gcd(den, f.denominator)
+        num = gcd(num * (lcm // den), abs(f.numerator) * (lcm // f.denominator))
+        den = lcm
+    return num / den if num else 0.0
 
 
 def _tables(c: GedCosts) -> _Tables:
@@ -692,6 +715,13 @@ class _Solver:
         self.const = (costs.node_del * g1.n + costs.node_ins * g2.n + costs.edge_del * g1.n_edges
                       + costs.edge_ins * g2.n_edges)
         self.expanded = 0
+        self.q = t.quantum
+
+    def _floor(self, x: float) -> float:
+        """A bound ``x`` on savings rounded down to the savings' quantum (every mapping's savings
+        are a multiple of it), which prunes search nodes that could only tie."""
+        q = self.q
+        return math.floor(x / q + 1e-6) * q if q else x
 
     # --- values ----------------------------------------------------------------------------------
 
@@ -1455,15 +1485,18 @@ class _Solver:
             self.aborted = True
             return
         val, rows, cols, w, r, c, exact = self._bound(phi, used, f)
+        fl = self._floor
+        ub = fl(cur + val)
         if self.expanded == 1:
-            self.root_bound = cur + val
-        if not exact and cur + val > self.best_val + _EPS:
+            self.root_bound = ub
+        if not exact and ub > self.best_val + _EPS:
             ref = self._refine(phi, rows, cols, w, r, c)
             if ref < val:
                 val = ref
+                ub = fl(cur + val)
                 if self.expanded == 1:
-                    self.root_bound = cur + val
-        if cur + val <= self.best_val + _EPS:
+                    self.root_bound = ub
+        if ub <= self.best_val + _EPS:
             return
         # the assignment's own completion is a candidate (optimal when no free-free edges are left):
         # its value is cur (the assigned part) + the assignment's exact part (node savings and
@@ -1488,7 +1521,7 @@ class _Solver:
                             cv += sx[a][e] + sx[b][h]
         if cv > self.best_val + _EPS:
             self.best_val, self.best_phi = cv, cand
-        if exact or self.best_val >= cur + val - _EPS or self.best_val >= self.root_bound - _EPS:
+        if exact or self.best_val >= ub - _EPS or self.best_val >= self.root_bound - _EPS:
             return
         k1, k2, s1, s2 = self.k1, self.k2, self.s1, self.s2
         # branch on the first free node (search order) that still has undecided edges
@@ -1525,9 +1558,9 @@ class _Solver:
         red = dict(zip(cols, (vdu - w[iu]).tolist(), strict=True))  # v_j - w_uj per goal node
         for v in order:
             if v >= 0:
-                if dual - red[v] <= self.best_val + _EPS:
+                if fl(dual - red[v]) <= self.best_val + _EPS:
                     continue
-            elif dual <= self.best_val + _EPS:
+            elif fl(dual) <= self.best_val + _EPS:
                 continue
             phi[u] = v
             if v >= 0:

@@ -409,3 +409,33 @@ def test_small_enumeration_budget_falls_back_exactly(seed, ci, n1, n2, visits):
     assert res.exact
     assert res.distance == pytest.approx(ref, abs=1e-9)
     assert path_cost(g1, g2, res.mapping, COSTS[ci]) == pytest.approx(ref, abs=1e-9)
+
+
+def test_savings_quantum():
+    """Bounds are rounded down to the savings' quantum: the largest q of which every node and
+    edge saving is a multiple (0 when there is none with a small denominator: no rounding)."""
+    from subta.scene.ged import _quantum, _tables
+
+    assert _quantum([2.0, 1.0, 1.5, 0.0, -1.0]) == 0.5
+    assert _quantum([0.7, 1.3, 2.0]) == pytest.approx(0.1)
+    assert _quantum([2.0, math.pi]) == 0.0
+    assert _quantum([]) == 0.0
+    ged(LIB.get("wall-12").goals[0].graph, LIB.get("wall-12").goals[0].graph)  # registers the attributes
+    assert _tables(GedCosts()).quantum == 0.5
+
+
+QUANTUM_COSTS = [GedCosts(edge_subst=0.25, node_subst_support=0.75),  # quantum 0.25
+                 GedCosts(edge_subst=1 / math.e, node_ins=math.sqrt(2), edge_del=0.3)]  # no quantum
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10**6), st.integers(0, 1), st.integers(2, 5), st.integers(2, 4))
+def test_rounded_bounds_equal_brute_force(seed, ci, n1, n2):
+    """Random graphs under costs with a quantum of 0.25 and with none: the rounded bounds keep
+    the distance exact."""
+    rng = random.Random(seed)
+    g1, g2 = _random_graph(rng, n1, 0.5, "c"), _random_graph(rng, n2, 0.5, "g")
+    ref = brute_force(g1, g2, QUANTUM_COSTS[ci])
+    res = ged(g1, g2, QUANTUM_COSTS[ci], cache=False)
+    assert res.distance == pytest.approx(ref, abs=1e-9)
+    assert _search_only(g1, g2, QUANTUM_COSTS[ci]) == pytest.approx(ref, abs=1e-9)
