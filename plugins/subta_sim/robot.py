@@ -166,7 +166,9 @@ class PybulletRobot(Robot):
             body = p.loadURDF(urdf, list(base), list(base_q), useFixedBase=True,
                               flags=p.URDF_ENABLE_CACHED_GRAPHICS_SHAPES, **kw)
             arm = _Arm(body)
-            arm.twin = p.loadURDF(urdf, list(base), list(base_q), useFixedBase=True, physicsClientId=self._kin_cid)
+            # The twin is never drawn: without its visual meshes it loads in a fifth of the time.
+            arm.twin = p.loadURDF(urdf, list(base), list(base_q), useFixedBase=True,
+                                  flags=p.URDF_IGNORE_VISUAL_SHAPES, physicsClientId=self._kin_cid)
             self._n_links = p.getNumJoints(arm.twin, physicsClientId=self._kin_cid)
             # The IK works in the base link's inertial (COM) frame, which pybullet reports as the base pose.
             com_p, com_q = p.getBasePositionAndOrientation(body, **kw)
