@@ -138,6 +138,10 @@ class PybulletParams(BaseModel):
     camera_eye_m: Vec3 = Field((0.0, -0.55, 1.35), description="Render camera position (behind/above the operator).")
     camera_target_m: Vec3 = Field((0.0, 0.42, 0.0), description="Point the render camera looks at.")
     camera_fov_deg: float = Field(50.0, gt=0, lt=180, description="Vertical field of view of the render camera.")
+    draw_arms: bool = Field(
+        False, description="Load the arms' visual meshes even when the session records no video, for render() "
+        "called from your own code; without them pybullet draws the coarser collision meshes. With --video they "
+        "are always loaded; nothing else draws them, and they take most of the arms' load time.")
 
     @model_validator(mode="after")
     def _check(self) -> PybulletParams:

@@ -160,11 +160,14 @@ class PybulletRobot(Robot):
                                             physicsClientId=self._kin_cid)
         urdf = os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")
         base_q = quat_from_rpy(0.0, 0.0, math.radians(prm.base_yaw_deg))
+        # Only render() draws the arms' visual meshes (the vision trackers draw their own copy);
+        # without them pybullet draws the collision meshes.
+        drawn = prm.draw_arms or bool(getattr(ctx.config, "video", False))
+        arm_flags = p.URDF_ENABLE_CACHED_GRAPHICS_SHAPES if drawn else p.URDF_IGNORE_VISUAL_SHAPES
         home = np.asarray(prm.home_joints, dtype=float)
         self._arms = {}
         for hand, base in (("left", prm.left_base_m), ("right", prm.right_base_m)):
-            body = p.loadURDF(urdf, list(base), list(base_q), useFixedBase=True,
-                              flags=p.URDF_ENABLE_CACHED_GRAPHICS_SHAPES, **kw)
+            body = p.loadURDF(urdf, list(base), list(base_q), useFixedBase=True, flags=arm_flags, **kw)
             arm = _Arm(body)
             # The twin is never drawn: without its visual meshes it loads in a fifth of the time.
             arm.twin = p.loadURDF(urdf, list(base), list(base_q), useFixedBase=True,
@@ -910,6 +913,9 @@ class PybulletRobot(Robot):
         return arm.lower.copy(), arm.upper.copy()
 
     def render(self, width: int = 640, height: int = 480) -> Any:
+        """An RGB image (height, width, 3) from the render camera. The arms have their visual
+        meshes in a session that records a video or with ``draw_arms``; otherwise pybullet draws
+        their collision meshes."""
         p = self._require()
         prm = self.params
         view = p.computeViewMatrix(list(prm.camera_eye_m), list(prm.camera_target_m), [0, 0, 1],

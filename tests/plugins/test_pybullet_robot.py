@@ -355,3 +355,25 @@ def test_arm_block_clearance_keeps_the_hand_off_a_block_in_its_way(task, guard):
             assert robot.safety_counts["clearance"] == 0
     finally:
         robot.close()
+
+
+def test_arm_visual_meshes_are_loaded_only_when_something_draws_them(task):
+    """Without a video (or draw_arms) the arms load without their visual meshes: pybullet then
+    draws their collision meshes. With one, the visual meshes are there and the picture differs."""
+    import types
+
+    images, files = {}, {}
+    for name, params, config in (("bare", PybulletParams(), None),
+                                 ("video", PybulletParams(), types.SimpleNamespace(video=True)),
+                                 ("draw_arms", PybulletParams(draw_arms=True), None)):
+        r = PybulletRobot(params)
+        r.connect(SessionContext(task=task, mode="m1", seed=0, rate_hz=RATE_HZ, retarget=None, config=config))
+        files[name] = {s[4].decode() for a in r._arms.values()
+                       for s in r._p.getVisualShapeData(a.body, physicsClientId=r.physics_client) if s[4]}
+        images[name] = r.render(160, 120).astype(int)
+        r.close()
+    assert files["bare"] and all("/collision/" in f for f in files["bare"])
+    assert any("/visual/" in f for f in files["video"])
+    assert files["draw_arms"] == files["video"]
+    assert np.count_nonzero(np.abs(images["video"] - images["bare"]).sum(axis=2) > 30) > 50
+    assert np.array_equal(images["video"], images["draw_arms"])
