@@ -774,36 +774,85 @@ class _Solver:
             if best >= 0:
                 used[best] = True
 
-    def _greedy_run(self, phi: list[int], used: list[bool], nodes: list[int], root: int) -> None:
+    def _pass_room(self, phi: list[int], nodes: list[int]) -> list[float]:
+        """For a greedy pass over ``nodes``: room[k] = the most the nodes from position k on can
+        gain (full node saving each, full saving of each edge to a node outside ``nodes`` or
+        earlier in them)."""
+        out1, in1 = self.g1.out, self.g1.inn
+        at = {u: k for k, u in enumerate(nodes)}
+        room = [0.0] * (len(nodes) + 1)
+        fn, fe = self.full_n, self.full_e
+        for k in range(len(nodes) - 1, -1, -1):
+            u = nodes[k]
+            ne = sum(1 for j, _a in out1[u] if at.get(j, -1) < k) + sum(1 for j, _a in in1[u] if at.get(j, -1) < k)
+            room[k] = room[k + 1] + fn + fe * ne
+        return room
+
+    def _greedy_run(self, phi: list[int], used: list[bool], nodes: list[int], root: int,
+                    room: list[float] | None = None, floor: float | None = None) -> float | None:
         """One greedy pass over ``nodes`` (breadth-first order of one component) with the first
         node at goal node ``root``: each next node to the free goal node next to its assigned
-        neighbours' images (any free goal node if there is none) with the best gain."""
-        out1, in1, out2, in2 = self.g1.out, self.g1.inn, self.g2.out, self.g2.inn
-        n2 = self.g2.n
-        for k, u in enumerate(nodes):
-            if k == 0:
-                phi[u] = root
-                used[root] = True
-                continue
-            cand = set()
-            for j, _a in out1[u]:
-                pj = phi[j]
-                if pj >= 0:
-                    cand.update(y for y, _b in in2[pj] if not used[y])
-            for j, _a in in1[u]:
-                pj = phi[j]
-                if pj >= 0:
-                    cand.update(y for y, _b in out2[pj] if not used[y])
-            if not cand:
-                cand = [v for v in range(n2) if not used[v]]
+        neighbours' images (any free goal node if there is none) with the best gain (the gain
+        as in ``_gain``, summed in the same order). Returns the sum of the gains, or None when
+        (with ``room`` from ``_pass_room`` and a ``floor``) that sum provably ends below
+        ``floor`` (the pass is then left unfinished)."""
+        out1, in1 = self.g1.out, self.g1.inn
+        g2 = self.g2
+        adj2 = g2.aux.get("adj")
+        if adj2 is None:  # per goal node: its predecessors, its successors
+            adj2 = g2.aux["adj"] = ([tuple(y for y, _b in lst) for lst in g2.inn],
+                                    [tuple(y for y, _b in lst) for lst in g2.out])
+        pred2, succ2 = adj2
+        l1, l2, ls, se, e2 = self.g1.l, g2.l, self.t.lab_sav, self.t.se, g2.edges
+        n2 = g2.n
+        u = nodes[0]
+        total = ls[l1[u]][l2[root]]
+        for j, a in out1[u]:
+            pj = phi[j]
+            if pj >= 0:
+                b = e2.get((root, pj))
+                if b is not None:
+                    total += se[a][b]
+        for j, a in in1[u]:
+            pj = phi[j]
+            if pj >= 0:
+                b = e2.get((pj, root))
+                if b is not None:
+                    total += se[a][b]
+        phi[u] = root
+        used[root] = True
+        check = room is not None and floor is not None
+        for k in range(1, len(nodes)):
+            if check and total + room[k] < floor - 1e-6:
+                return None
+            u = nodes[k]
+            ou = [(phi[j], a) for j, a in out1[u] if phi[j] >= 0]
+            iu = [(phi[j], a) for j, a in in1[u] if phi[j] >= 0]
+            near: set[int] = set()
+            for pj, _a in ou:
+                near.update(pred2[pj])
+            for pj, _a in iu:
+                near.update(succ2[pj])
+            cand = sorted(y for y in near if not used[y]) or [v for v in range(n2) if not used[v]]
+            lsu = ls[l1[u]]
             choice, gain = _DEL, _EPS
-            for v in sorted(cand):
-                g = self._gain(phi, u, v)
+            for v in cand:
+                g = lsu[l2[v]]
+                for pj, a in ou:
+                    b = e2.get((v, pj))
+                    if b is not None:
+                        g += se[a][b]
+                for pj, a in iu:
+                    b = e2.get((pj, v))
+                    if b is not None:
+                        g += se[a][b]
                 if g > gain:
                     choice, gain = v, g
             phi[u] = choice
             if choice >= 0:
                 used[choice] = True
+                total += gain
+        return total
 
     def _split_components(self, nodes: list[int]) -> list[list[int]]:
         """``nodes`` (in the current graph's search order) cut into its connected components:
@@ -828,12 +877,18 @@ class _Solver:
             roots = [v for v in range(self.g2.n) if not used[v] and l2[v] == lab] or \
                 [v for v in range(self.g2.n) if not used[v]]
             best, best_val = None, -1.0
+            # a pass is abandoned once its gains so far plus the most its remaining nodes can add
+            # (full node and edge savings) stay below the best pass so far: it cannot be kept
+            rem = self._pass_room(phi, comp)
+            best_pass = None
             for root in roots:
                 ph, us = list(phi), list(used)
-                self._greedy_run(ph, us, comp, root)
+                got = self._greedy_run(ph, us, comp, root, rem, best_pass)
+                if got is None:
+                    continue
                 val = self._value(ph)
                 if val > best_val + _EPS:
-                    best, best_val = (ph, us), val
+                    best, best_val, best_pass = (ph, us), val, got
             if best is None:
                 for u in comp:
                     phi[u] = _DEL

@@ -439,3 +439,39 @@ def test_rounded_bounds_equal_brute_force(seed, ci, n1, n2):
     res = ged(g1, g2, QUANTUM_COSTS[ci], cache=False)
     assert res.distance == pytest.approx(ref, abs=1e-9)
     assert _search_only(g1, g2, QUANTUM_COSTS[ci]) == pytest.approx(ref, abs=1e-9)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, len(ALL_GOALS) - 1), st.sampled_from(("partial+loose", "misplaced", "random-drop")),
+       st.integers(0, 10**6), st.integers(0, 2))
+def test_greedy_abandonment_keeps_the_incumbent(ti, kind, seed, ci):
+    """The greedy incumbent abandons passes that cannot beat the best one so far: it must keep
+    exactly the mapping of running every pass to the end (the kept incumbent is returned when
+    it is optimal, so this is what keeps the planner's mappings)."""
+    from subta.scene.ged import _FREE, _Solver
+
+    task, goal = ALL_GOALS[ti]
+    g1 = state_graph(task, make_case(kind, goal.poses, random.Random(seed)))
+    s = _Solver(prepare(g1), prepare(goal.graph), COSTS[ci])
+    order, ns, _anchor = s.g1.structure()
+    nodes = order[:ns]
+    phi, used = [_FREE] * s.g1.n, [False] * s.g2.n
+    s._greedy_components(phi, used, nodes)
+    ref_phi, ref_used = [_FREE] * s.g1.n, [False] * s.g2.n
+    for comp in s._split_components(nodes):  # the plain version: every pass to the end
+        lab = s.g1.l[comp[0]]
+        roots = [v for v in range(s.g2.n) if not ref_used[v] and s.g2.l[v] == lab] or \
+            [v for v in range(s.g2.n) if not ref_used[v]]
+        best, best_val = None, -1.0
+        for root in roots:
+            ph, us = list(ref_phi), list(ref_used)
+            s._greedy_run(ph, us, comp, root)
+            val = s._value(ph)
+            if val > best_val + 1e-9:
+                best, best_val = (ph, us), val
+        if best is None:
+            for u in comp:
+                ref_phi[u] = -2
+        else:
+            ref_phi[:], ref_used[:] = best
+    assert phi == ref_phi and used == ref_used
