@@ -352,6 +352,10 @@ class _Hand:
 # Behavior states (plugins/subta_support) in which the system, not the hand, drives the gripper.
 _SYSTEM_DRIVEN = ("snap_to_object", "align_with_object", "grasp_object", "unsnap_surface", "snap_to_surface",
                   "release_object")
+# States in which the support holds the gripper back on purpose, shown in the twin (the plane
+# highlight of Align with Surface keeps a grasped block on its plane until the controller is
+# lifted past delta2): the gripper is not lagging, and the person does not wait for it.
+_HELD_BY_SUPPORT = ("align_with_surface",)
 
 
 class SyntheticOperator(Operator):
@@ -1087,7 +1091,8 @@ class SyntheticOperator(Operator):
         if hs.seg is not None and hs.phase != "pause":
             ee = self._ee.get(hs.name)
             if ee is not None and not hs.seg.finished(t) and hs.lag_wait_s < p.max_lag_wait_s and \
-                    not self._system_drives(hs) and float(np.linalg.norm(ee.p - hs.p)) > p.lag_tol_m:
+                    not self._system_drives(hs) and self._support_state(hs) not in _HELD_BY_SUPPORT and \
+                    float(np.linalg.norm(ee.p - hs.p)) > p.lag_tol_m:
                 # The robot trails the hand: hold the movement until it catches up.
                 hs.seg.t0 += self._dt
                 hs.lag_wait_s += self._dt

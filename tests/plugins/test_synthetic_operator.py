@@ -186,9 +186,9 @@ def _ctx(task: str, seed: int = 0) -> SessionContext:
 
 
 def _run(task: str, params: SyntheticParams, seed: int = 0, max_ticks: int = 20 * 240, world_seed: int = 0,
-         stop_when_done: bool = True, shove_m: float = 0.0, **world_kw):
+         stop_when_done: bool = True, shove_m: float = 0.0, world_cls: type | None = None, **world_kw):
     ctx = _ctx(task, seed)
-    world = FakeWorld(ctx.task.n_blocks + 2, seed=world_seed, **world_kw)
+    world = (world_cls or FakeWorld)(ctx.task.n_blocks + 2, seed=world_seed, **world_kw)
     world.shove_m = shove_m
     op = SyntheticOperator(params)
     op.reset(ctx, world.state())
@@ -515,3 +515,58 @@ def test_a_waiting_hand_across_the_midline_is_in_the_way():
     left = op._hands["left"]
     left.p = np.array([-0.30, 0.30, 0.25])
     assert not op._in_the_way(left)
+
+
+class SurfaceHoldWorld(FakeWorld):
+    """Align with Surface, as the snap behaviors do it: after a grasp the EE keeps the block on
+    its plane until the hand is lifted ``unsnap_m`` above where it grasped, then it follows
+    again. ``report`` False hides the support state (a robot that just lags behind)."""
+
+    def __init__(self, *args, unsnap_m: float = 0.07, report: bool = True, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.unsnap_m = unsnap_m
+        self.report = report
+        self.hold_z: dict[str, float | None] = {h: None for h in HANDS}
+        self.grasp_tick: dict[str, int] = {}
+        self.unsnap_tick: dict[str, int] = {}
+
+    def state(self) -> WorldState:
+        ws = super().state()
+        if self.report:
+            ws.behaviors = {h: {"state": "align_with_surface" if self.hold_z[h] is not None else "free"}
+                            for h in HANDS}
+        return ws
+
+    def step(self, out, retarget: Retarget) -> None:
+        was = dict(self.grasped)
+        super().step(out, retarget)
+        for h in HANDS:
+            if self.grasped[h] is not None and was[h] is None and h not in self.grasp_tick:
+                self.hold_z[h] = float(self.ee[h].p[2])
+                self.grasp_tick[h] = self.tick
+            z0 = self.hold_z[h]
+            if z0 is None:
+                continue
+            if self.grasped[h] is None or float(retarget.hand_to_ee(out.hands[h].pose).p[2]) - z0 > self.unsnap_m:
+                self.hold_z[h] = None
+                self.unsnap_tick[h] = self.tick
+                continue
+            e = self.ee[h]
+            self.ee[h] = Pose((e.p[0], e.p[1], z0), e.quaternion)
+            self.blocks[self.grasped[h]] = self.ee[h].compose(self.offset[h])
+
+
+def test_person_lifts_out_of_align_with_surface_without_waiting():
+    """A gripper the support holds on the plane (Align with Surface) is not a lagging robot: the
+    person lifts on past delta2 at once. The same hold without the support state is waited for
+    (up to max_lag_wait_s), so the test tells the two apart."""
+    params = SyntheticParams(noise_scale=0.0, tremor_scale=0.0, lag_tol_m=0.05, max_lag_wait_s=2.0)
+    out = {}
+    for report in (True, False):
+        _op, world, _outs = _run("tower", params, max_ticks=20 * 30, stop_when_done=False,
+                                 world_cls=SurfaceHoldWorld, report=report)
+        hand = min(world.grasp_tick, key=world.grasp_tick.get)
+        assert hand in world.unsnap_tick, report
+        out[report] = (world.unsnap_tick[hand] - world.grasp_tick[hand]) * world.dt
+    assert out[True] < 1.5, out
+    assert out[False] > out[True] + 1.0, out
