@@ -1544,7 +1544,9 @@ class _Solver:
         ub = fl(cur + val)
         if self.expanded == 1:
             self.root_bound = ub
-        if not exact and ub > self.best_val + _EPS:
+        # the Lagrangian refinement at the root only (it sets the bound the search stops at);
+        # below it lowered one bound in eight by 0.25-1.75 and cost more than the nodes it saved
+        if self.expanded == 1 and not exact and ub > self.best_val + _EPS:
             ref = self._refine(phi, rows, cols, w, r, c)
             if ref < val:
                 val = ref
