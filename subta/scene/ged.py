@@ -142,6 +142,9 @@ _FREE = -1  # not assigned yet
 _DEL = -2  # assigned to "deleted"
 _SMALL_NODES = 7  # non-isolated current nodes up to this: plain enumeration first (see _small_search)
 _SMALL_VISITS = 3000  # its budget in visited nodes
+_PROOF_ODD = 8  # a proof search (see _Solver._search_or_prove) where at most this many blocks are foreign
+_PROOF_FIRST = 24  # the search's own nodes before it
+_PROOF_NODES = 80  # the proof search's node budget
 _DUAL_ROUNDS = 4  # relaxation rounds of the duals that screen a search node's children
 
 
@@ -467,7 +470,7 @@ class _Tables:
             self.se = [[fe - min(edge_subst_cost(a, b, c), fe) for b in _ATTR_LIST] for a in _ATTR_LIST]
             # sx[a + 1][b + 1] = se[a][b]; row / column 0: one side has no edge (saves nothing)
             self.sx = [[0.0] * (self.n_attr + 1)] + [[0.0] + row for row in self.se]
-        self.quantum = _quantum([x for row in self.lab_sav for x in row] + [x for row in self.se for x in row])
+        self.quantum = _quantum(sorted({x for row in self.lab_sav for x in row} | {x for row in self.se for x in row}))
 
     def star_matrix(self) -> np.ndarray:
         m = self.stars
@@ -485,21 +488,63 @@ class _Tables:
         sx = self.sx
         return sx[a[0]][b[0]] + sx[a[1]][b[1]]
 
+    def _bundle_matrix(self) -> np.ndarray:
+        """bundle_sav over all registered bundles (rebuilt when new bundles appear)."""
+        bm = self.__dict__.get("_bm")
+        nb = len(_BUNDLE_LIST)
+        if bm is None or bm.shape[0] != nb:
+            sx = np.asarray(self.sx)
+            bl = np.asarray(_BUNDLE_LIST, dtype=np.intp).reshape(-1, 2)
+            bm = sx[bl[:, 0][:, None], bl[:, 0][None, :]] + sx[bl[:, 1][:, None], bl[:, 1][None, :]]
+            self._bm = bm
+        return bm
+
     def star_fill(self, ri: np.ndarray, ci: np.ndarray) -> None:
+        """Star values of the pairs (ri, ci): the best matching of the two bundle multisets.
+        Pairs of the same shape (a x b bundles) are done together: every injective map of the
+        smaller side into the larger one is enumerated (up to 6 x 6), so the value is the exact
+        maximum; larger stars go one by one through the Hungarian."""
         m = self.star_matrix()
+        groups: dict[tuple[int, int], list[tuple[int, int]]] = {}
         for i, j in {(int(a), int(b)) for a, b in zip(ri.tolist(), ci.tolist(), strict=True)}:
             x, y = _STAR_KEYS[i], _STAR_KEYS[j]
             if not x or not y:
                 m[i, j] = 0.0
                 continue
-            bs = self.bundle_sav
-            w = [[bs(a, b) for b in y] for a in x]
-            if len(x) == 1 or len(y) == 1:
-                m[i, j] = max(max(r) for r in w)
+            groups.setdefault((len(x), len(y)), []).append((i, j))
+        if not groups:
+            return
+        bm = self._bundle_matrix()
+        for (na, nb), pairs in groups.items():
+            small, big = min(na, nb), max(na, nb)
+            ii = np.array([i for i, _j in pairs], dtype=np.intp)
+            jj = np.array([j for _i, j in pairs], dtype=np.intp)
+            if big > 6:
+                bs = self.bundle_sav
+                for i, j in pairs:
+                    x, y = _STAR_KEYS[i], _STAR_KEYS[j]
+                    w = [[bs(a, b) for b in y] for a in x]
+                    if len(x) > len(y):
+                        w = [list(col) for col in zip(*w, strict=True)]
+                    m[i, j] = _hungarian_max(w)[0]
                 continue
-            if len(x) > len(y):
-                w = [list(col) for col in zip(*w, strict=True)]
-            m[i, j] = _hungarian_max(w)[0]
+            xs = np.array([_STAR_KEYS[i] for i, _j in pairs], dtype=np.intp)
+            ys = np.array([_STAR_KEYS[j] for _i, j in pairs], dtype=np.intp)
+            w = bm[xs[:, :, None], ys[:, None, :]]  # (pairs, na, nb)
+            if small == 1:
+                m[ii, jj] = w.reshape(len(pairs), -1).max(axis=1)
+                continue
+            if na > nb:
+                w = w.transpose(0, 2, 1)
+            perms = _PERMS.get((small, big))
+            if perms is None:
+                perms = _PERMS[(small, big)] = np.array(list(itertools.permutations(range(big), small)),
+                                                        dtype=np.intp)
+            vals = w[:, np.arange(small)[None, :], perms]  # (pairs, maps, small)
+            m[ii, jj] = vals.sum(axis=2).max(axis=1)
+
+
+_PERMS: dict[tuple[int, int], np.ndarray] = {}
 
 
 _TABLES: dict[GedCosts, _Tables] = {}
@@ -716,6 +761,9 @@ class _Solver:
                       + costs.edge_ins * g2.n_edges)
         self.expanded = 0
         self.q = t.quantum
+        self.threshold = -float("inf")  # an achievable value: bounds below it are pruned (see _search_or_prove)
+        self.stop_at = float("inf")  # the search stops on reaching it (the proof search's own stop)
+        self.proved = False  # the proof search showed the incumbent optimal
 
     def _floor(self, x: float) -> float:
         """A bound ``x`` on savings rounded down to the savings' quantum (every mapping's savings
@@ -1157,9 +1205,82 @@ class _Solver:
         self.best_phi, self.best_val = phi, val
         if not proven:
             ns = self.g1.structure()[1]
-            if ns > _SMALL_NODES or not self._small_search():
+            if ns > _SMALL_NODES:
+                self._search_or_prove()
+            elif not self._small_search():
                 self._search()
         return self.const - self.best_val, self.best_phi
+
+    # --- a proof search for nearly embedded graphs ------------------------------------------------
+    #
+    # A structure with one block turned or moved embeds into the goal except for that block (and
+    # the incumbent is usually optimal), but the search, branching in breadth-first order from the
+    # middle of the structure, takes long to show it. Branching on the blocks with a foreign label
+    # or foreign edge attributes first shows it in about half the nodes. That search runs first,
+    # on its own (a node budget, its own incumbents), and only its value is used: if it proves that
+    # nothing beats the incumbent, the incumbent is the answer, as the search would have kept it.
+    # Otherwise its value (an achievable one, the optimum if it finished) is a threshold for the
+    # search: a subtree whose bound is below it holds no optimal mapping, and once the search
+    # reaches the proven optimum it stops. The search then visits the optimal mappings in the
+    # same order as without the threshold and keeps the same first one.
+
+    def _proof_order(self) -> list[int] | None:
+        """The proof search's branching order, or None where it is not tried: the foreign blocks
+        (a foreign label, then the ends of edges with a foreign attribute, as found) first, when
+        there are a few of them, all in the largest component, then the search order."""
+        g1, g2 = self.g1, self.g2
+        labs2, attrs2 = g2.aux.get("labs"), g2.aux.get("attrs")
+        if labs2 is None:
+            labs2, attrs2 = g2.aux["labs"], g2.aux["attrs"] = set(g2.l), set(g2.edges.values())
+        first = [u for u in range(g1.n) if g1.l[u] not in labs2]
+        for (i, j), a in g1.edges.items():
+            if a not in attrs2:
+                first.append(i)
+                first.append(j)
+        first = list(dict.fromkeys(first))
+        if not first or len(first) > _PROOF_ODD:
+            return None
+        order0, ns, anchor = g1.structure()
+        end = 1
+        while end < ns and anchor[end] is not None:
+            end += 1
+        odd = set(first)
+        if not odd <= set(order0[:end]):
+            return None
+        return first + [u for u in order0 if u not in odd]
+
+    def _search_or_prove(self) -> None:
+        """The search; for a nearly embedded structure (see above) first the search itself for a
+        few nodes (most such cases end there), then the proof search, then the search again
+        from the start, with the threshold."""
+        order = self._proof_order()
+        if order is None or (self.limit is not None and self.limit <= _PROOF_FIRST + _PROOF_NODES):
+            self._search()
+            return
+        init_phi, init_val = list(self.best_phi), self.best_val
+        sub = _Solver(self.g1, self.g2, self.costs, _PROOF_FIRST)
+        sub.best_phi, sub.best_val = list(init_phi), init_val
+        sub._search()
+        self.expanded += sub.expanded
+        if not sub.aborted:  # the search itself, finished: its result
+            self.best_phi, self.best_val = sub.best_phi, sub.best_val
+            return
+        found = sub.best_val
+        if found <= init_val + _EPS:
+            proof = _Solver(self.g1, self.g2, self.costs, _PROOF_NODES)
+            proof.best_phi, proof.best_val = list(init_phi), init_val
+            proof.stop_at = init_val + 1e-6  # it stops on beating the incumbent: no proof then
+            proof._search(order)
+            self.expanded += proof.expanded
+            if proof.best_val <= init_val + _EPS and not proof.aborted:
+                self.proved = True
+                return  # the incumbent is optimal: the search would have kept it
+            found = max(found, proof.best_val)
+        if found > init_val + _EPS:
+            self.threshold = found
+        if self.limit is not None:
+            self.limit += self.expanded
+        self._search()
 
     # --- small graphs: plain enumeration (pure Python) ------------------------------------------
     #
@@ -1337,7 +1458,7 @@ class _Solver:
     # out- and in-edges separately. Star values depend on the two bundle multisets only and
     # are memoised per cost setting.
 
-    def _search(self) -> None:
+    def _search(self, order: list[int] | None = None) -> None:
         g1, g2, t = self.g1, self.g2, self.t
         n1, n2 = g1.n, g2.n
         nb1, k1 = g1.bundles()
@@ -1354,7 +1475,7 @@ class _Solver:
             vec = g2.aux[self.costs] = {}
         self.vec = vec
         self.nsav = t.lab_np[np.ix_(g1.l, g2.l)]
-        self.order = g1.structure()[0]
+        self.order = g1.structure()[0] if order is None else order
         bd2 = g2.aux.get("bd")
         if bd2 is None:
             bd2 = g2.aux["bd"] = [dict(lst) for lst in nb2]
@@ -1543,7 +1664,7 @@ class _Solver:
         fl = self._floor
         ub = fl(cur + val)
         if self.expanded == 1:
-            self.root_bound = ub
+            self.root_bound = min(ub, self.stop_at)
         # the Lagrangian refinement at the root only (it sets the bound the search stops at);
         # below it lowered one bound in eight by 0.25-1.75 and cost more than the nodes it saved
         if self.expanded == 1 and not exact and ub > self.best_val + _EPS:
@@ -1552,8 +1673,9 @@ class _Solver:
                 val = ref
                 ub = fl(cur + val)
                 if self.expanded == 1:
-                    self.root_bound = ub
-        if ub <= self.best_val + _EPS:
+                    self.root_bound = min(ub, self.stop_at)
+        lim = max(self.best_val + _EPS, self.threshold - 1e-7)  # prune bounds up to this
+        if ub <= lim:
             return
         # the assignment's own completion is a candidate (optimal when no free-free edges are left):
         # its value is cur (the assigned part) + the assignment's exact part (node savings and
@@ -1613,11 +1735,13 @@ class _Solver:
         udu = np.maximum((w - vdu).max(axis=1), 0.0)
         dual = cur + float(udu.sum() + vdu.sum()) - float(udu[iu])
         red = dict(zip(cols, (vdu - w[iu]).tolist(), strict=True))  # v_j - w_uj per goal node
+        thr = self.threshold - 1e-7
         for v in order:
+            lim = max(self.best_val + _EPS, thr)
             if v >= 0:
-                if fl(dual - red[v]) <= self.best_val + _EPS:
+                if fl(dual - red[v]) <= lim:
                     continue
-            elif fl(dual) <= self.best_val + _EPS:
+            elif fl(dual) <= lim:
                 continue
             phi[u] = v
             if v >= 0:

@@ -475,3 +475,90 @@ def test_greedy_abandonment_keeps_the_incumbent(ti, kind, seed, ci):
         else:
             ref_phi[:], ref_used[:] = best
     assert phi == ref_phi and used == ref_used
+
+
+BIG_GOALS = [(t, g) for t, g in ALL_GOALS if len(g.poses) > 7]
+
+
+@pytest.mark.parametrize("budgets", [(1, 80), (1, 1), (24, 80)])
+def test_proof_search_keeps_the_search_result(budgets):
+    """Nearly embedded structures first get a proof search with another branching order (and a
+    threshold for the search): the distance and the mapping must be exactly the search's alone.
+    Small budgets force every outcome (proof, beaten incumbent, budget run out); every task over
+    7 blocks, turned / moved blocks and random subsets, all three cost settings."""
+    import subta.scene.ged as kernel
+
+    rng = random.Random(7)
+    seen = {"proved": 0, "threshold": 0}
+    for k in range(90):
+        task, goal = BIG_GOALS[k % len(BIG_GOALS)]
+        kind = ("misplaced", "random-drop")[k % 2]
+        costs = COSTS[k % 3]
+        g1 = state_graph(task, make_case(kind, goal.poses, rng))
+        old = kernel._PROOF_FIRST, kernel._PROOF_NODES
+        try:
+            kernel._PROOF_FIRST, kernel._PROOF_NODES = budgets
+            s = kernel._Solver(prepare(g1), prepare(goal.graph), costs)
+            dist, phi = s.solve(None)
+        finally:
+            kernel._PROOF_FIRST, kernel._PROOF_NODES = old
+        seen["proved"] += s.proved
+        seen["threshold"] += s.threshold > -math.inf
+        plain = kernel._Solver(prepare(g1), prepare(goal.graph), costs)
+        plain._search_or_prove = plain._search  # the search alone
+        pdist, pphi = plain.solve(None)
+        assert dist == pytest.approx(pdist, abs=1e-9) and phi == pphi
+    assert seen["proved"] + seen["threshold"] >= 1
+    if budgets == (1, 80):
+        assert seen["proved"] >= 1 and seen["threshold"] >= 1
+
+
+def test_proof_search_runs_and_proves():
+    """The proof search runs on the 20-block misplaced states and proves some incumbents."""
+    import subta.scene.ged as kernel
+
+    task = LIB.get("stack-20")
+    goal = task.goals[0]
+    rng = random.Random(0)
+    outcomes = {"proved": 0, "tried": 0}
+    orig = kernel._Solver._search_or_prove
+
+    def spy(self):
+        outcomes["tried"] += self._proof_order() is not None
+        orig(self)
+        outcomes["proved"] += self.proved
+    kernel._Solver._search_or_prove = spy
+    try:
+        for _ in range(30):
+            g1 = state_graph(task, make_case("misplaced", goal.poses, rng))
+            res = ged(g1, goal.graph, cache=False)
+            assert path_cost(g1, goal.graph, res.mapping, GedCosts()) == pytest.approx(res.distance)
+    finally:
+        kernel._Solver._search_or_prove = orig
+    assert outcomes["tried"] >= 3 and outcomes["proved"] >= 1
+
+
+def test_star_values_equal_the_hungarian():
+    """Star values (best matching of two neighbour-bundle multisets), filled shape by shape by
+    enumerating the injective maps, equal the Hungarian's maximum."""
+    import numpy as np
+
+    from subta.scene.ged import _STAR_KEYS, _attr_id, _bundle_id, _hungarian_max, _star_id, _tables
+
+    rng = random.Random(3)
+    attrs = [(2, 1, 0, 2), (2, 1, 0, 1), (2, 2, 2, 0), (2, 2, 3, 0), (1, 2, 0, 2), (2, 2, 0, 1)]
+    ids = [_attr_id(a) + 1 for a in attrs]
+    for costs in COSTS:
+        t = _tables(costs)
+        stars = [_star_id(tuple(sorted(_bundle_id((rng.choice([0] + ids), rng.choice(ids)))
+                                       for _ in range(rng.randint(1, 6))))) for _ in range(60)]
+        ri = np.asarray([rng.choice(stars) for _ in range(200)])
+        cj = np.asarray([rng.choice(stars) for _ in range(200)])
+        t.star_matrix()[ri, cj] = np.nan
+        t.star_fill(ri, cj)
+        for i, j in zip(ri.tolist(), cj.tolist(), strict=True):
+            x, y = _STAR_KEYS[i], _STAR_KEYS[j]
+            w = [[t.bundle_sav(a, b) for b in y] for a in x]
+            if len(x) > len(y):
+                w = [list(col) for col in zip(*w, strict=True)]
+            assert t.stars[i, j] == pytest.approx(_hungarian_max(w)[0], abs=1e-12)
