@@ -94,6 +94,11 @@ class SnapParams(BaseModel):
                                  "leaves it (the operator's override, like lifting past delta2).")
     snap_timeout_s: float = Field(2.5, gt=0, description="A Snap to Object that has not reached the grasp pose by then "
                                   "gives up (the pose is out of reach or blocked).")
+    surface_stall_s: float = Field(
+        0.0, ge=0, description="A Snap to Surface whose EE has come no closer (by 2 mm) to where the snap drives it "
+        "for this long, and is not there, gives up and leaves the hand free (the pose is out of the arm's reach: a "
+        "wrist joint at its limit, the clearance guard holding the arm); 0: it holds until the operator lifts out. "
+        "Opt-in, not yet used in a study.")
     grasp_timeout_s: float = Field(1.5, gt=0, description="Grasp Object gives up if the fingers have no block by then.")
     lift_m: float = Field(0.05, gt=0, description="Safe lift height of Unsnap Surface.")
     contact_press_m: float = Field(0.002, ge=0, description="Snap to Surface aims this far into the plane to keep contact.")
@@ -135,6 +140,8 @@ class HandState:
     released: tuple[str, np.ndarray, float] | None = None  # (block, hand position, time) of the last release
     prev_held: str | None = None  # the block held on the previous tick
     since_s: float = 0.0
+    stall_best_m: float | None = None  # Snap to Surface: the EE's closest approach to its hold pose so far ...
+    stall_since_s: float = 0.0  # ... and when it got there
     feedback: dict = field(default_factory=dict)
 
     def public(self) -> dict:
@@ -445,6 +452,7 @@ class SnapBehaviors:
                         hs.snap_to_target = "highlight_target" in feedback
                         hs.snap_hand_z = float(user.p[2])
                         hs.feedback.update(feedback)
+                        hs.stall_best_m = None
                         self._go(hs, hand, "snap_to_surface", why, t)
             if hs.state == "snap_to_surface":
                 assert hs.hold_pose is not None
@@ -468,7 +476,18 @@ class SnapBehaviors:
                     hs.feedback["highlight_plane"] = True
                     # The block is down once the EE got where the snap drives it (what the
                     # operator sees in the twin: the block resting on its surface or target).
-                    hs.feedback["snap_done"] = float(np.linalg.norm(ee_now.p - hs.hold_pose.p)) < p.snap_done_m
+                    err = float(np.linalg.norm(ee_now.p - hs.hold_pose.p))
+                    hs.feedback["snap_done"] = err < p.snap_done_m
+                    if p.surface_stall_s > 0 and err >= p.snap_done_m:
+                        if hs.stall_best_m is None or err < hs.stall_best_m - 0.002:
+                            hs.stall_best_m, hs.stall_since_s = err, t
+                        elif t - hs.stall_since_s >= p.surface_stall_s:
+                            # The arm cannot get the block there: hand control back at once
+                            # instead of freezing the hand until the person lifts out.
+                            hs.no_resnap = True
+                            hs.feedback.pop("snap_done", None)
+                            self._go(hs, hand, "approach_surface",
+                                     f"surface pose not reached ({err * 100:.1f} cm off, no progress)", t)
             if hs.state == "release_object":
                 if hs.hold_pose is not None:
                     ee_out[hand] = hs.hold_pose

@@ -266,3 +266,52 @@ def test_m3_approach_outlasts_a_flickering_pick_estimate():
     states = [_m3_tick(rig, 0.05 * (k + 1), a, far) for k, a in enumerate(
         ["pick-up", "withdraw", "withdraw", "pick-up", "withdraw", "pick-up", "pick-up"])]
     assert states == ["approach_object"] * 7
+
+
+def _carry_to_snap(rig):
+    """Grasp b0 with the right hand, lift it out and bring it 3 cm above the table: Snap to Surface."""
+    hand = Pose((0.0, 0.5, 0.05), DOWN)
+    rig.tick(Pose((0.0, 0.5, 0.2), DOWN))
+    rig.tick(hand)
+    rig.tick(hand)
+    rig.tick(hand, grip=True)
+    rig.grasped["right"] = "b0"
+    rig.tick(hand, grip=True)
+    rig.tick(Pose((0.0, 0.5, 0.05 + 0.06), DOWN), grip=True)
+    rig.ee["right"] = Pose((0.0, 0.5, 0.08), DOWN)
+    rig.tick(Pose((0.0, 0.5, 0.2), DOWN), grip=True)
+    rig.block = Pose((0.2, 0.5, 0.1))
+    rig.tick(Pose((0.2, 0.5, 0.3), DOWN), grip=True)
+    out, st = rig.tick(Pose((0.2, 0.5, 0.018 + 0.03), DOWN), grip=True)
+    assert st["state"] == "snap_to_surface"
+    return out
+
+
+def test_a_surface_snap_the_arm_cannot_finish_gives_the_hand_back_when_asked_to():
+    """surface_stall_s > 0: an EE held 2.6 cm above the snap pose (a wrist at its limit) makes no
+    progress, and after surface_stall_s the snap leaves the hand free; with 0 it holds on."""
+    for stall in (0.0, 0.5):
+        rig = Rig(surface_stall_s=stall)
+        out = _carry_to_snap(rig)
+        hold = out.ee_target["right"]
+        stuck = Pose((hold.p[0], hold.p[1], hold.p[2] + 0.026), DOWN)
+        states = []
+        for _ in range(30):  # 1.5 s
+            rig.ee["right"] = stuck
+            _, st = rig.tick(Pose((0.2, 0.5, 0.048), DOWN), grip=True)
+            states.append(st["state"])
+        if stall == 0.0:
+            assert set(states) == {"snap_to_surface"}
+        else:
+            left = states.index("approach_surface")
+            assert 0.45 <= left * 0.05 <= 0.65, left
+            assert rig.events[-1]["cause"].startswith("surface pose not reached (2.6 cm off")
+            assert set(states[left:]) == {"approach_surface"}  # no new snap until the block is let go
+    # An EE that keeps coming closer is not given up on.
+    rig = Rig(surface_stall_s=0.5)
+    out = _carry_to_snap(rig)
+    hold = out.ee_target["right"]
+    for k in range(20):
+        rig.ee["right"] = Pose((hold.p[0], hold.p[1], hold.p[2] + 0.04 - 0.003 * k), DOWN)
+        _, st = rig.tick(Pose((0.2, 0.5, 0.048), DOWN), grip=True)
+        assert st["state"] == "snap_to_surface", k
