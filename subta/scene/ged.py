@@ -32,7 +32,8 @@ than networkx's generic search on scene graphs (docs/planner.md has the details)
   *neighbour bundles* (both directed edges to one free neighbour together) against the goal
   node's bundles to free goal nodes (a bipartite "star" bound; each free-free edge counted
   half at both ends). Star values depend only on two bundle multisets and are memoised.
-  Where that does not prune, a Lagrangian refinement prices the free goal nodes at the
+  Bounds are rounded down to the savings' quantum (0.5 with the default costs). At the root,
+  where that does not prune, a Lagrangian refinement prices the free goal nodes at the
   assignment's column duals and bounds every free component that is a tree (loose pairs
   and chains) by an exact dynamic programme over its edges, which sees that its blocks
   need adjacent goal nodes. The assignment itself, completed, is a candidate incumbent;
@@ -41,7 +42,14 @@ than networkx's generic search on scene graphs (docs/planner.md has the details)
   dual objective minus the reduced cost of its entry) cannot beat the incumbent is not
   searched. Isomorphic components (loose pairs of the same kind) are interchangeable: their
   first nodes' images are searched in increasing order only;
-* the search stops as soon as the incumbent meets the best bound at the root.
+* the search stops as soon as the incumbent meets the best bound at the root;
+* a nearly embedded structure (a few blocks with a foreign label or edge attribute, a turned
+  block) that the search does not finish in a few nodes gets a proof search branching on those
+  blocks first: it proves the incumbent optimal, or its value becomes a threshold below which
+  the restarted search prunes.
+
+Everything after the incumbents only prunes, so the search returns the first optimal
+candidate in its own order whatever the bounds are: ties are broken as before.
 
 Costs are flat numbers in :class:`GedCosts`. Nothing here imports more than numpy,
 networkx and pydantic (and scipy's ``linear_sum_assignment`` when installed).
