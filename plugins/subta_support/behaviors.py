@@ -98,7 +98,7 @@ class SnapParams(BaseModel):
         0.0, ge=0, description="A Snap to Surface whose EE has come no closer (by 2 mm) to where the snap drives it "
         "for this long, and is not there, gives up and leaves the hand free (the pose is out of the arm's reach: a "
         "wrist joint at its limit, the clearance guard holding the arm); 0: it holds until the operator lifts out. "
-        "Opt-in, not yet used in a study.")
+        "Opt-in; an M2 A/B with 0.5 s lowered success (docs/results.md, session 7).")
     grasp_timeout_s: float = Field(1.5, gt=0, description="Grasp Object gives up if the fingers have no block by then.")
     lift_m: float = Field(0.05, gt=0, description="Safe lift height of Unsnap Surface.")
     contact_press_m: float = Field(0.002, ge=0, description="Snap to Surface aims this far into the plane to keep contact.")
