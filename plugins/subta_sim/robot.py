@@ -40,14 +40,16 @@ _slerp = quat_slerp  # shared implementation in subta.geometry
 
 
 _EYE = [np.eye(k) for k in range(8)]
+_ZERO3 = [0.0, 0.0, 0.0]
+_ZEROS9 = [0.0] * 9
 
 
-def _box_gap(a: np.ndarray, b: np.ndarray) -> float:
-    """Smallest distance between any box of ``a`` (n, 2, 3: lower and upper corners) and any of ``b``."""
+def _box_gaps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distances (n, m) between the boxes of ``a`` (n, 2, 3: lower and upper corners) and those of ``b``."""
     lo_a, hi_a = a[:, None, 0, :], a[:, None, 1, :]
     lo_b, hi_b = b[None, :, 0, :], b[None, :, 1, :]
     gap = np.maximum(np.maximum(lo_b - hi_a, lo_a - hi_b), 0.0)
-    return float(np.sqrt(np.min(np.sum(gap * gap, axis=-1))))
+    return np.sqrt(np.sum(gap * gap, axis=-1))
 
 
 class _Arm:
@@ -84,6 +86,7 @@ class _Arm:
         # When the commanded orientation is only reachable turned, the arm drives the turned
         # one and reports the EE in the commanded representative (see _choose_flip).
         self.flipped = False
+        self.ik_consts: tuple | None = None  # the DLS IK's per-arm arrays (limits with margin, gains), built once
 
 
 class PybulletRobot(Robot):
@@ -456,78 +459,101 @@ class PybulletRobot(Robot):
         past its limit is held there and the others solve the rest), so the solution
         never has to be clipped afterwards: pybullet's own null-space IK, clipped, lets the
         wrist stall at a limit and the arm swing away from the target.
+
+        Each iteration is one step ``dq = J^T (J J^T + l^2 I)^-1 e + (I - J^T (J J^T + l^2 I)^-1 J) n``
+        (``e`` the pose error, ``n`` the pull toward ``rest`` in the null space). It runs about
+        three times per arm and tick, so it is written for small arrays: the orientation error
+        comes from quaternions in plain floats, and one linear solve gives both terms.
         """
         p, kc, prm = self._p, self._kin_cid, self.params
-        m = prm.joint_limit_margin_rad
-        lo, hi = arm.lower + m, arm.upper - m
-        qj = np.clip(np.asarray(seed, dtype=float)[:7], lo, hi)
-        r_t = np.asarray(p.getMatrixFromQuaternion(list(quat)), dtype=float).reshape(3, 3)
-        pos = np.asarray(pos, dtype=float)
-        rest = np.asarray(arm.ik_rest[:7], dtype=float) if rest is None else np.asarray(rest, dtype=float)
-        gain = np.zeros(7)
-        for j in prm.ik_nullspace_joints:
-            gain[j - 1] = prm.ik_nullspace_gain
-        fingers = [float(v) for v in arm.ik_rest[7:9]]
-        zeros = [0.0] * 9
+        c = arm.ik_consts
+        if c is None:
+            m = prm.joint_limit_margin_rad
+            lo, hi = arm.lower + m, arm.upper - m
+            gain = np.zeros(7)
+            for j in prm.ik_nullspace_joints:
+                gain[j - 1] = prm.ik_nullspace_gain
+            c = arm.ik_consts = (lo, hi, lo.tolist(), hi.tolist(), gain, [float(v) for v in arm.ik_rest[7:9]],
+                                 np.asarray(arm.ik_rest[:7], dtype=float), 0.03 ** 2 * _EYE[6])
+        lo, hi, lo_l, hi_l, gain, fingers, rest0, damp = c
+        qj = np.minimum(np.maximum(np.asarray(seed, dtype=float)[:7], lo), hi)
+        px, py, pz = (float(v) for v in pos)
+        tx, ty, tz, tw = (float(v) for v in quat)
+        tn = math.sqrt(tx * tx + ty * ty + tz * tz + tw * tw)
+        tx, ty, tz, tw = tx / tn, ty / tn, tz / tn, tw / tn
+        rest = rest0 if rest is None else np.asarray(rest, dtype=float)
         w_rot = 0.1  # m per rad
-        lam2 = 0.03 ** 2
-        damp = lam2 * _EYE[6]
-        rb = arm.base_rot
+        tol_p, tol_a, stall = prm.ik_residual_m, 10.0 * prm.ik_residual_m, prm.ik_stall_ratio
+        rb, twin = arm.base_rot, arm.twin
         at_limit = False
         resid = math.inf
+        ql: list[float] = []
         for it in range(iterations or prm.ik_iterations):
-            self._set_twin(arm.twin, qj)
-            st = p.getLinkState(arm.twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
-            e_p = pos - np.asarray(st[4], dtype=float)
-            r_c = np.asarray(p.getMatrixFromQuaternion(st[5]), dtype=float).reshape(3, 3)
-            r_e = r_t @ r_c.T
-            c = max(-1.0, min(1.0, (float(np.trace(r_e)) - 1.0) / 2.0))
-            ang = math.acos(c)
-            vee = np.array([r_e[2, 1] - r_e[1, 2], r_e[0, 2] - r_e[2, 0], r_e[1, 0] - r_e[0, 1]])
-            sn = float(np.linalg.norm(vee))
-            if ang < 1e-9:
-                e_w = np.zeros(3)
-            elif sn > 1e-9:
-                e_w = vee / sn * ang
-            else:  # 180 degrees: any axis orthogonal to the fixed one
-                k = int(np.argmax(np.diag(r_e)))
-                ax = r_e[:, k] + np.eye(3)[:, k]
-                e_w = ax / np.linalg.norm(ax) * ang
-            prev, resid = resid, float(np.linalg.norm(e_p)) + w_rot * ang
-            if float(np.linalg.norm(e_p)) < prm.ik_residual_m and ang < 10.0 * prm.ik_residual_m:
+            ql = qj.tolist()
+            p.resetJointStatesMultiDof(twin, ARM_JOINTS, [[v] for v in ql], physicsClientId=kc)
+            st = p.getLinkState(twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
+            cx, cy, cz = st[4]
+            ex, ey, ez = px - cx, py - cy, pz - cz
+            # Orientation error: the rotation q_t * conj(q_c) from the current orientation to the
+            # target's, as an axis times its angle (the shorter way round).
+            bx, by, bz, bw = st[5]
+            ew = tw * bw + tx * bx + ty * by + tz * bz
+            wx = -tw * bx + tx * bw - ty * bz + tz * by
+            wy = -tw * by + tx * bz + ty * bw - tz * bx
+            wz = -tw * bz - tx * by + ty * bx + tz * bw
+            if ew < 0.0:
+                ew, wx, wy, wz = -ew, -wx, -wy, -wz
+            sn = math.sqrt(wx * wx + wy * wy + wz * wz)
+            ang = 2.0 * math.atan2(sn, ew)
+            if sn > 1e-12:
+                k = ang / sn
+                wx, wy, wz = wx * k, wy * k, wz * k
+            ep = math.sqrt(ex * ex + ey * ey + ez * ez)
+            prev, resid = resid, ep + w_rot * ang
+            if ep < tol_p and ang < tol_a:
                 break
-            if it >= 3 and resid > prm.ik_stall_ratio * prev:
+            if it >= 3 and resid > stall * prev:
                 break  # no more progress (a joint at its limit, a target out of reach)
-            lin, angj = p.calculateJacobian(arm.twin, EE_LINK, [0.0, 0.0, 0.0], [*qj.tolist(), *fingers], zeros, zeros,
+            lin, angj = p.calculateJacobian(twin, EE_LINK, _ZERO3, [*ql, *fingers], _ZEROS9, _ZEROS9,
                                             physicsClientId=kc)
-            jac = np.vstack([rb @ np.asarray(lin, dtype=float)[:, :7], w_rot * (rb @ np.asarray(angj, dtype=float)[:, :7])])
-            err = np.concatenate([e_p, w_rot * e_w])
-            free = np.ones(7, dtype=bool)
+            jac = (rb @ np.array((lin, angj))[:, :, :7]).reshape(6, 7)  # base frame -> world
+            jac[3:] *= w_rot
+            err = np.array((ex, ey, ez, w_rot * wx, w_rot * wy, w_rot * wz))
+            pull = gain * (rest - qj)  # toward the rest posture in the null space (keeps the elbow up)
+            free: np.ndarray | None = None
             dq = np.zeros(7)
             for _ in range(3):
-                jf = jac[:, free]
-                pinv = jf.T @ np.linalg.inv(jf @ jf.T + damp)
-                d = pinv @ err
-                # Pull toward the rest posture in the null space (keeps the elbow up).
-                d += (_EYE[jf.shape[1]] - pinv @ jf) @ (gain[free] * (rest[free] - qj[free]))
-                dq = np.zeros(7)
-                dq[free] = d
-                blocked = free & (((qj + dq) < lo) & (dq < 0) & (qj <= lo + 1e-6) |
-                                  ((qj + dq) > hi) & (dq > 0) & (qj >= hi - 1e-6))
-                if not blocked.any():
+                jf, nf = (jac, pull) if free is None else (jac[:, free], pull[free])
+                rhs = np.empty((6, 2))
+                rhs[:, 0] = err
+                rhs[:, 1] = jf @ nf
+                y = np.linalg.solve(jf @ jf.T + damp, rhs)
+                d = jf.T @ (y[:, 0] - y[:, 1]) + nf
+                if free is None:
+                    dq = d
+                else:
+                    dq = np.zeros(7)
+                    dq[free] = d
+                qn, dl = (qj + dq).tolist(), dq.tolist()
+                blocked = [(qn[i] < lo_l[i] and dl[i] < 0.0 and ql[i] <= lo_l[i] + 1e-6)
+                           or (qn[i] > hi_l[i] and dl[i] > 0.0 and ql[i] >= hi_l[i] - 1e-6) for i in range(7)]
+                if not any(blocked):
                     break
                 at_limit = True
-                free &= ~blocked
+                free = np.ones(7, dtype=bool) if free is None else free
+                free &= ~np.array(blocked)
                 if not free.any():
                     dq = np.zeros(7)
                     break
-            big = float(np.max(np.abs(dq)))
+            big = float(np.abs(dq).max())
             if big > 0.3:
-                dq *= 0.3 / big
-            q_new = np.clip(qj + dq, lo, hi)
-            if np.any(np.abs(q_new - (qj + dq)) > 1e-9):
+                dq = dq * (0.3 / big)
+            raw = qj + dq
+            qj = np.minimum(np.maximum(raw, lo), hi)
+            if not at_limit and float(np.abs(qj - raw).max()) > 1e-9:
                 at_limit = True
-            qj = q_new
+        if ql:  # the twin is left at the last posture it was set to (see _set_twin)
+            self._twin_q[twin] = np.asarray(ql, dtype=float).tobytes()
         return qj, resid, at_limit
 
     def _ik(self, arm: _Arm, pos: Any, q: Any) -> np.ndarray:
@@ -616,6 +642,12 @@ class PybulletRobot(Robot):
         part = self._clear_memo.get(k)
         if part is None:
             need_t = self.params.table_clearance_m
+            # A link whose bounding box is above need_t cannot come within need_t of the
+            # table top (z = 0; the table is below it), so when links 2 to the hand all are,
+            # the query would find nothing. Box rows are links -1, 0, 1, ...
+            if float(np.min(self._link_boxes(hand, qs, keys)[3:HAND_LINK + 2, 0, 2])) > need_t:
+                self._clear_memo[k] = 0.0
+                return 0.0
             twin = self._arms[hand].twin
             self._set_twin(twin, qs[hand])
             pts = self._p.getClosestPoints(twin, self._kin_table, need_t, physicsClientId=self._kin_cid)
@@ -627,10 +659,14 @@ class PybulletRobot(Robot):
     def _arms_part(self, qs: dict[str, np.ndarray], keys: dict[str, bytes]) -> float:
         """Arm-arm part of :meth:`_violation` (remembered per pair of postures).
 
-        pybullet's closest-point query between the two arms costs about ten times a
-        bounding-box read, so the links' boxes are read first: when no box of one arm comes
-        within the clearance (plus 1 cm to spare) of a box of the other, no point of the arms
-        can, the query would find nothing, and the part is 0 without it.
+        pybullet's closest-point query between the two arms costs about fifty times a
+        bounding-box read, so the links' boxes are read first: a link of one arm whose box is
+        further than the clearance (plus 1 cm to spare) from a link's box of the other
+        cannot come within the clearance of it, and the query would find nothing there. So
+        only the pairs of links with boxes that close are queried, one pair at a time (a
+        pair's query costs about a twentieth of the whole arms'), and when there are none
+        the part is 0. The points found and their distances are the same as those of the
+        whole arms' query.
         """
         need = self.params.arm_min_distance_m
         if need <= 0:
@@ -640,14 +676,16 @@ class PybulletRobot(Robot):
         if part is not None:
             return part
         boxes = [self._link_boxes(h, qs, keys) for h in ("left", "right")]
-        if _box_gap(boxes[0], boxes[1]) > need + 0.01:
-            part = 0.0
-        else:
+        near = np.argwhere(_box_gaps(boxes[0], boxes[1]) <= need + 0.01)
+        part = 0.0
+        if len(near):
             p, kc = self._p, self._kin_cid
             for hand in ("left", "right"):
                 self._set_twin(self._arms[hand].twin, qs[hand])
-            pts = p.getClosestPoints(self._arms["left"].twin, self._arms["right"].twin, need, physicsClientId=kc)
-            part = max((need - c[8] for c in pts), default=0.0)
+            tl, tr = self._arms["left"].twin, self._arms["right"].twin
+            for i, j in near.tolist():  # box rows are links -1, 0, 1, ...
+                pts = p.getClosestPoints(tl, tr, need, linkIndexA=i - 1, linkIndexB=j - 1, physicsClientId=kc)
+                part = max(part, max((need - c[8] for c in pts), default=0.0))
         self._clear_memo[k] = part
         return part
 

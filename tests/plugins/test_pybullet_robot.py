@@ -377,3 +377,54 @@ def test_arm_visual_meshes_are_loaded_only_when_something_draws_them(task):
     assert files["draw_arms"] == files["video"]
     assert np.count_nonzero(np.abs(images["video"] - images["bare"]).sum(axis=2) > 30) > 50
     assert np.array_equal(images["video"], images["draw_arms"])
+
+
+def test_dls_ik_reaches_reachable_poses_inside_the_limits(robot):
+    """The DLS IK, from a seed 0.15 rad off, finds poses that some posture inside the limits
+    reaches (to 1 mm and 0.1 deg), and its joints never leave the limits less the margin."""
+    rng = np.random.default_rng(3)
+    arm = robot._arms["left"]
+    m = robot.params.joint_limit_margin_rad
+    lo, hi = arm.lower + m, arm.upper - m
+    misses = []
+    for _ in range(30):
+        q_goal = lo + (hi - lo) * rng.uniform(0.2, 0.8, size=7)
+        pos, quat = robot._twin_pose(arm, q_goal)
+        seed = np.clip(q_goal + rng.uniform(-0.15, 0.15, size=7), lo, hi)
+        q, resid, _at_limit = robot._solve_ik(arm, pos, quat, seed, rest=q_goal, iterations=60)
+        assert np.all(q >= lo - 1e-12) and np.all(q <= hi + 1e-12)
+        p_ee, q_ee = robot._twin_pose(arm, q)
+        misses.append((float(np.linalg.norm(p_ee - pos)), quat_angle_deg(q_ee, quat)))
+        assert resid == pytest.approx(misses[-1][0] + 0.1 * math.radians(misses[-1][1]), abs=2e-3)
+    worst_m, worst_deg = max(x[0] for x in misses), max(x[1] for x in misses)
+    assert worst_m < 1e-3 and worst_deg < 0.1, (worst_m, worst_deg)
+
+
+def test_ik_residual_stays_large_for_a_pose_out_of_reach(robot):
+    arm = robot._arms["right"]
+    far = arm.base_pos + np.array([0.0, 0.0, 2.0])  # 2 m above the base: out of reach
+    _q, resid, _lim = robot._solve_ik(arm, far, TOP_DOWN, arm.q_cmd)
+    assert resid > 0.5
+
+
+def test_arm_clearance_by_link_pairs_equals_the_whole_arms_query(robot):
+    """The guard's arm-arm part queries only the link pairs whose boxes are close; on random
+    postures (many of them with the arms crossing) it equals pybullet's whole-arms query."""
+    rng = np.random.default_rng(5)
+    p, kc = robot._p, robot._kin_cid
+    need = robot.params.arm_min_distance_m
+    left, right = robot._arms["left"], robot._arms["right"]
+    touching = 0
+    for _ in range(60):
+        qs = {h: a.lower + (a.upper - a.lower) * rng.uniform(0.1, 0.9, size=7)
+              for h, a in (("left", left), ("right", right))}
+        qs["left"][0] = rng.uniform(-0.3, 1.2)  # turn the left arm toward the right one
+        keys = {h: q.tobytes() for h, q in qs.items()}
+        part = robot._arms_part(qs, keys)
+        robot._set_twin(left.twin, qs["left"])
+        robot._set_twin(right.twin, qs["right"])
+        pts = p.getClosestPoints(left.twin, right.twin, need, physicsClientId=kc)
+        whole = max((need - c[8] for c in pts), default=0.0)
+        assert part == whole
+        touching += whole > 0
+    assert touching >= 5  # the check saw arms within the clearance, not only arms far apart
