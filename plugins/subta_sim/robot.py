@@ -842,18 +842,27 @@ class PybulletRobot(Robot):
         (joint limits, out of reach, a wrist turn about a distant point) the joint motion could
         still sweep the hand fast; this exact forward-kinematics check bounds that too.
         """
-        js = self._p.getJointStates(arm.body, list(ARM_JOINTS), physicsClientId=self._cid)
+        p, kc = self._p, self._kin_cid
+        js = p.getJointStates(arm.body, ARM_JOINTS, physicsClientId=self._cid)
         q_act = np.array([s[0] for s in js], dtype=float)
         dmax = self.params.max_ee_speed_m_s * self._period
-        x0 = self._fk(arm, q_act)
-        step = q_new - q_act
-        if float(np.linalg.norm(self._fk(arm, q_new) - x0)) <= dmax:
+        twin = arm.twin
+
+        def moved(q: np.ndarray) -> float:  # EE distance from where it is now (kinematics twin)
+            self._set_twin(twin, q)
+            x, y, z = p.getLinkState(twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)[4]
+            return math.sqrt((x - x0) ** 2 + (y - y0) ** 2 + (z - z0) ** 2)
+
+        self._set_twin(twin, q_act)
+        x0, y0, z0 = p.getLinkState(twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)[4]
+        if moved(q_new) <= dmax:
             return q_new
         self.safety_counts["ee_speed_joint"] += 1
+        step = q_new - q_act
         lo, hi = 0.0, 1.0
         for _ in range(10):
             mid = 0.5 * (lo + hi)
-            if float(np.linalg.norm(self._fk(arm, q_act + mid * step) - x0)) <= dmax:
+            if moved(q_act + mid * step) <= dmax:
                 lo = mid
             else:
                 hi = mid
