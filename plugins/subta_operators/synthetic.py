@@ -37,6 +37,11 @@ _SYMS = (
 )
 _NEUTRAL_EE = np.diag([1.0, -1.0, -1.0])  # top-down gripper, fingers closing along world y
 _UP = np.array([0.0, 0.0, 1.0])
+# What the person knows of the gripper's hand when choosing a grasp: its body is about this far
+# behind the fingertip centre (along the approach) and this thick either side of the fingers'
+# plane (EE x); a grasp that would put it into the table is not chosen.
+_HAND_BACK_M = 0.06
+_HAND_HALF_THICKNESS_M = 0.03
 
 
 class SyntheticParams(BaseModel):
@@ -639,46 +644,73 @@ class SyntheticOperator(Operator):
         near = [] if goal is None else [
             b for n, b in self._blocks.items() if n != moving and float(np.linalg.norm(b.p - goal.p)) < 0.3]
         best: tuple[float, _Grasp, Pose] | None = None
-        for c in closing:
-            third = 3 - k_pick - c
-            ends = (1.0, -1.0) if (third == 0 and k_eff == 0) else (0.0,)
-            for sc in (1.0, -1.0):
-                for e in ends:
-                    pos = np.zeros(3)
-                    pos[k_pick] = s_up * max(0.0, half[k_pick] - depth)
-                    if e != 0.0:
-                        pos[0] = e * (half[0] - self.params.end_inset_m)
-                    z_l = np.zeros(3)
-                    z_l[k_pick] = -s_up
-                    y_l = np.zeros(3)
-                    y_l[c] = sc
-                    r_g = np.column_stack([np.cross(y_l, z_l), y_l, z_l])
-                    r_pick = r_b @ r_g
-                    p_pick = block.p + r_b @ pos
-                    if staging:
-                        xb = e * r_b[:, 0]
-                        ang = math.acos(min(1.0, max(-1.0, float(xb @ _UP))))
-                        r_t = _rodrigues(np.cross(xb, _UP), ang) @ r_b
-                        tgt = _pose(r_t, np.array([p_pick[0], p_pick[1], half[0]]))
-                        syms = (np.eye(3),)
-                    else:
-                        tgt = goal
-                        syms = _SYMS
-                    for s in syms:
-                        r_tgt = tgt.rotation @ s
-                        r_place = r_tgt @ r_g
-                        p_place = tgt.p + r_tgt @ pos
-                        if r_place[2, 2] > 0.3 or p_place[2] < 0.012 or p_place[2] < tgt.p[2] - 0.005:
+        # Approaches: from above (the axis vertical now); only when no grasp from above can put
+        # the block down (the hand would be in the table at the place: a standing block to be laid
+        # flat on the table, taken at its top end), from the side along the axis that is vertical
+        # at the goal, so the block is laid down with the hand pointing down, as a person does.
+        approaches = [(k_pick, s_up, closing)]
+        if not staging and k_place != k_pick:
+            side_closing = [c for c in (1, 2) if c not in (k_pick, k_place)]
+            if side_closing:
+                approaches += [(k_place, sa, side_closing) for sa in (1.0, -1.0)]
+        from_above: bool | None = None
+        for k_app, s_app, closes in approaches:
+            side = k_app != k_pick
+            if side and from_above is None:
+                from_above = best is not None
+            if side and from_above:
+                break  # a grasp from above will do
+            for c in closes:
+                third = 3 - k_app - c
+                ends = (1.0, -1.0) if (not side and third == 0 and k_eff == 0) else (0.0,)
+                for sc in (1.0, -1.0):
+                    for e in ends:
+                        pos = np.zeros(3)
+                        pos[k_app] = s_app * max(0.0, half[k_app] - depth)
+                        if e != 0.0:
+                            pos[0] = e * (half[0] - self.params.end_inset_m)
+                        z_l = np.zeros(3)
+                        z_l[k_app] = -s_app
+                        y_l = np.zeros(3)
+                        y_l[c] = sc
+                        r_g = np.column_stack([np.cross(y_l, z_l), y_l, z_l])
+                        r_pick = r_b @ r_g
+                        p_pick = block.p + r_b @ pos
+                        if r_pick[2, 2] > 0.3 or not self._hand_above_table(r_pick, p_pick):
                             continue
-                        cost = (_rot_angle(r_pick, r_place)
-                                + 0.5 * (_rot_angle(_NEUTRAL_EE, r_pick) + _rot_angle(_NEUTRAL_EE, r_place))
-                                + (1.0 - float(r_place[:, 2] @ pref))
-                                + self.params.finger_clearance_cost * self._crowding(r_place, p_place, near))
-                        if best is None or cost < best[0] - 1e-9:
-                            best = (cost, _Grasp(_pose(r_g, pos), s, staging, r_place), tgt)
+                        if staging:
+                            xb = e * r_b[:, 0]
+                            ang = math.acos(min(1.0, max(-1.0, float(xb @ _UP))))
+                            r_t = _rodrigues(np.cross(xb, _UP), ang) @ r_b
+                            tgt = _pose(r_t, np.array([p_pick[0], p_pick[1], half[0]]))
+                            syms = (np.eye(3),)
+                        else:
+                            tgt = goal
+                            syms = _SYMS
+                        for s in syms:
+                            r_tgt = tgt.rotation @ s
+                            r_place = r_tgt @ r_g
+                            p_place = tgt.p + r_tgt @ pos
+                            if r_place[2, 2] > 0.3 or p_place[2] < 0.012 or p_place[2] < tgt.p[2] - 0.005 or \
+                                    not self._hand_above_table(r_place, p_place):
+                                continue
+                            cost = (_rot_angle(r_pick, r_place)
+                                    + 0.5 * (_rot_angle(_NEUTRAL_EE, r_pick) + _rot_angle(_NEUTRAL_EE, r_place))
+                                    + (1.0 - float(r_place[:, 2] @ pref))
+                                    + (1.0 - float(r_pick[:, 2] @ pref))
+                                    + self.params.finger_clearance_cost * self._crowding(r_place, p_place, near))
+                            if best is None or cost < best[0] - 1e-9:
+                                best = (cost, _Grasp(_pose(r_g, pos), s, staging, r_place), tgt)
         if best is None:
             return None
         return best[1], best[2]
+
+    def _hand_above_table(self, r_ee: np.ndarray, p_ee: np.ndarray) -> bool:
+        """Whether the gripper's hand (``_HAND_BACK_M`` behind the fingertip centre, with half-thickness
+        ``_HAND_HALF_THICKNESS_M`` across the fingers' plane) stays above the table at EE pose
+        (r_ee, p_ee): a hand on its side at the end of a lying block would be in the table."""
+        palm = p_ee - r_ee[:, 2] * _HAND_BACK_M
+        return float(palm[2]) - abs(float(r_ee[2, 0])) * _HAND_HALF_THICKNESS_M >= 0.0
 
     def _crowding(self, r_ee: np.ndarray, p_ee: np.ndarray, near: list[Pose]) -> float:
         """How much the open fingers and the hand at EE pose (r_ee, p_ee) crowd blocks ``near``:
@@ -755,7 +787,17 @@ class SyntheticOperator(Operator):
         hs.label = "pick-up"
         hs.grip = 0.0
         hs.phase = "reach"
-        self._move(hs, t, hs.grasp_pose.p + _UP * self.params.approach_height_m, hs.grasp_pose.q)
+        self._move(hs, t, self._pre_grasp(hs.grasp_pose), hs.grasp_pose.q)
+
+    def _pre_grasp(self, grasp: Pose) -> np.ndarray:
+        """Where the reach ends before the slow final approach: above the grasp for a hand that
+        points down; for a hand on its side (a standing block taken from the side) back along
+        the approach, level with the grasp, so the fingers come in from the side rather than
+        down along the block (where they catch its top and push it over)."""
+        z = grasp.rotation[:, 2]
+        if float(z[2]) < -0.5:
+            return grasp.p + _UP * self.params.approach_height_m
+        return grasp.p - z * self.params.approach_height_m
 
     def _abandon_block(self, hs: _Hand, t: float) -> None:
         step = hs.step

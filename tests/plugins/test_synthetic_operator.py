@@ -570,3 +570,51 @@ def test_person_lifts_out_of_align_with_surface_without_waiting():
         out[report] = (world.unsnap_tick[hand] - world.grasp_tick[hand]) * world.dt
     assert out[True] < 1.5, out
     assert out[False] > out[True] + 1.0, out
+
+
+_CLASS_POSES = {  # orientation class -> (block rotation, centre height) on the table
+    "lie": (np.eye(3), HALF[2]),
+    "stand": (np.column_stack([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]), HALF[0]),
+    "side-lie": (np.column_stack([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]), HALF[1]),
+}
+_K_PLACE = {"stand": 0, "side-lie": 1, "lie": 2}
+
+
+def _palm_low(r: np.ndarray, p: np.ndarray) -> float:
+    """Lowest point of a gripper hand 6 cm behind the fingertip centre, 3 cm half-thick across
+    the fingers' plane (EE x), at EE pose (r, p)."""
+    palm = p - r[:, 2] * 0.06
+    return float(palm[2]) - abs(float(r[2, 0])) * 0.03
+
+
+@pytest.mark.parametrize("now", ["lie", "stand", "side-lie"])
+@pytest.mark.parametrize("goal", ["lie", "stand", "side-lie"])
+def test_grasps_keep_the_hand_out_of_the_table(now, goal):
+    """frame M1 seeds 10 and 15: a block knocked onto its side was stood up and then taken at
+    its upper end, top-down, to be laid flat again: at the place the hand would have been on
+    its side at the end of the lying block, 1.5 cm above the table. The arm could not get
+    there (held 5-8 cm up, the block 15-25 deg off); the person adjusted, lifted, retried for
+    ~90 s and knocked the frame apart. A person takes a standing block from the side and lays
+    it down with the hand pointing down; no planned grasp puts the hand into the table."""
+    ctx = _ctx("frame")
+    world = FakeWorld(ctx.task.n_blocks)
+    op = SyntheticOperator(EXACT)
+    op.reset(ctx, world.state())
+    r_now, z_now = _CLASS_POSES[now]
+    r_goal, z_goal = _CLASS_POSES[goal]
+    block = Pose.from_matrix(r_now, np.array([0.10, 0.45, z_now]))
+    target = Pose.from_matrix(r_goal, np.array([-0.05, 0.60, z_goal]))
+    plan = op._plan_grasp("right", block, _K_PLACE[goal], target)
+    assert plan is not None
+    grasp, tgt = plan
+    ee_pick = block.compose(grasp.offset)
+    ee_place = Pose.from_matrix(tgt.rotation @ grasp.sym, tgt.p).compose(grasp.offset)
+    assert _palm_low(ee_pick.rotation, ee_pick.p) >= -1e-9, "hand in the table at the pick"
+    assert _palm_low(ee_place.rotation, ee_place.p) >= -1e-9, "hand in the table at the place"
+    if now == "stand" and goal in ("lie", "side-lie"):
+        assert ee_place.rotation[2, 2] < -0.9, "a standing block is laid down with the hand pointing down"
+        assert abs(ee_pick.rotation[2, 2]) < 0.1, "... so it is taken from the side"
+        pre = op._pre_grasp(ee_pick)
+        assert abs(pre[2] - ee_pick.p[2]) < 1e-6, "... and the fingers come in level, not down along the block"
+    elif now == goal:
+        assert ee_pick.rotation[2, 2] < -0.9, "a block that keeps its orientation is taken from above"
