@@ -19,7 +19,13 @@ import collections
 import json
 import re
 import statistics
+import sys
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from subta.geometry import quat_to_matrix  # noqa: E402
+from subta.session.recorder import read_log  # noqa: E402
 
 
 def main() -> int:
@@ -88,12 +94,6 @@ def main() -> int:
 
 
 def _count_poses(folder: Path, snap_ends: list[tuple[dict, bool]], poses: collections.Counter) -> None:
-    import sys
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from subta.geometry import quat_to_matrix
-    from subta.session.recorder import read_log
-
     log = read_log(folder).to_pydict()
     row_of = {int(t): i for i, t in enumerate(log["tick"])}
     for e, lift in snap_ends:

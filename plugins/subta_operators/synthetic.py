@@ -653,13 +653,10 @@ class SyntheticOperator(Operator):
             side_closing = [c for c in (1, 2) if c not in (k_pick, k_place)]
             if side_closing:
                 approaches += [(k_place, sa, side_closing) for sa in (1.0, -1.0)]
-        from_above: bool | None = None
-        for k_app, s_app, closes in approaches:
+        for i, (k_app, s_app, closes) in enumerate(approaches):
+            if i == 1 and best is not None:
+                break  # a grasp from above (approaches[0]) will do
             side = k_app != k_pick
-            if side and from_above is None:
-                from_above = best is not None
-            if side and from_above:
-                break  # a grasp from above will do
             for c in closes:
                 third = 3 - k_app - c
                 ends = (1.0, -1.0) if (not side and third == 0 and k_eff == 0) else (0.0,)

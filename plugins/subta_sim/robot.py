@@ -487,10 +487,9 @@ class PybulletRobot(Robot):
         rb, twin = arm.base_rot, arm.twin
         at_limit = False
         resid = math.inf
-        ql: list[float] = []
         for it in range(iterations or prm.ik_iterations):
             ql = qj.tolist()
-            p.resetJointStatesMultiDof(twin, ARM_JOINTS, [[v] for v in ql], physicsClientId=kc)
+            self._set_twin(twin, qj)
             st = p.getLinkState(twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
             cx, cy, cz = st[4]
             ex, ey, ez = px - cx, py - cy, pz - cz
@@ -552,8 +551,6 @@ class PybulletRobot(Robot):
             qj = np.minimum(np.maximum(raw, lo), hi)
             if not at_limit and float(np.abs(qj - raw).max()) > 1e-9:
                 at_limit = True
-        if ql:  # the twin is left at the last posture it was set to (see _set_twin)
-            self._twin_q[twin] = np.asarray(ql, dtype=float).tobytes()
         return qj, resid, at_limit
 
     def _ik(self, arm: _Arm, pos: Any, q: Any) -> np.ndarray:
@@ -842,19 +839,15 @@ class PybulletRobot(Robot):
         (joint limits, out of reach, a wrist turn about a distant point) the joint motion could
         still sweep the hand fast; this exact forward-kinematics check bounds that too.
         """
-        p, kc = self._p, self._kin_cid
-        js = p.getJointStates(arm.body, ARM_JOINTS, physicsClientId=self._cid)
+        js = self._p.getJointStates(arm.body, ARM_JOINTS, physicsClientId=self._cid)
         q_act = np.array([s[0] for s in js], dtype=float)
         dmax = self.params.max_ee_speed_m_s * self._period
-        twin = arm.twin
+        x0, y0, z0 = self._fk(arm, q_act).tolist()
 
-        def moved(q: np.ndarray) -> float:  # EE distance from where it is now (kinematics twin)
-            self._set_twin(twin, q)
-            x, y, z = p.getLinkState(twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)[4]
+        def moved(q: np.ndarray) -> float:  # EE distance from where it is now
+            x, y, z = self._fk(arm, q).tolist()
             return math.sqrt((x - x0) ** 2 + (y - y0) ** 2 + (z - z0) ** 2)
 
-        self._set_twin(twin, q_act)
-        x0, y0, z0 = p.getLinkState(twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)[4]
         if moved(q_new) <= dmax:
             return q_new
         self.safety_counts["ee_speed_joint"] += 1
