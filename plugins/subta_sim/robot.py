@@ -461,8 +461,8 @@ class PybulletRobot(Robot):
         wrist stall at a limit and the arm swing away from the target.
 
         Each iteration is one step ``dq = J^T (J J^T + l^2 I)^-1 e + (I - J^T (J J^T + l^2 I)^-1 J) n``
-        (``e`` the pose error, ``n`` the pull toward ``rest`` in the null space). It runs about
-        three times per arm and tick, so it is written for small arrays: the orientation error
+        (``e`` the pose error, ``n`` the pull toward ``rest`` in the null space). It runs a few
+        times per arm and tick, so it is written for small arrays: the orientation error
         comes from quaternions in plain floats, and one linear solve gives both terms.
         """
         p, kc, prm = self._p, self._kin_cid, self.params
@@ -656,13 +656,12 @@ class PybulletRobot(Robot):
     def _arms_part(self, qs: dict[str, np.ndarray], keys: dict[str, bytes]) -> float:
         """Arm-arm part of :meth:`_violation` (remembered per pair of postures).
 
-        pybullet's closest-point query between the two arms costs about fifty times a
-        bounding-box read, so the links' boxes are read first: a link of one arm whose box is
+        pybullet's closest-point query between the two arms costs far more than a
+        bounding-box read (`benchmarks/bench_guard.py`), so the links' boxes are read first: a link of one arm whose box is
         further than the clearance (plus 1 cm to spare) from a link's box of the other
         cannot come within the clearance of it, and the query would find nothing there. So
-        only the pairs of links with boxes that close are queried, one pair at a time (a
-        pair's query costs about a twentieth of the whole arms'), and when there are none
-        the part is 0. The points found and their distances are the same as those of the
+        only the pairs of links with boxes that close are queried, one pair at a time, and
+        when there are none the part is 0. The points found and their distances are the same as those of the
         whole arms' query.
         """
         need = self.params.arm_min_distance_m
