@@ -107,12 +107,20 @@ class SyntheticParams(BaseModel):
         "when choosing a grasp (0: ignore them).")
     end_inset_m: float = Field(
         0.03, gt=0, description="Distance of an end grasp (for standing a block up) from the block's end, m.")
+    side_grasp_rise: float = Field(
+        1.0, ge=0, le=1, description="Where a standing block taken from the side (to be laid down) is held: 0 at "
+        "mid-height, 1 at its upper end less end_inset_m (a hand held level low over the table brings the robot's "
+        "wrist into it).")
     grasp_timeout_s: float = Field(
         1.5, gt=0, description="How long the person waits for the fingers to hold the block after closing, s.")
     release_s: float = Field(0.35, gt=0, description="Time the person keeps still after opening the grip, s.")
     max_grasp_retries: int = Field(
         3, ge=0, description="Failed grasps (or drops) of one block before the person takes another block.")
     max_blocks_per_step: int = Field(3, ge=1, description="Blocks tried for one step before the step is given up.")
+    clear_way_gap_m: float = Field(
+        0.04, ge=0, description="A grasp that failed with the robot's gripper still this far from the hand, while "
+        "the other hand waits holding a block, makes the person move that hand out of the way (to its home) before "
+        "trying again (0: never), m.")
     handover_gap_m: float = Field(
         0.10, ge=0, description="A grasp that failed because the robot's gripper never came this close to the hand "
         "(the arm could not reach the block), on a block across the midline, is handed over to the other hand "
@@ -153,7 +161,8 @@ class SyntheticParams(BaseModel):
         2, ge=0, description="Such second tries of one placement at most; after them the person lets go.")
     aside_radius_m: float = Field(
         0.20, ge=0, description="A hand that holds a block and waits for its turn while it is within this distance "
-        "of the assembly's centre first moves out of the way, to its own side (0: it waits where it is), m.")
+        "of the assembly's centre, or of where the other hand reaches for a block or puts one down, first moves out "
+        "of the way, to its own side (0: it waits where it is), m.")
     max_repairs: int = Field(
         2, ge=0, description="How often the person re-places one finished block that was disturbed later (knocked "
         "over or pushed away by the other hand, a carried block or the arm); 0: finished blocks are never looked "
@@ -666,6 +675,9 @@ class SyntheticOperator(Operator):
                         pos[k_app] = s_app * max(0.0, half[k_app] - depth)
                         if e != 0.0:
                             pos[0] = e * (half[0] - self.params.end_inset_m)
+                        if side:  # up along the axis that is vertical now (third == k_pick)
+                            pos[third] = s_up * self.params.side_grasp_rise * \
+                                max(0.0, half[third] - self.params.end_inset_m)
                         z_l = np.zeros(3)
                         z_l[k_app] = -s_app
                         y_l = np.zeros(3)
@@ -858,6 +870,14 @@ class SyntheticOperator(Operator):
         hs.retries += 1
         hs.grip = 0.0
         self._event(t, why, hand=hs.name, block=step.block, goal=step.goal_id, retries=hs.retries)
+        other = self._hands["right" if hs.name == "left" else "left"]
+        gap = float(np.linalg.norm(self._actual_ee(hs).p - hs.p))
+        if why == "grasp_failed" and self.params.clear_way_gap_m > 0 and gap >= self.params.clear_way_gap_m \
+                and other.phase == "hover" and not other.aside:
+            # The gripper never got to the block, and the other arm waits nearby: the person
+            # has that hand move out of the way before trying again (as after a held-up place).
+            self._event(t, "clear_way", hand=other.name, for_hand=hs.name, gap_m=round(gap, 3))
+            self._move_aside(other, t)
         if self._zone == hs.name and step.corrections == 0:
             self._zone = None
         if hs.retries > self.params.max_grasp_retries:
@@ -1030,8 +1050,22 @@ class SyntheticOperator(Operator):
             [self._goal.poses[s.goal_id].p[:2] for s in self._steps], axis=0)
         if float(np.linalg.norm(hs.p[:2] - centre)) < self.params.aside_radius_m:
             return True
+        # Near where the other hand is reaching for a block or putting one down: its arm has
+        # to come past this one there.
+        work = self._work_point(self._hands["right" if hs.name == "left" else "left"])
+        if work is not None and float(np.linalg.norm(hs.p[:2] - work[:2])) < self.params.aside_radius_m:
+            return True
         sign = -1.0 if hs.name == "left" else 1.0
         return self.params.aside_radius_m > 0 and sign * float(hs.p[0]) < -self.params.middle_band_m
+
+    @staticmethod
+    def _work_point(hs: _Hand) -> np.ndarray | None:
+        """Where a hand is working: the grasp it reaches for, or the place it carries a block to."""
+        if hs.phase in ("reach", "descend", "close") and hs.grasp_pose is not None:
+            return hs.grasp_pose.p
+        if hs.phase in ("transport", "pause", "approach", "place") and hs.place_ee is not None:
+            return hs.place_ee.p
+        return None
 
     def _move_aside(self, hs: _Hand, t: float) -> None:
         """Move a waiting hand (with whatever it holds) to its own home, no lower than it is."""

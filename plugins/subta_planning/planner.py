@@ -241,6 +241,43 @@ def plan_scene(cur_graph, cur_poses: dict[str, Pose], all_poses: dict[str, Pose]
     }
 
 
+def _same_kind(g, c: str, gg, n: str) -> bool:
+    """Whether block ``c`` of G_t has goal node ``n``'s label (orientation and support)."""
+    a, b = g.nodes[c], gg.nodes[n]
+    return a.get("orientation") == b.get("orientation") and a.get("support") == b.get("support")
+
+
+def _loose_tie_to_spot(g, gg, mapping: dict, order: list, cur_poses, origin: Pose) -> dict:
+    """Nothing built yet, and the search gave the first node's reading to another loose block.
+
+    Loose blocks (no relation in G_t) with the same label are interchangeable: swapping
+    their goal nodes leaves every edit cost the same. The search breaks such ties by name,
+    so the block the person set down at the assembly spot may be read as a later node
+    (which it is not: it lacks that node's support), and no anchor is found. This gives the
+    earliest goal node (in build order) without parents that the block near the spot could
+    be to that block, and its reading to the block that had it. Returns a new mapping.
+    """
+    near = sorted((c for c in g.nodes if g.degree(c) == 0
+                   and float(np.linalg.norm(cur_poses[c].p[:2] - origin.p[:2])) < 0.12),
+                  key=lambda c: (float(np.linalg.norm(cur_poses[c].p[:2] - origin.p[:2])), c))
+    owner = {t: c for c, t in mapping.items()}
+    for c in near:
+        for n in order:
+            if any(gg.edges[q, n]["kind"] == "parent" for q in gg.predecessors(n)) or not _same_kind(g, c, gg, n):
+                continue
+            other = owner.get(n)
+            if other == c:
+                return mapping
+            if other is None or not (g.degree(other) == 0 and _same_kind(g, other, gg, n)):
+                continue  # not interchangeable (the swap could change the edit cost)
+            new = {k: v for k, v in mapping.items() if k not in (c, other)}
+            new[c] = n
+            if other is not None and c in mapping:
+                new[other] = mapping[c]
+            return new
+    return mapping
+
+
 def _next_step(g, cur_poses, all_poses, variant, res: GedResult, params: GedPlannerParams, origin: Pose | None,
                size_m, placed_order: list[str] | None = None) -> dict:
     gg = variant.graph
@@ -287,6 +324,16 @@ def _next_step(g, cur_poses, all_poses, variant, res: GedResult, params: GedPlan
         # a single correct block near the assembly spot counts as the placed anchor
         near = [c for c in mapping if c not in bad and g.degree(c) == 0
                 and float(np.linalg.norm(cur_poses[c].p[:2] - origin.p[:2])) < 0.12]
+        if not near:
+            swapped = _loose_tie_to_spot(g, gg, mapping, order, cur_poses, origin)
+            for c in set(mapping) | set(swapped):
+                if mapping.get(c) != swapped.get(c):  # a label substitution is blamed on its block
+                    bad.discard(c)
+                    if c in swapped and not _same_kind(g, c, gg, swapped[c]):
+                        bad.add(c)
+            mapping = swapped
+            near = [c for c in mapping if c not in bad and g.degree(c) == 0
+                    and float(np.linalg.norm(cur_poses[c].p[:2] - origin.p[:2])) < 0.12]
         if near:
             anchor = min(near, key=lambda c: (rank[mapping[c]],
                                               float(np.linalg.norm(cur_poses[c].p[:2] - origin.p[:2]))))

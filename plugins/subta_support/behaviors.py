@@ -103,6 +103,11 @@ class SnapParams(BaseModel):
     lift_m: float = Field(0.05, gt=0, description="Safe lift height of Unsnap Surface.")
     contact_press_m: float = Field(0.002, ge=0, description="Snap to Surface aims this far into the plane to keep contact.")
     grasp_depth_m: float = Field(0.012, description="Grasp point below the block's top face (fingertip depth).")
+    grasp_follow_tilt_deg: float = Field(
+        45.0, ge=0, le=90, description="Snap to Object tilts the grasp with a block whose top face is tilted by more "
+        "than 2 deg and at most this much (a block leaning on another one): the fingers come down along the block's "
+        "own upward axis and close across its faces, instead of straight down onto its highest edge (0: always "
+        "straight down).")
     grasp_end_margin_m: float = Field(0.02, ge=0, description="Snap to Object keeps the grasp at least this far "
                                       "inside the block's ends (where along the block the operator aims is kept).")
     use_intention: bool = Field(True, description="M3: gate behavior 1 by the intention estimate when there is one.")
@@ -212,6 +217,26 @@ class SnapBehaviors:
         # Of the two equivalent finger directions, take the one nearer the current wrist.
         if float(y @ ee_now.rotation[:, 1]) < 0:
             y = -y
+        up = r[:, vertical] * (1.0 if r[2, vertical] > 0 else -1.0)
+        tilt = math.degrees(math.acos(min(1.0, float(up[2]))))
+        if 2.0 < tilt <= self.params.grasp_follow_tilt_deg:
+            # A tilted block: the grasp in the block's own frame, the fingers down along its
+            # upward axis and closing across its faces (straight down, they would close
+            # over its highest edge, on air).
+            y = r[:, close_axis].copy()
+            if float(y @ ee_now.rotation[:, 1]) < 0:
+                y = -y
+            z = -up
+            x = np.cross(y, z)
+            a = r[:, along_axis]
+            shift = 0.0
+            if aim is not None:
+                reach = max(0.0, self.size[along_axis] / 2 - self.params.grasp_end_margin_m)
+                shift = float(np.clip((aim.p - block.p) @ a, -reach, reach))
+            depth = max(0.0, self.size[vertical] / 2 - self.params.grasp_depth_m)
+            pos = block.p + a * shift + up * depth
+            pos[2] = max(float(pos[2]), 0.008)
+            return _pose(pos, np.column_stack([x, y, z]))
         z = np.array([0.0, 0.0, -1.0])
         x = np.cross(y, z)
         top = block.p[2] + float(np.abs(r[2, :]) @ (self.size / 2))

@@ -78,6 +78,28 @@ def test_two_legs_placed_target_the_lintel():
     close(plan["next_target_pose"], transform({"x": goal.poses["lintel"]}, YAW, AT)["x"])
 
 
+def test_a_first_block_at_the_spot_anchors_though_the_search_gave_its_node_to_a_loose_block():
+    """tower M3 seed 0: the first block lay at the assembly spot, among loose blocks just like
+    it; the search read another loose block (the first by name) as level_1 and the placed one
+    as level_2, so no anchor was found and the second block got no target. Loose blocks of one
+    label are interchangeable: the one at the spot is now read as level_1 and anchors."""
+    goal = LIB.get("tower").goals[0]
+    spot = Pose((0.0, 0.58, 0.0))
+    loose = {"b0": Pose((0.11, 0.33, 0.015)), "b1": Pose((-0.05, 0.40, 0.015)),
+             "b2": Pose((0.20, 0.40, 0.015)), "b3": Pose((-0.16, 0.35, 0.015))}
+    p = planner("tower")
+    first = p.plan(world(loose))
+    assert first["mapping"]["b1"] != "level_1"
+    # b1 set down at the spot; b2 in a gripper above it (the search starts from the last mapping)
+    scene = {**loose, "b1": spot.compose(goal.poses["level_1"]), "b2": Pose((0.01, 0.60, 0.10))}
+    plan = p.plan(world(scene))
+    assert plan["mapping"]["b1"] != "level_1"  # the tie the search broke as before
+    assert plan["anchor_block"] == "b1" and plan["reading"] == {"b1": "level_1"} and not plan["corrective"]
+    assert plan["next_goal_node"] == "level_2"
+    assert [f["node"] for f in plan["frontier"]] == ["level_2"]
+    close(plan["next_target_pose"], spot.compose(goal.poses["level_2"]))
+
+
 def test_misplaced_leg_is_corrected():
     goal = LIB.get("arch").goals[0]
     built = transform({"b0": goal.poses["leg_left"], "b1": goal.poses["leg_right"]}, YAW, AT)

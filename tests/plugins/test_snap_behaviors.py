@@ -315,3 +315,29 @@ def test_a_surface_snap_the_arm_cannot_finish_gives_the_hand_back_when_asked_to(
         rig.ee["right"] = Pose((hold.p[0], hold.p[1], hold.p[2] + 0.04 - 0.003 * k), DOWN)
         _, st = rig.tick(Pose((0.2, 0.5, 0.048), DOWN), grip=True)
         assert st["state"] == "snap_to_surface", k
+
+
+def test_snap_to_object_tilts_the_grasp_with_a_leaning_block():
+    """tower M2 seed 17: a block left leaning 23 deg on the one below; the straight-down grasp
+    closed over its highest edge, on air, 33 times. The grasp now follows the block's tilt:
+    the fingers come down along its upward axis and close across its faces."""
+    tilt = math.radians(20.0)
+    r_b = np.array([[1.0, 0, 0], [0, math.cos(tilt), -math.sin(tilt)], [0, math.sin(tilt), math.cos(tilt)]])
+    for follow, tilted in ((45.0, True), (0.0, False)):
+        rig = Rig(grasp_follow_tilt_deg=follow)
+        rig.block = Pose((0.0, 0.5, 0.03), tuple(quat_from_matrix(r_b)))
+        rig.tick(Pose((0.0, 0.5, 0.2), DOWN))
+        out, st = rig.tick(Pose((0.01, 0.51, 0.06), DOWN))
+        assert st["state"] == "snap_to_object"
+        g = out.ee_target["right"]
+        up = r_b[:, 2]
+        z = g.rotation[:, 2]
+        if tilted:
+            assert float(z @ -up) > 1 - 1e-9
+            assert abs(float(g.rotation[:, 1] @ r_b[:, 1])) > 1 - 1e-9  # closing across the narrow faces
+            local = r_b.T @ (np.asarray(g.p) - np.asarray(rig.block.p))
+            half = rig.b.size / 2
+            assert np.all(np.abs(local[:2]) <= half[:2] + 1e-9)
+            assert math.isclose(local[2], half[2] - rig.b.params.grasp_depth_m, abs_tol=1e-9)
+        else:
+            assert float(z @ np.array([0.0, 0, -1])) > 1 - 1e-9  # straight down when switched off

@@ -618,3 +618,49 @@ def test_grasps_keep_the_hand_out_of_the_table(now, goal):
         assert abs(pre[2] - ee_pick.p[2]) < 1e-6, "... and the fingers come in level, not down along the block"
     elif now == goal:
         assert ee_pick.rotation[2, 2] < -0.9, "a block that keeps its orientation is taken from above"
+
+
+def test_a_waiting_hand_near_where_the_other_hand_reaches_is_in_the_way():
+    """pyramid M1 seed 10: the right hand waited holding the cross at the front of the table,
+    on the midline, while the left reached for a base block just behind it; the arms met, the
+    left gripper never got down, and after four tries the block was abandoned. A waiting hand
+    near where the other hand works now moves aside, as one near the assembly does."""
+    ctx = _ctx("pyramid")
+    world = FakeWorld(ctx.task.n_blocks + 2)
+    op = SyntheticOperator(EXACT)
+    op.reset(ctx, world.state())
+    right, left = op._hands["right"], op._hands["left"]
+    right.p = np.array([0.015, 0.333, 0.115])
+    left.grasp_pose = Pose((-0.013, 0.474, 0.017))
+    left.phase = "home"
+    assert not op._in_the_way(right)  # nothing else makes it in the way here
+    for phase in ("reach", "descend", "close"):
+        left.phase = phase
+        assert op._in_the_way(right), phase
+    left.grasp_pose = Pose((-0.30, 0.45, 0.017))  # reaching far from it: not in the way
+    assert not op._in_the_way(right)
+
+
+def test_a_failed_grasp_far_from_the_gripper_moves_the_waiting_hand_aside():
+    """After a grasp that failed with the gripper still far from the hand (clear_way_gap_m),
+    the person has the other hand, which waits holding a block, move out of the way."""
+    ctx = _ctx("pyramid")
+    world = FakeWorld(ctx.task.n_blocks + 2)
+    op = SyntheticOperator(EXACT)
+    op.reset(ctx, world.state())
+    left, right = op._hands["left"], op._hands["right"]
+    left.step = op._steps[0]
+    left.step.block = sorted(op._blocks)[0]
+    right.phase, right.aside = "hover", False
+    right.p = np.array([0.015, 0.333, 0.115])
+    left.p = np.array([-0.013, 0.474, 0.017])
+    op._ee["left"] = Pose((-0.03, 0.50, 0.08))  # the gripper stayed 7 cm off (no hand-over: under 10 cm)
+    op._retry(left, 10.0, "grasp_failed")
+    assert right.aside and [e for e in op.events if e["event"] == "clear_way"]
+    assert np.allclose(right.seg.p1[:2], right.home[:2])
+    # with the gripper where the hand is, the other hand stays
+    right.aside = False
+    op._ee["left"] = Pose(tuple(left.p))
+    n = len([e for e in op.events if e["event"] == "clear_way"])
+    op._retry(left, 12.0, "grasp_failed")
+    assert not right.aside and len([e for e in op.events if e["event"] == "clear_way"]) == n
