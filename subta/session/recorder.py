@@ -8,6 +8,8 @@ Events go to ``events.jsonl``, one JSON object per line, flushed as they happen.
 
 from __future__ import annotations
 
+import array
+import itertools
 import json
 from pathlib import Path
 from typing import Any
@@ -29,6 +31,44 @@ def _put_pose(row: dict, prefix: str, pose: Pose | None) -> None:
     values = pose.as_list() if pose is not None else [float("nan")] * 7
     for k, v in zip(_POSE_KEYS, values, strict=True):
         row[f"{prefix}.{k}"] = float(v)
+
+
+def _arrow_column(pa: Any, values: list) -> Any:
+    """One column of a part as a pyarrow array, built from its buffers.
+
+    ``pa.array`` on a list imports pandas the first time (0.3 s, half of a short session's
+    log), only to ask whether the list is a pandas object. The tick rows hold plain
+    Python floats, ints, bools and strings, so those columns are laid out directly, as
+    ``pa.array`` would (float64, int64, bool, string; no nulls: a NaN stays a NaN). A
+    column of anything else (a numpy scalar, None, mixed types) goes through
+    ``pa.array`` as before.
+    """
+    n = len(values)
+    kind = type(values[0])
+    if not all(type(v) is kind for v in values):
+        return pa.array(values)
+    if kind is float:
+        return pa.Array.from_buffers(pa.float64(), n, [None, pa.py_buffer(array.array("d", values))])
+    if kind is bool:
+        bits = bytearray((n + 7) // 8)  # Arrow booleans: one bit each, least significant first
+        for i, v in enumerate(values):
+            if v:
+                bits[i >> 3] |= 1 << (i & 7)
+        return pa.Array.from_buffers(pa.bool_(), n, [None, pa.py_buffer(bits)])
+    if kind is int:
+        try:
+            data = array.array("q", values)
+        except OverflowError:
+            return pa.array(values)
+        return pa.Array.from_buffers(pa.int64(), n, [None, pa.py_buffer(data)])
+    if kind is str:
+        enc = [v.encode("utf-8") for v in values]
+        offsets = list(itertools.accumulate(map(len, enc), initial=0))
+        if offsets[-1] >= 2**31:
+            return pa.array(values)
+        return pa.Array.from_buffers(pa.string(), n, [None, pa.py_buffer(array.array("i", offsets)),
+                                                      pa.py_buffer(b"".join(enc))])
+    return pa.array(values)
 
 
 def tick_row(world: WorldState, block_names: list[str]) -> dict[str, Any]:
@@ -89,7 +129,7 @@ class Recorder:
         import pyarrow.parquet as pq
 
         cols = list(self._rows[0])
-        table = pa.Table.from_pydict({c: [r[c] for r in self._rows] for c in cols})
+        table = pa.Table.from_arrays([_arrow_column(pa, [r[c] for r in self._rows]) for c in cols], names=cols)
         tmp = self.log_dir / f".part-{self._part:05d}.tmp"
         # One part holds a second of ticks (20 rows at 20 Hz): compression, dictionaries and
         # column statistics cost most of the write at that size and save nothing.
