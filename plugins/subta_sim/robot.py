@@ -108,6 +108,7 @@ class PybulletRobot(Robot):
         self._period = 0.05
         self._twin_q: dict[int, bytes] = {}  # kinematics twin body -> the joints it is at
         self._clear_memo: dict[tuple, Any] = {}  # clearance parts and link boxes per posture (see _violation)
+        self._ee_memo: dict[tuple, tuple] = {}  # (twin, posture) -> EE pose (see _twin_ee)
         self._n_links = 0
         self._kin_blocks: dict[str, int] = {}  # block copies in the kinematics client (block clearance)
         self.sim_time_s = 0.0
@@ -134,6 +135,7 @@ class PybulletRobot(Robot):
         self._kin_cid = p.connect(p.DIRECT)  # kinematics-only twin for the EE speed guard; never stepped
         self._twin_q = {}
         self._clear_memo = {}
+        self._ee_memo = {}
         self._period = 1.0 / float(ctx.rate_hz) if ctx.rate_hz else 0.05
         self.safety_counts = {k: 0 for k in SAFETY_KEYS}
         self.sim_time_s = 0.0
@@ -489,13 +491,12 @@ class PybulletRobot(Robot):
         resid = math.inf
         for it in range(iterations or prm.ik_iterations):
             ql = qj.tolist()
-            self._set_twin(twin, qj)
-            st = p.getLinkState(twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
-            cx, cy, cz = st[4]
+            st_p, st_q = self._twin_ee(twin, qj)
+            cx, cy, cz = st_p
             ex, ey, ez = px - cx, py - cy, pz - cz
             # Orientation error: the rotation q_t * conj(q_c) from the current orientation to the
             # target's, as an axis times its angle (the shorter way round).
-            bx, by, bz, bw = st[5]
+            bx, by, bz, bw = st_q
             ew = tw * bw + tx * bx + ty * by + tz * bz
             wx = -tw * bx + tx * bw - ty * bz + tz * by
             wy = -tw * by + tx * bz + ty * bw - tz * bx
@@ -806,13 +807,15 @@ class PybulletRobot(Robot):
         sol, _r, _lim = self._solve_ik(arm, pos + step, quat, q, rest=self._rest_for(arm, pos))
         return sol
 
-    def _set_twin(self, twin: int, q: np.ndarray) -> None:
+    def _set_twin(self, twin: int, q: np.ndarray, key: bytes | None = None) -> None:
         """Put the kinematics twin's arm joints at ``q`` (one call for all seven joints).
 
         The twin's joints are only ever set here, so a call with the joints it already has
         is skipped (the clearance and speed checks ask for the same posture several times).
+        ``key``: ``q``'s key (its seven joints' bytes) where the caller has it already.
         """
-        key = np.asarray(q[:7], dtype=float).tobytes()
+        if key is None:
+            key = np.asarray(q[:7], dtype=float).tobytes()
         if self._twin_q.get(twin) == key:
             return
         self._p.resetJointStatesMultiDof(twin, ARM_JOINTS, [[float(v)] for v in q[:7]],
@@ -822,10 +825,28 @@ class PybulletRobot(Robot):
     def _twin_pose(self, arm: _Arm, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """EE position and quaternion for arm joints ``q``, from the kinematics-only twin
         (the physics is untouched)."""
-        p, kc = self._p, self._kin_cid
-        self._set_twin(arm.twin, q)
-        st = p.getLinkState(arm.twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
-        return np.asarray(st[4], dtype=float), np.asarray(st[5], dtype=float)
+        pos, quat = self._twin_ee(arm.twin, q)
+        return np.asarray(pos, dtype=float), np.asarray(quat, dtype=float)
+
+    def _twin_ee(self, twin: int, q: np.ndarray) -> tuple[tuple, tuple]:
+        """pybullet's EE link position and quaternion of kinematics twin ``twin`` at arm joints ``q``.
+
+        The twin's base never moves and its fingers are never set, so the EE pose is a function
+        of the seven joints alone: it is remembered per posture. The same postures come back
+        within a tick (the EE-speed check after the guard) and across ticks (the DLS IK starts
+        from the last command, which the EE-speed check has just looked up), and a lookup
+        saves setting the twin's joints and pybullet's forward kinematics.
+        """
+        key = np.asarray(q[:7], dtype=float).tobytes()
+        memo = self._ee_memo
+        hit = memo.get((twin, key))
+        if hit is None:
+            if len(memo) > 4096:
+                memo.clear()
+            self._set_twin(twin, q, key)
+            st = self._p.getLinkState(twin, EE_LINK, computeForwardKinematics=True, physicsClientId=self._kin_cid)
+            hit = memo[(twin, key)] = (st[4], st[5])
+        return hit
 
     def _fk(self, arm: _Arm, q: np.ndarray) -> np.ndarray:
         """EE position for arm joints ``q`` (kinematics twin)."""
