@@ -109,6 +109,7 @@ class PybulletRobot(Robot):
         self._twin_q: dict[int, bytes] = {}  # kinematics twin body -> the joints it is at
         self._clear_memo: dict[tuple, Any] = {}  # clearance parts and link boxes per posture (see _violation)
         self._ee_memo: dict[tuple, tuple] = {}  # (twin, posture) -> EE pose (see _twin_ee)
+        self._arms_last_over: list[int] | None = None  # the link pair last found too close (see _arms_part)
         self._n_links = 0
         self._kin_blocks: dict[str, int] = {}  # block copies in the kinematics client (block clearance)
         self.sim_time_s = 0.0
@@ -136,6 +137,7 @@ class PybulletRobot(Robot):
         self._twin_q = {}
         self._clear_memo = {}
         self._ee_memo = {}
+        self._arms_last_over = None
         self._period = 1.0 / float(ctx.rate_hz) if ctx.rate_hz else 0.05
         self.safety_counts = {k: 0 for k in SAFETY_KEYS}
         self.sim_time_s = 0.0
@@ -614,7 +616,7 @@ class PybulletRobot(Robot):
             for hand in qs:
                 if self._table_part(hand, qs, keys) > 1e-9:
                     return 1.0
-            if self._arms_part(qs, keys) > 1e-9:
+            if self._arms_part(qs, keys, first_over=True) > 1e-9:
                 return 1.0
         bad = 0.0
         if prm.arm_min_distance_m > 0:
@@ -654,7 +656,7 @@ class PybulletRobot(Robot):
             self._clear_memo[k] = part
         return part
 
-    def _arms_part(self, qs: dict[str, np.ndarray], keys: dict[str, bytes]) -> float:
+    def _arms_part(self, qs: dict[str, np.ndarray], keys: dict[str, bytes], first_over: bool = False) -> float:
         """Arm-arm part of :meth:`_violation` (remembered per pair of postures).
 
         pybullet's closest-point query between the two arms costs far more than a
@@ -664,6 +666,12 @@ class PybulletRobot(Robot):
         only the pairs of links with boxes that close are queried, one pair at a time, and
         when there are none the part is 0. The points found and their distances are the same as those of the
         whole arms' query.
+
+        ``first_over`` (the guard only asks whether the part is over 1e-9): the pairs go
+        closest boxes first, the pair that was over last time before them, and the first
+        pair over that returns its part at once, which is
+        then not remembered (it is not the whole arms' value). When no pair is over it, every
+        pair was queried, and the part (a max, whatever the order) is the usual one.
         """
         need = self.params.arm_min_distance_m
         if need <= 0:
@@ -673,16 +681,27 @@ class PybulletRobot(Robot):
         if part is not None:
             return part
         boxes = [self._link_boxes(h, qs, keys) for h in ("left", "right")]
-        near = np.argwhere(_box_gaps(boxes[0], boxes[1]) <= need + 0.01)
+        gaps = _box_gaps(boxes[0], boxes[1])
+        near = np.argwhere(gaps <= need + 0.01)
         part = 0.0
         if len(near):
+            pairs = near.tolist()
+            if first_over and len(pairs) > 1:
+                pairs = near[np.argsort(gaps[near[:, 0], near[:, 1]], kind="stable")].tolist()
+                last = self._arms_last_over  # the guard's postures come in runs (its bisection)
+                if last in pairs:
+                    pairs.remove(last)
+                    pairs.insert(0, last)
             p, kc = self._p, self._kin_cid
             for hand in ("left", "right"):
                 self._set_twin(self._arms[hand].twin, qs[hand])
             tl, tr = self._arms["left"].twin, self._arms["right"].twin
-            for i, j in near.tolist():  # box rows are links -1, 0, 1, ...
+            for i, j in pairs:  # box rows are links -1, 0, 1, ...
                 pts = p.getClosestPoints(tl, tr, need, linkIndexA=i - 1, linkIndexB=j - 1, physicsClientId=kc)
                 part = max(part, max((need - c[8] for c in pts), default=0.0))
+                if first_over and part > 1e-9:
+                    self._arms_last_over = [i, j]
+                    return part
         self._clear_memo[k] = part
         return part
 
@@ -701,8 +720,9 @@ class PybulletRobot(Robot):
     def _keep_clear(self, previous: dict[str, np.ndarray]) -> None:
         """Shorten the joint moves so the arms keep clear of each other and of the table."""
         new = {h: a.q_cmd.copy() for h, a in self._arms.items()}
-        v_new = self._violation(new)
-        if v_new <= 1e-9:
+        # Whether the move is clear is all that is needed unless the arms are too close
+        # already (then the violation's value is compared); clear_only gives the same answer.
+        if self._violation(new, clear_only=True) <= 1e-9:
             return
         self.safety_counts["clearance"] += 1
         old = previous
@@ -711,7 +731,7 @@ class PybulletRobot(Robot):
             # Already too close: accept the move only if it does not make things worse; else
             # let each arm make its own move if that alone does not (so one arm can back
             # away while the other holds, instead of both freezing for good).
-            if v_new <= v_old:
+            if self._violation(new) <= v_old:
                 return
             keep = dict(old)
             for h in self._arms:
