@@ -834,11 +834,12 @@ class PybulletRobot(Robot):
         is skipped (the clearance and speed checks ask for the same posture several times).
         ``key``: ``q``'s key (its seven joints' bytes) where the caller has it already.
         """
+        qa = np.asarray(q[:7], dtype=float)
         if key is None:
-            key = np.asarray(q[:7], dtype=float).tobytes()
+            key = qa.tobytes()
         if self._twin_q.get(twin) == key:
             return
-        self._p.resetJointStatesMultiDof(twin, ARM_JOINTS, [[float(v)] for v in q[:7]],
+        self._p.resetJointStatesMultiDof(twin, ARM_JOINTS, [[v] for v in qa.tolist()],
                                          physicsClientId=self._kin_cid)
         self._twin_q[twin] = key
 
@@ -868,10 +869,6 @@ class PybulletRobot(Robot):
             hit = memo[(twin, key)] = (st[4], st[5])
         return hit
 
-    def _fk(self, arm: _Arm, q: np.ndarray) -> np.ndarray:
-        """EE position for arm joints ``q`` (kinematics twin)."""
-        return self._twin_pose(arm, q)[0]
-
     def _limit_joint_step_by_ee_speed(self, arm: _Arm, q_new: np.ndarray) -> np.ndarray:
         """Shorten the joint move so that the EE, from where it is now, moves at most v * period.
 
@@ -882,10 +879,11 @@ class PybulletRobot(Robot):
         js = self._p.getJointStates(arm.body, ARM_JOINTS, physicsClientId=self._cid)
         q_act = np.array([s[0] for s in js], dtype=float)
         dmax = self.params.max_ee_speed_m_s * self._period
-        x0, y0, z0 = self._fk(arm, q_act).tolist()
+        twin_ee = self._twin_ee
+        x0, y0, z0 = twin_ee(arm.twin, q_act)[0]
 
         def moved(q: np.ndarray) -> float:  # EE distance from where it is now
-            x, y, z = self._fk(arm, q).tolist()
+            x, y, z = twin_ee(arm.twin, q)[0]
             return math.sqrt((x - x0) ** 2 + (y - y0) ** 2 + (z - z0) ** 2)
 
         if moved(q_new) <= dmax:
@@ -983,7 +981,7 @@ class PybulletRobot(Robot):
         blocks = {}
         for name, bid in self._blocks.items():
             bp, bq = p.getBasePositionAndOrientation(bid, physicsClientId=cid)
-            blocks[name] = Pose(tuple(float(v) for v in bp), tuple(float(v) for v in bq))  # type: ignore[arg-type]
+            blocks[name] = Pose(bp, bq)  # pybullet gives tuples of Python floats
         return RobotObservation(ee=ee, gripper_width_m=width, joints=joints, grasped=grasped, blocks=blocks)
 
     def joint_limits(self, hand: str) -> tuple[np.ndarray, np.ndarray]:

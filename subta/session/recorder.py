@@ -27,10 +27,18 @@ def pose_columns(prefix: str) -> list[str]:
     return [f"{prefix}.{k}" for k in _POSE_KEYS]
 
 
+_POSE_COLUMNS: dict[str, tuple[str, ...]] = {}  # prefix -> pose_columns(prefix), built once per prefix
+
+
 def _put_pose(row: dict, prefix: str, pose: Pose | None) -> None:
+    cols = _POSE_COLUMNS.get(prefix)
+    if cols is None:
+        if len(_POSE_COLUMNS) > 4096:
+            _POSE_COLUMNS.clear()
+        cols = _POSE_COLUMNS[prefix] = tuple(pose_columns(prefix))
     values = pose.as_list() if pose is not None else [float("nan")] * 7
-    for k, v in zip(_POSE_KEYS, values, strict=True):
-        row[f"{prefix}.{k}"] = float(v)
+    for c, v in zip(cols, values, strict=True):
+        row[c] = float(v)
 
 
 def _arrow_column(pa: Any, values: list) -> Any:

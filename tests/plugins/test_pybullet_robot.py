@@ -15,7 +15,7 @@ from subta.contracts import DeviceNotConnectedError, RobotCommand, SessionContex
 from subta.geometry import Pose, quat_angle_deg, quat_from_matrix  # noqa: E402
 from subta.tasks.library import TaskLibrary  # noqa: E402
 from subta_sim.params import PybulletParams  # noqa: E402
-from subta_sim.robot import PybulletRobot  # noqa: E402
+from subta_sim.robot import ARM_JOINTS, EE_LINK, PybulletRobot  # noqa: E402
 
 RATE_HZ = 20.0
 DT = 1.0 / RATE_HZ
@@ -428,3 +428,40 @@ def test_arm_clearance_by_link_pairs_equals_the_whole_arms_query(robot):
         assert part == whole
         touching += whole > 0
     assert touching >= 5  # the check saw arms within the clearance, not only arms far apart
+
+
+def test_clear_only_answers_as_the_full_check_and_stops_at_a_pair_too_close(robot):
+    """The guard's yes/no check (``clear_only``: the first link pair too close answers, and
+    is not remembered) says 'clear' exactly when the full check's value is <= 1e-9, and the
+    full check's value afterwards is the one a fresh robot computes (random postures, many
+    with the arms crossing)."""
+    rng = np.random.default_rng(11)
+    left, right = robot._arms["left"], robot._arms["right"]
+    over = 0
+    for _ in range(60):
+        qs = {h: a.lower + (a.upper - a.lower) * rng.uniform(0.1, 0.9, size=7)
+              for h, a in (("left", left), ("right", right))}
+        qs["left"][0] = rng.uniform(-0.3, 1.2)  # turn the left arm toward the right one
+        clear = robot._violation(qs, clear_only=True) <= 1e-9
+        value = robot._violation(qs)
+        robot._clear_memo.clear()
+        assert value == robot._violation(qs)
+        assert clear == (value <= 1e-9)
+        over += not clear
+    assert over >= 5  # the check saw postures that break the clearance, not only clear ones
+
+
+def test_remembered_ee_pose_equals_pybullets_forward_kinematics(robot):
+    """``_twin_ee`` remembers the twin's EE pose per posture; a posture asked again, after
+    others, gives exactly what pybullet's forward kinematics gives for it."""
+    rng = np.random.default_rng(3)
+    arm = robot._arms["left"]
+    p, kc = robot._p, robot._kin_cid
+    postures = [arm.lower + (arm.upper - arm.lower) * rng.uniform(0.1, 0.9, size=7) for _ in range(20)]
+    first = [robot._twin_ee(arm.twin, q) for q in postures]
+    for q, hit in zip(reversed(postures), reversed(first), strict=True):
+        assert robot._twin_ee(arm.twin, q) == hit
+        p.resetJointStatesMultiDof(arm.twin, ARM_JOINTS, [[float(v)] for v in q], physicsClientId=kc)
+        robot._twin_q.pop(arm.twin, None)
+        st = p.getLinkState(arm.twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
+        assert (st[4], st[5]) == hit
