@@ -108,6 +108,8 @@ class PybulletRobot(Robot):
         self._period = 0.05
         self._twin_q: dict[int, bytes] = {}  # kinematics twin body -> the joints it is at
         self._clear_memo: dict[tuple, Any] = {}  # clearance parts and link boxes per posture (see _violation)
+        self._ee_memo: dict[tuple, tuple] = {}  # (twin, posture) -> EE pose (see _twin_ee)
+        self._arms_last_over: list[int] | None = None  # the link pair last found too close (see _arms_part)
         self._n_links = 0
         self._kin_blocks: dict[str, int] = {}  # block copies in the kinematics client (block clearance)
         self.sim_time_s = 0.0
@@ -134,6 +136,8 @@ class PybulletRobot(Robot):
         self._kin_cid = p.connect(p.DIRECT)  # kinematics-only twin for the EE speed guard; never stepped
         self._twin_q = {}
         self._clear_memo = {}
+        self._ee_memo = {}
+        self._arms_last_over = None
         self._period = 1.0 / float(ctx.rate_hz) if ctx.rate_hz else 0.05
         self.safety_counts = {k: 0 for k in SAFETY_KEYS}
         self.sim_time_s = 0.0
@@ -489,13 +493,12 @@ class PybulletRobot(Robot):
         resid = math.inf
         for it in range(iterations or prm.ik_iterations):
             ql = qj.tolist()
-            self._set_twin(twin, qj)
-            st = p.getLinkState(twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
-            cx, cy, cz = st[4]
+            st_p, st_q = self._twin_ee(twin, qj)
+            cx, cy, cz = st_p
             ex, ey, ez = px - cx, py - cy, pz - cz
             # Orientation error: the rotation q_t * conj(q_c) from the current orientation to the
             # target's, as an axis times its angle (the shorter way round).
-            bx, by, bz, bw = st[5]
+            bx, by, bz, bw = st_q
             ew = tw * bw + tx * bx + ty * by + tz * bz
             wx = -tw * bx + tx * bw - ty * bz + tz * by
             wy = -tw * by + tx * bz + ty * bw - tz * bx
@@ -613,7 +616,7 @@ class PybulletRobot(Robot):
             for hand in qs:
                 if self._table_part(hand, qs, keys) > 1e-9:
                     return 1.0
-            if self._arms_part(qs, keys) > 1e-9:
+            if self._arms_part(qs, keys, first_over=True) > 1e-9:
                 return 1.0
         bad = 0.0
         if prm.arm_min_distance_m > 0:
@@ -653,7 +656,7 @@ class PybulletRobot(Robot):
             self._clear_memo[k] = part
         return part
 
-    def _arms_part(self, qs: dict[str, np.ndarray], keys: dict[str, bytes]) -> float:
+    def _arms_part(self, qs: dict[str, np.ndarray], keys: dict[str, bytes], first_over: bool = False) -> float:
         """Arm-arm part of :meth:`_violation` (remembered per pair of postures).
 
         pybullet's closest-point query between the two arms costs far more than a
@@ -663,6 +666,12 @@ class PybulletRobot(Robot):
         only the pairs of links with boxes that close are queried, one pair at a time, and
         when there are none the part is 0. The points found and their distances are the same as those of the
         whole arms' query.
+
+        ``first_over`` (the guard only asks whether the part is over 1e-9): the pairs go
+        closest boxes first, the pair that was over last time before them, and the first
+        pair over that returns its part at once, which is
+        then not remembered (it is not the whole arms' value). When no pair is over it, every
+        pair was queried, and the part (a max, whatever the order) is the usual one.
         """
         need = self.params.arm_min_distance_m
         if need <= 0:
@@ -672,16 +681,27 @@ class PybulletRobot(Robot):
         if part is not None:
             return part
         boxes = [self._link_boxes(h, qs, keys) for h in ("left", "right")]
-        near = np.argwhere(_box_gaps(boxes[0], boxes[1]) <= need + 0.01)
+        gaps = _box_gaps(boxes[0], boxes[1])
+        near = np.argwhere(gaps <= need + 0.01)
         part = 0.0
         if len(near):
+            pairs = near.tolist()
+            if first_over and len(pairs) > 1:
+                pairs = near[np.argsort(gaps[near[:, 0], near[:, 1]], kind="stable")].tolist()
+                last = self._arms_last_over  # the guard's postures come in runs (its bisection)
+                if last in pairs:
+                    pairs.remove(last)
+                    pairs.insert(0, last)
             p, kc = self._p, self._kin_cid
             for hand in ("left", "right"):
                 self._set_twin(self._arms[hand].twin, qs[hand])
             tl, tr = self._arms["left"].twin, self._arms["right"].twin
-            for i, j in near.tolist():  # box rows are links -1, 0, 1, ...
+            for i, j in pairs:  # box rows are links -1, 0, 1, ...
                 pts = p.getClosestPoints(tl, tr, need, linkIndexA=i - 1, linkIndexB=j - 1, physicsClientId=kc)
                 part = max(part, max((need - c[8] for c in pts), default=0.0))
+                if first_over and part > 1e-9:
+                    self._arms_last_over = [i, j]
+                    return part
         self._clear_memo[k] = part
         return part
 
@@ -700,8 +720,9 @@ class PybulletRobot(Robot):
     def _keep_clear(self, previous: dict[str, np.ndarray]) -> None:
         """Shorten the joint moves so the arms keep clear of each other and of the table."""
         new = {h: a.q_cmd.copy() for h, a in self._arms.items()}
-        v_new = self._violation(new)
-        if v_new <= 1e-9:
+        # Whether the move is clear is all that is needed unless the arms are too close
+        # already (then the violation's value is compared); clear_only gives the same answer.
+        if self._violation(new, clear_only=True) <= 1e-9:
             return
         self.safety_counts["clearance"] += 1
         old = previous
@@ -710,7 +731,7 @@ class PybulletRobot(Robot):
             # Already too close: accept the move only if it does not make things worse; else
             # let each arm make its own move if that alone does not (so one arm can back
             # away while the other holds, instead of both freezing for good).
-            if v_new <= v_old:
+            if self._violation(new) <= v_old:
                 return
             keep = dict(old)
             for h in self._arms:
@@ -806,30 +827,47 @@ class PybulletRobot(Robot):
         sol, _r, _lim = self._solve_ik(arm, pos + step, quat, q, rest=self._rest_for(arm, pos))
         return sol
 
-    def _set_twin(self, twin: int, q: np.ndarray) -> None:
+    def _set_twin(self, twin: int, q: np.ndarray, key: bytes | None = None) -> None:
         """Put the kinematics twin's arm joints at ``q`` (one call for all seven joints).
 
         The twin's joints are only ever set here, so a call with the joints it already has
         is skipped (the clearance and speed checks ask for the same posture several times).
+        ``key``: ``q``'s key (its seven joints' bytes) where the caller has it already.
         """
-        key = np.asarray(q[:7], dtype=float).tobytes()
+        qa = np.asarray(q[:7], dtype=float)
+        if key is None:
+            key = qa.tobytes()
         if self._twin_q.get(twin) == key:
             return
-        self._p.resetJointStatesMultiDof(twin, ARM_JOINTS, [[float(v)] for v in q[:7]],
+        self._p.resetJointStatesMultiDof(twin, ARM_JOINTS, [[v] for v in qa.tolist()],
                                          physicsClientId=self._kin_cid)
         self._twin_q[twin] = key
 
     def _twin_pose(self, arm: _Arm, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """EE position and quaternion for arm joints ``q``, from the kinematics-only twin
         (the physics is untouched)."""
-        p, kc = self._p, self._kin_cid
-        self._set_twin(arm.twin, q)
-        st = p.getLinkState(arm.twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
-        return np.asarray(st[4], dtype=float), np.asarray(st[5], dtype=float)
+        pos, quat = self._twin_ee(arm.twin, q)
+        return np.asarray(pos, dtype=float), np.asarray(quat, dtype=float)
 
-    def _fk(self, arm: _Arm, q: np.ndarray) -> np.ndarray:
-        """EE position for arm joints ``q`` (kinematics twin)."""
-        return self._twin_pose(arm, q)[0]
+    def _twin_ee(self, twin: int, q: np.ndarray) -> tuple[tuple, tuple]:
+        """pybullet's EE link position and quaternion of kinematics twin ``twin`` at arm joints ``q``.
+
+        The twin's base never moves and its fingers are never set, so the EE pose is a function
+        of the seven joints alone: it is remembered per posture. The same postures come back
+        within a tick (the EE-speed check after the guard) and across ticks (the DLS IK starts
+        from the last command, which the EE-speed check has just looked up), and a lookup
+        saves setting the twin's joints and pybullet's forward kinematics.
+        """
+        key = np.asarray(q[:7], dtype=float).tobytes()
+        memo = self._ee_memo
+        hit = memo.get((twin, key))
+        if hit is None:
+            if len(memo) > 4096:
+                memo.clear()
+            self._set_twin(twin, q, key)
+            st = self._p.getLinkState(twin, EE_LINK, computeForwardKinematics=True, physicsClientId=self._kin_cid)
+            hit = memo[(twin, key)] = (st[4], st[5])
+        return hit
 
     def _limit_joint_step_by_ee_speed(self, arm: _Arm, q_new: np.ndarray) -> np.ndarray:
         """Shorten the joint move so that the EE, from where it is now, moves at most v * period.
@@ -841,10 +879,11 @@ class PybulletRobot(Robot):
         js = self._p.getJointStates(arm.body, ARM_JOINTS, physicsClientId=self._cid)
         q_act = np.array([s[0] for s in js], dtype=float)
         dmax = self.params.max_ee_speed_m_s * self._period
-        x0, y0, z0 = self._fk(arm, q_act).tolist()
+        twin_ee = self._twin_ee
+        x0, y0, z0 = twin_ee(arm.twin, q_act)[0]
 
         def moved(q: np.ndarray) -> float:  # EE distance from where it is now
-            x, y, z = self._fk(arm, q).tolist()
+            x, y, z = twin_ee(arm.twin, q)[0]
             return math.sqrt((x - x0) ** 2 + (y - y0) ** 2 + (z - z0) ** 2)
 
         if moved(q_new) <= dmax:
@@ -942,7 +981,7 @@ class PybulletRobot(Robot):
         blocks = {}
         for name, bid in self._blocks.items():
             bp, bq = p.getBasePositionAndOrientation(bid, physicsClientId=cid)
-            blocks[name] = Pose(tuple(float(v) for v in bp), tuple(float(v) for v in bq))  # type: ignore[arg-type]
+            blocks[name] = Pose(bp, bq)  # pybullet gives tuples of Python floats
         return RobotObservation(ee=ee, gripper_width_m=width, joints=joints, grasped=grasped, blocks=blocks)
 
     def joint_limits(self, hand: str) -> tuple[np.ndarray, np.ndarray]:
