@@ -74,6 +74,12 @@ class SnapParams(BaseModel):
     target_snap_over_m: float = Field(
         0.03, ge=0, description="M3: a target snap first carries the block this far above the target (or keeps it "
         "higher) until it is over it, then lowers it straight down (0: straight line).")
+    target_servo_gain: float = Field(
+        0.0, ge=0, le=1, description="M3 (opt-in, session 9): while a target snap holds the block down (the EE within "
+        "snap_done_m of its hold pose), each tick the hold pose moves by this share of the tracked block's horizontal "
+        "offset from its target, closing the loop on the block instead of trusting the grasp-time offset (0: off).")
+    target_servo_max_m: float = Field(
+        0.01, gt=0, description="... only while that offset is below this, m.")
     neighbour_gap_m: float = Field(
         0.002, ge=0, description="M3: a target that would overlap a block resting beside it is shifted sideways to "
         "leave this gap between the faces (0: off).")
@@ -142,6 +148,7 @@ class HandState:
     reindex: Pose | None = None
     snap_to_target: bool = False  # the current Snap to Surface drives to the planner's target (M3)
     snap_node: str | None = None  # the goal node (slot) of that target
+    snap_block_target: Pose | None = None  # where the current Snap to Surface puts the block
     released: tuple[str, np.ndarray, float] | None = None  # (block, hand position, time) of the last release
     prev_held: str | None = None  # the block held on the previous tick
     since_s: float = 0.0
@@ -474,6 +481,7 @@ class SnapBehaviors:
                     if snap is not None:
                         target_block, why, feedback = snap
                         hs.hold_pose = self._ee_for_block(hs, target_block)
+                        hs.snap_block_target = target_block
                         hs.snap_to_target = "highlight_target" in feedback
                         hs.snap_hand_z = float(user.p[2])
                         hs.feedback.update(feedback)
@@ -490,6 +498,15 @@ class SnapBehaviors:
                     hs.no_resnap = True
                     self._go(hs, hand, "approach_surface", "controller moved away sideways (override)", t)
                 else:
+                    if hs.snap_to_target and p.target_servo_gain > 0 and hs.snap_block_target is not None \
+                            and hs.block in world.blocks \
+                            and float(np.linalg.norm(ee_now.p - hs.hold_pose.p)) < p.snap_done_m:
+                        # Closed loop on the block: shift the hold by a share of the tracked
+                        # block's horizontal offset from its target.
+                        off = np.asarray(hs.snap_block_target.p, dtype=float) - world.blocks[hs.block].pose.p
+                        off[2] = 0.0
+                        if float(np.linalg.norm(off)) < p.target_servo_max_m:
+                            hs.hold_pose = _pose(hs.hold_pose.p + p.target_servo_gain * off, hs.hold_pose.rotation)
                     ee_out[hand] = hs.hold_pose
                     if hs.snap_to_target and p.target_snap_over_m > 0:
                         # Over the target first, then straight down: driving the held block

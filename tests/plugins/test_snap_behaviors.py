@@ -341,3 +341,30 @@ def test_snap_to_object_tilts_the_grasp_with_a_leaning_block():
             assert math.isclose(local[2], half[2] - rig.b.params.grasp_depth_m, abs_tol=1e-9)
         else:
             assert float(z @ np.array([0.0, 0, -1])) > 1 - 1e-9  # straight down when switched off
+
+
+def test_target_servo_moves_the_held_block_onto_its_target():
+    """Opt-in target_servo_gain: the block sits 4 mm off in the gripper from the offset measured
+    at the grasp; the snap, closing the loop on the tracked block, puts it on its target
+    (within a tenth of a millimetre); with the gain at 0 it stays 4 mm off."""
+    target = [0.25, 0.55, 0.015, *quat_from_rpy(0, 0, math.radians(90))]
+    true_offset = Pose((0.004, 0.0, 0.018))  # where the block really is in the EE frame
+    for gain, want_mm in ((0.3, 0.1), (0.0, None)):
+        rig = Rig(mode="m3", plan={"next_target_pose": target, "next_target_block": "b0", "anchor_block": "b1"},
+                  target_servo_gain=gain)
+        b = rig.b.hands["right"]
+        b.state, b.block = "approach_surface", "b0"
+        b.grasp_offset = Pose((0.0, 0.0, 0.018))  # what the grasp measured
+        rig.grasped["right"] = "b0"
+        hand = Pose((0.26, 0.56, 0.015 + 0.018 + 0.01), DOWN)
+        rig.ee["right"] = Pose((0.25, 0.55, 0.05), DOWN)
+        for _ in range(40):
+            rig.block = rig.ee["right"].compose(true_offset)  # the tracker sees the block where it is
+            out, st = rig.tick(hand, grip=True)
+            assert st["state"] == "snap_to_surface"
+        rig.block = rig.ee["right"].compose(true_offset)
+        off_mm = 1000 * float(np.linalg.norm(np.asarray(rig.block.p[:2]) - np.asarray(target[:2])))
+        if want_mm is None:
+            assert abs(off_mm - 4.0) < 0.1, off_mm
+        else:
+            assert off_mm < want_mm, off_mm
