@@ -557,6 +557,13 @@ class SyntheticOperator(Operator):
         ee = self._ee.get(hs.name)
         return ee if ee is not None else Pose(tuple(hs.p), tuple(hs.q))
 
+    def _gripper_gap(self, hs: _Hand) -> float:
+        """How far the robot's gripper is from where the person's hand puts it, m."""
+        return float(np.linalg.norm(self._actual_ee(hs).p - hs.p))
+
+    def _other(self, hs: _Hand) -> _Hand:
+        return self._hands["right" if hs.name == "left" else "left"]
+
     def _support_state(self, hs: _Hand) -> str:
         return str(self._support.get(hs.name, {}).get("state", "") or "")
 
@@ -841,11 +848,11 @@ class SyntheticOperator(Operator):
         if p.handover_gap_m <= 0 or step.handed_over or step.block is None:
             return False
         bp = self._blocks.get(step.block)
-        gap = float(np.linalg.norm(self._actual_ee(hs).p - hs.p))
+        gap = self._gripper_gap(hs)
         sign = -1.0 if hs.name == "left" else 1.0
         if bp is None or gap < p.handover_gap_m or sign * float(bp.p[0]) >= 0.0:
             return False
-        other = self._hands["right" if hs.name == "left" else "left"]
+        other = self._other(hs)
         step.handed_over = True
         step.hand = other.name
         step.status = "pending"
@@ -870,14 +877,14 @@ class SyntheticOperator(Operator):
         hs.retries += 1
         hs.grip = 0.0
         self._event(t, why, hand=hs.name, block=step.block, goal=step.goal_id, retries=hs.retries)
-        other = self._hands["right" if hs.name == "left" else "left"]
-        gap = float(np.linalg.norm(self._actual_ee(hs).p - hs.p))
-        if why == "grasp_failed" and self.params.clear_way_gap_m > 0 and gap >= self.params.clear_way_gap_m \
-                and other.phase == "hover" and not other.aside:
-            # The gripper never got to the block, and the other arm waits nearby: the person
-            # has that hand move out of the way before trying again (as after a held-up place).
-            self._event(t, "clear_way", hand=other.name, for_hand=hs.name, gap_m=round(gap, 3))
-            self._move_aside(other, t)
+        other = self._other(hs)
+        if why == "grasp_failed" and self.params.clear_way_gap_m > 0 and other.phase == "hover" and not other.aside:
+            gap = self._gripper_gap(hs)
+            if gap >= self.params.clear_way_gap_m:
+                # The gripper never got to the block, and the other arm waits nearby: the person
+                # has that hand move out of the way before trying again (as after a held-up place).
+                self._event(t, "clear_way", hand=other.name, for_hand=hs.name, gap_m=round(gap, 3))
+                self._move_aside(other, t)
         if self._zone == hs.name and step.corrections == 0:
             self._zone = None
         if hs.retries > self.params.max_grasp_retries:
@@ -1052,7 +1059,7 @@ class SyntheticOperator(Operator):
             return True
         # Near where the other hand is reaching for a block or putting one down: its arm has
         # to come past this one there.
-        work = self._work_point(self._hands["right" if hs.name == "left" else "left"])
+        work = self._work_point(self._other(hs))
         if work is not None and float(np.linalg.norm(hs.p[:2] - work[:2])) < self.params.aside_radius_m:
             return True
         sign = -1.0 if hs.name == "left" else 1.0
@@ -1093,7 +1100,7 @@ class SyntheticOperator(Operator):
         hs.adjustments = 0
         self._event(t, "held_up", hand=hs.name, block=step.block, goal=step.goal_id,
                     gap_m=round(gap, 4), off_m=round(off, 4), tries=hs.place_tries)
-        other = self._hands["right" if hs.name == "left" else "left"]
+        other = self._other(hs)
         if other.phase in ("hover", "idle", "home"):
             self._move_aside(other, t)
         hs.phase = "approach"

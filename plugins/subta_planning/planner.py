@@ -247,23 +247,26 @@ def _same_kind(g, c: str, gg, n: str) -> bool:
     return a.get("orientation") == b.get("orientation") and a.get("support") == b.get("support")
 
 
-def _loose_tie_to_spot(g, gg, mapping: dict, order: list, cur_poses, origin: Pose) -> dict:
+def _parentless(gg, n: str) -> bool:
+    """Whether goal node ``n`` rests on no other goal node."""
+    return not any(gg.edges[q, n]["kind"] == "parent" for q in gg.predecessors(n))
+
+
+def _loose_tie_to_spot(g, gg, mapping: dict, order: list, near: list[str]) -> dict:
     """Nothing built yet, and the search gave the first node's reading to another loose block.
 
     Loose blocks (no relation in G_t) with the same label are interchangeable: swapping
     their goal nodes leaves every edit cost the same. The search breaks such ties by name,
     so the block the person set down at the assembly spot may be read as a later node
-    (which it is not: it lacks that node's support), and no anchor is found. This gives the
-    earliest goal node (in build order) without parents that the block near the spot could
-    be to that block, and its reading to the block that had it. Returns a new mapping.
+    (which it is not: it lacks that node's support), and no anchor is found. Of the loose
+    blocks ``near`` the spot (nearest first), the first that can take the earliest
+    parentless goal node of its label from an interchangeable block gets it, and that block
+    gets its reading. Returns a new mapping (or ``mapping``).
     """
-    near = sorted((c for c in g.nodes if g.degree(c) == 0
-                   and float(np.linalg.norm(cur_poses[c].p[:2] - origin.p[:2])) < 0.12),
-                  key=lambda c: (float(np.linalg.norm(cur_poses[c].p[:2] - origin.p[:2])), c))
     owner = {t: c for c, t in mapping.items()}
     for c in near:
         for n in order:
-            if any(gg.edges[q, n]["kind"] == "parent" for q in gg.predecessors(n)) or not _same_kind(g, c, gg, n):
+            if not (_parentless(gg, n) and _same_kind(g, c, gg, n)):
                 continue
             other = owner.get(n)
             if other == c:
@@ -272,7 +275,7 @@ def _loose_tie_to_spot(g, gg, mapping: dict, order: list, cur_poses, origin: Pos
                 continue  # not interchangeable (the swap could change the edit cost)
             new = {k: v for k, v in mapping.items() if k not in (c, other)}
             new[c] = n
-            if other is not None and c in mapping:
+            if c in mapping:
                 new[other] = mapping[c]
             return new
     return mapping
@@ -322,21 +325,20 @@ def _next_step(g, cur_poses, all_poses, variant, res: GedResult, params: GedPlan
         structure = set(nx.node_connected_component(und, anchor))
     else:
         # a single correct block near the assembly spot counts as the placed anchor
-        near = [c for c in mapping if c not in bad and g.degree(c) == 0
-                and float(np.linalg.norm(cur_poses[c].p[:2] - origin.p[:2])) < 0.12]
+        spot = {c: float(np.linalg.norm(cur_poses[c].p[:2] - origin.p[:2])) for c in g.nodes if g.degree(c) == 0}
+        loose_near = sorted((c for c, d in spot.items() if d < 0.12), key=lambda c: (spot[c], c))
+        near = [c for c in loose_near if c in mapping and c not in bad]
         if not near:
-            swapped = _loose_tie_to_spot(g, gg, mapping, order, cur_poses, origin)
+            swapped = _loose_tie_to_spot(g, gg, mapping, order, loose_near)
             for c in set(mapping) | set(swapped):
                 if mapping.get(c) != swapped.get(c):  # a label substitution is blamed on its block
                     bad.discard(c)
                     if c in swapped and not _same_kind(g, c, gg, swapped[c]):
                         bad.add(c)
             mapping = swapped
-            near = [c for c in mapping if c not in bad and g.degree(c) == 0
-                    and float(np.linalg.norm(cur_poses[c].p[:2] - origin.p[:2])) < 0.12]
+            near = [c for c in loose_near if c in mapping and c not in bad]
         if near:
-            anchor = min(near, key=lambda c: (rank[mapping[c]],
-                                              float(np.linalg.norm(cur_poses[c].p[:2] - origin.p[:2]))))
+            anchor = min(near, key=lambda c: (rank[mapping[c]], spot[c]))
             structure = {anchor}
     placed = [c for c in structure if c in mapping and c not in bad]
     misplaced = sorted((c for c in structure if c in bad and c in mapping), key=lambda c: rank[mapping[c]])
@@ -354,8 +356,7 @@ def _next_step(g, cur_poses, all_poses, variant, res: GedResult, params: GedPlan
         kind = gg.nodes[mapping[anchor]].get("orientation")
         best = None
         for n in order:
-            if gg.nodes[n].get("orientation") != kind or any(
-                    gg.edges[p, n]["kind"] == "parent" for p in gg.predecessors(n)):
+            if gg.nodes[n].get("orientation") != kind or not _parentless(gg, n):
                 continue
             fr = _frame(anchor, [anchor], {anchor: n}, cur_poses, variant.poses, size_m)
             slots = [m for m in order if m != n and all(

@@ -660,18 +660,18 @@ class PybulletRobot(Robot):
         """Arm-arm part of :meth:`_violation` (remembered per pair of postures).
 
         pybullet's closest-point query between the two arms costs far more than a
-        bounding-box read (`benchmarks/bench_guard.py`), so the links' boxes are read first: a link of one arm whose box is
-        further than the clearance (plus 1 cm to spare) from a link's box of the other
-        cannot come within the clearance of it, and the query would find nothing there. So
-        only the pairs of links with boxes that close are queried, one pair at a time, and
-        when there are none the part is 0. The points found and their distances are the same as those of the
-        whole arms' query.
+        bounding-box read (`benchmarks/bench_guard.py`), so the links' boxes are read first:
+        a link of one arm whose box is further than the clearance (plus 1 cm to spare) from a
+        link's box of the other cannot come within the clearance of it, and the query would
+        find nothing there. So only the pairs of links with boxes that close are queried, one
+        pair at a time, and when there are none the part is 0. The points found and their
+        distances are the same as those of the whole arms' query.
 
         ``first_over`` (the guard only asks whether the part is over 1e-9): the pairs go
-        closest boxes first, the pair that was over last time before them, and the first
-        pair over that returns its part at once, which is
-        then not remembered (it is not the whole arms' value). When no pair is over it, every
-        pair was queried, and the part (a max, whatever the order) is the usual one.
+        closest boxes first, with the pair that was over last time before them all, and the
+        first pair over that returns its part at once; that part is not remembered (it is not
+        the whole arms' value). When no pair is over it, every pair was queried, and the part
+        (a max, whatever the order) is the usual one.
         """
         need = self.params.arm_min_distance_m
         if need <= 0:

@@ -207,7 +207,8 @@ class SnapBehaviors:
             hs.reindex = None
 
     def _grasp_pose(self, block: Pose, ee_now: Pose, aim: Pose | None = None) -> Pose:
-        """Top-down grasp closing across the block's narrowest horizontal side.
+        """Top-down grasp closing across the block's narrowest horizontal side (for a block
+        leaning by 2 to ``grasp_follow_tilt_deg``, tilted with it).
 
         Along the block's other horizontal axis the grasp stays where the operator aims
         (``aim``, clamped inside the block), so the snap corrects the fine error but keeps
@@ -218,44 +219,34 @@ class SnapBehaviors:
         horiz = [k for k in range(3) if k != vertical]
         close_axis = min(horiz, key=lambda k: self.size[k])
         along_axis = max(horiz, key=lambda k: self.size[k])
+        up = r[:, vertical] * (1.0 if r[2, vertical] > 0 else -1.0)
+        # A block leaning on another: the grasp in the block's own frame, the fingers down along
+        # its upward axis and closing across its faces (straight down, they would close over its
+        # highest edge, on air). Otherwise straight down, the axes levelled.
+        tilted = 2.0 < math.degrees(math.acos(min(1.0, float(up[2])))) <= self.params.grasp_follow_tilt_deg
         y = r[:, close_axis].copy()
-        y[2] = 0.0
-        y /= np.linalg.norm(y)
+        a = r[:, along_axis].copy()
+        if not tilted:
+            y[2] = a[2] = 0.0
+            y /= np.linalg.norm(y)
+            a /= np.linalg.norm(a)
         # Of the two equivalent finger directions, take the one nearer the current wrist.
         if float(y @ ee_now.rotation[:, 1]) < 0:
             y = -y
-        up = r[:, vertical] * (1.0 if r[2, vertical] > 0 else -1.0)
-        tilt = math.degrees(math.acos(min(1.0, float(up[2]))))
-        if 2.0 < tilt <= self.params.grasp_follow_tilt_deg:
-            # A tilted block: the grasp in the block's own frame, the fingers down along its
-            # upward axis and closing across its faces (straight down, they would close
-            # over its highest edge, on air).
-            y = r[:, close_axis].copy()
-            if float(y @ ee_now.rotation[:, 1]) < 0:
-                y = -y
-            z = -up
-            x = np.cross(y, z)
-            a = r[:, along_axis]
-            shift = 0.0
-            if aim is not None:
-                reach = max(0.0, self.size[along_axis] / 2 - self.params.grasp_end_margin_m)
-                shift = float(np.clip((aim.p - block.p) @ a, -reach, reach))
-            depth = max(0.0, self.size[vertical] / 2 - self.params.grasp_depth_m)
-            pos = block.p + a * shift + up * depth
-            pos[2] = max(float(pos[2]), 0.008)
-            return _pose(pos, np.column_stack([x, y, z]))
-        z = np.array([0.0, 0.0, -1.0])
-        x = np.cross(y, z)
-        top = block.p[2] + float(np.abs(r[2, :]) @ (self.size / 2))
-        centre = np.array([block.p[0], block.p[1], 0.0])
+        shift = 0.0
         if aim is not None:
-            a = r[:, along_axis].copy()
-            a[2] = 0.0
-            a /= np.linalg.norm(a)
             reach = max(0.0, self.size[along_axis] / 2 - self.params.grasp_end_margin_m)
-            centre = centre + a * float(np.clip((aim.p - block.p) @ a, -reach, reach))
-        pos = np.array([centre[0], centre[1], max(top - self.params.grasp_depth_m, 0.008)])
-        return _pose(pos, np.column_stack([x, y, z]))
+            shift = float(np.clip((aim.p - block.p) @ a, -reach, reach))
+        if tilted:
+            z = -up
+            pos = block.p + a * shift + up * max(0.0, self.size[vertical] / 2 - self.params.grasp_depth_m)
+            pos[2] = max(float(pos[2]), 0.008)
+        else:
+            z = np.array([0.0, 0.0, -1.0])
+            top = block.p[2] + float(np.abs(r[2, :]) @ (self.size / 2))
+            pos = np.array([block.p[0] + a[0] * shift, block.p[1] + a[1] * shift,
+                            max(top - self.params.grasp_depth_m, 0.008)])
+        return _pose(pos, np.column_stack([np.cross(y, z), y, z]))
 
     def _intends_pick(self, world: WorldState, hand: str) -> bool:
         if self.mode != "m3" or not self.params.use_intention or not world.intention:
@@ -498,9 +489,11 @@ class SnapBehaviors:
                     hs.no_resnap = True
                     self._go(hs, hand, "approach_surface", "controller moved away sideways (override)", t)
                 else:
+                    # The block is down once the EE got where the snap drives it (what the
+                    # operator sees in the twin: the block resting on its surface or target).
+                    err = float(np.linalg.norm(ee_now.p - hs.hold_pose.p))
                     if hs.snap_to_target and p.target_servo_gain > 0 and hs.snap_block_target is not None \
-                            and hs.block in world.blocks \
-                            and float(np.linalg.norm(ee_now.p - hs.hold_pose.p)) < p.snap_done_m:
+                            and hs.block in world.blocks and err < p.snap_done_m:
                         # Closed loop on the block: shift the hold by a share of the tracked
                         # block's horizontal offset from its target.
                         off = np.asarray(hs.snap_block_target.p, dtype=float) - world.blocks[hs.block].pose.p
@@ -516,9 +509,6 @@ class SnapBehaviors:
                             z = max(float(hs.hold_pose.p[2]) + p.target_snap_over_m, float(ee_now.p[2]))
                             ee_out[hand] = Pose((hs.hold_pose.p[0], hs.hold_pose.p[1], z), hs.hold_pose.quaternion)
                     hs.feedback["highlight_plane"] = True
-                    # The block is down once the EE got where the snap drives it (what the
-                    # operator sees in the twin: the block resting on its surface or target).
-                    err = float(np.linalg.norm(ee_now.p - hs.hold_pose.p))
                     hs.feedback["snap_done"] = err < p.snap_done_m
                     if p.surface_stall_s > 0 and err >= p.snap_done_m:
                         if hs.stall_best_m is None or err < hs.stall_best_m - 0.002:

@@ -407,18 +407,25 @@ def test_ik_residual_stays_large_for_a_pose_out_of_reach(robot):
     assert resid > 0.5
 
 
+def _crossing_postures(robot, seed: int, n: int = 60):
+    """Random arm postures, many of them with the left arm turned across toward the right one."""
+    rng = np.random.default_rng(seed)
+    left, right = robot._arms["left"], robot._arms["right"]
+    for _ in range(n):
+        qs = {h: a.lower + (a.upper - a.lower) * rng.uniform(0.1, 0.9, size=7)
+              for h, a in (("left", left), ("right", right))}
+        qs["left"][0] = rng.uniform(-0.3, 1.2)  # turn the left arm toward the right one
+        yield qs
+
+
 def test_arm_clearance_by_link_pairs_equals_the_whole_arms_query(robot):
     """The guard's arm-arm part queries only the link pairs whose boxes are close; on random
     postures (many of them with the arms crossing) it equals pybullet's whole-arms query."""
-    rng = np.random.default_rng(5)
     p, kc = robot._p, robot._kin_cid
     need = robot.params.arm_min_distance_m
     left, right = robot._arms["left"], robot._arms["right"]
     touching = 0
-    for _ in range(60):
-        qs = {h: a.lower + (a.upper - a.lower) * rng.uniform(0.1, 0.9, size=7)
-              for h, a in (("left", left), ("right", right))}
-        qs["left"][0] = rng.uniform(-0.3, 1.2)  # turn the left arm toward the right one
+    for qs in _crossing_postures(robot, 5):
         keys = {h: q.tobytes() for h, q in qs.items()}
         part = robot._arms_part(qs, keys)
         robot._set_twin(left.twin, qs["left"])
@@ -435,13 +442,8 @@ def test_clear_only_answers_as_the_full_check_and_stops_at_a_pair_too_close(robo
     is not remembered) says 'clear' exactly when the full check's value is <= 1e-9, and the
     full check's value afterwards is the one a fresh robot computes (random postures, many
     with the arms crossing)."""
-    rng = np.random.default_rng(11)
-    left, right = robot._arms["left"], robot._arms["right"]
     over = 0
-    for _ in range(60):
-        qs = {h: a.lower + (a.upper - a.lower) * rng.uniform(0.1, 0.9, size=7)
-              for h, a in (("left", left), ("right", right))}
-        qs["left"][0] = rng.uniform(-0.3, 1.2)  # turn the left arm toward the right one
+    for qs in _crossing_postures(robot, 11):
         clear = robot._violation(qs, clear_only=True) <= 1e-9
         value = robot._violation(qs)
         robot._clear_memo.clear()
