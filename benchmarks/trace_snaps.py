@@ -8,6 +8,13 @@ that were within 0.02 rad of their limit (less the margin). For every Snap to Su
 prints: the hand, the block, when it began and ended, whether the person lifted out of it,
 the counters summed over the snap's ticks, and, per joint (1-7), the ticks in which that
 joint was at its limit.
+
+    python benchmarks/trace_snaps.py --grasp-failures [--task pyramid] [--mode m1] [--seeds 10]
+
+prints, instead, for every failed grasp (the operator's ``grasp_failed`` event): the
+counters over the 3 s before it, and in how many of those ticks the clearance guard found
+the new joint command too close to the other arm (``arm-arm``) or, for the hand whose grasp
+failed, too close to the table (``table``).
 """
 
 from __future__ import annotations
@@ -34,9 +41,19 @@ def main() -> int:
     ap.add_argument("--task", default="arch")
     ap.add_argument("--mode", default="m2")
     ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--grasp-failures", action="store_true", help="trace failed grasps instead of surface snaps")
     args = ap.parse_args()
     ticks: list[tuple[float, dict, dict]] = []
+    guard: list[tuple[float, bool, dict[str, bool]]] = []  # (t, arm-arm over, table over per hand)
     original = PybulletRobot.command
+    original_keep_clear = PybulletRobot._keep_clear
+
+    def keep_clear(self, previous):
+        new = {h: a.q_cmd.copy() for h, a in self._arms.items()}
+        keys = {h: q[:7].tobytes() for h, q in new.items()}
+        guard.append((round(self.sim_time_s, 2), self._arms_part(new, keys) > 1e-9,
+                      {h: self._table_part(h, new, keys) > 1e-9 for h in new}))
+        original_keep_clear(self, previous)
 
     def command(self, cmd):
         before = dict(self.safety_counts)
@@ -48,10 +65,13 @@ def main() -> int:
         ticks.append((round(self.sim_time_s, 2), raised, at_limit))
 
     PybulletRobot.command = command
+    if args.grasp_failures:
+        PybulletRobot._keep_clear = keep_clear
     n_lift = n_all = 0
     with tempfile.TemporaryDirectory() as tmp:
         for seed in (int(s) for s in args.seeds.split(",")):
             ticks.clear()
+            guard.clear()
             out = Path(tmp) / f"{args.task}-{seed}"
             rc = load_config(ROOT / "configs" / f"{args.mode}.yaml", [],
                              {"task": args.task, "seed": seed, "output": str(out)})
@@ -59,6 +79,19 @@ def main() -> int:
             began: dict[str, float] = {}
             for line in (out / "events.jsonl").read_text(encoding="utf-8").splitlines():
                 e = json.loads(line)
+                if args.grasp_failures:
+                    if e.get("type") == "operator" and e.get("event") == "grasp_failed":
+                        hand, t1 = e["hand"], float(e["t_s"])
+                        raised = collections.Counter()
+                        for t, r, _lim in ticks:
+                            if t1 - 3.0 <= t <= t1:
+                                raised.update(r)
+                        win = [(a, tb[hand]) for t, a, tb in guard if t1 - 3.0 <= t <= t1]
+                        n_all += 1
+                        print(f"seed {seed} {hand:5s} {e.get('block')} grasp failed at {t1:6.2f} s; over the 3 s "
+                              f"before: limits {dict(raised)}; guard held by arm-arm {sum(a for a, _ in win)}, "
+                              f"table {sum(b for _, b in win)} of {len(win)} ticks")
+                    continue
                 if e.get("type") != "behavior":
                     continue
                 hand = e.get("hand")
@@ -77,7 +110,7 @@ def main() -> int:
                     n_lift += lift
                     print(f"seed {seed} {hand:5s} {e.get('block')} {t0:6.2f}-{t1:6.2f} s "
                           f"{'lifted out' if lift else 'ended     '} limits {dict(raised)} joints at limit {dict(joints)}")
-    print(f"{n_all} surface snaps, {n_lift} lifted out of")
+    print(f"{n_all} failed grasps" if args.grasp_failures else f"{n_all} surface snaps, {n_lift} lifted out of")
     return 0
 
 
