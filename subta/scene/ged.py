@@ -67,10 +67,20 @@ import networkx as nx
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-try:  # scipy is not a core dependency: without it a pure-Python Hungarian does the same job (slower)
-    from scipy.optimize import linear_sum_assignment as _scipy_lsa
-except ImportError:  # pragma: no cover - depends on the environment
-    _scipy_lsa = None
+_SCIPY_LSA: list = []  # [scipy's linear_sum_assignment or None], filled on first use
+
+
+def _scipy_lsa():
+    """scipy's ``linear_sum_assignment``, imported on first use (importing scipy.optimize takes
+    about half a second, which a process that never plans, an M1 session, need not pay); None
+    without scipy, which is not a core dependency: a pure-Python Hungarian does the same job."""
+    if not _SCIPY_LSA:
+        try:
+            from scipy.optimize import linear_sum_assignment
+        except ImportError:  # pragma: no cover - depends on the environment
+            linear_sum_assignment = None
+        _SCIPY_LSA.append(linear_sum_assignment)
+    return _SCIPY_LSA[0]
 
 __all__ = ["GedCosts", "GedResult", "PreparedGraph", "prepare", "ged", "networkx_costs", "mapping_cost",
            "edge_subst_cost", "node_subst_cost", "clear_cache"]
@@ -648,8 +658,9 @@ def _hungarian_max(w: list[list[float]]) -> tuple[float, list[int]]:
 
 def _lsa_max(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rows and columns of a maximum-weight assignment of ``w`` (any shape)."""
-    if _scipy_lsa is not None:
-        return _scipy_lsa(w, maximize=True)
+    lsa = _SCIPY_LSA[0] if _SCIPY_LSA else _scipy_lsa()
+    if lsa is not None:
+        return lsa(w, maximize=True)
     flip = w.shape[0] > w.shape[1]
     m = w.T if flip else w
     _v, col = _hungarian_max(m.tolist())
