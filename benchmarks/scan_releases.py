@@ -6,7 +6,9 @@ standing blocks toppled, over the sessions of a study.
 For every `release` event: the angle between the actual and the commanded EE orientation
 on the tick before (the gripper's half-turn symmetry taken into account), whether the
 block was standing (its long axis vertical), and whether a standing block had fallen
-(long axis no longer near vertical) 2 s later. Prints the counts.
+(long axis no longer near vertical) 2 s later. Prints the counts. With `--turns`, the
+standing blocks are also split by whether the wrist turned by more than 90 deg (the
+gripper's half-turn twin, docs/robot.md) within 1 s of the release.
 
 It also counts, from the operator's events, the placements whose last `adjust` look before
 letting go still saw the block more than `--off-m` off its spot (above or beside it: the arm
@@ -35,6 +37,7 @@ def main() -> int:
     ap.add_argument("study", type=Path, help="a `subta study --output` folder (one sub-folder per session)")
     ap.add_argument("--err-deg", type=float, default=5.0, help="orientation miss counted as large, deg")
     ap.add_argument("--off-m", type=float, default=0.05, help="a last look this far off counts as held away, m")
+    ap.add_argument("--turns", action="store_true", help="split standing blocks by a wrist turn within 1 s")
     args = ap.parse_args()
     import pandas as pd
 
@@ -75,7 +78,13 @@ def main() -> int:
             r1 = _pose(after, f"block.{b}").rotation
             standing = abs(r0[2, 0]) > 0.8
             fell = standing and abs(r1[2, 0]) < 0.7
-            counts[("standing" if standing else "other", f"EE off > {args.err_deg:g} deg" if err > args.err_deg
+            kind = "standing" if standing else "other"
+            if args.turns and standing:
+                q0 = _pose(before, f"{h}.ee").q
+                turned = max(quat_angle_deg(q0, _pose(df.loc[kk], f"{h}.ee").q)
+                             for kk in range(k, k + 21) if kk in df.index) > 90.0
+                kind += ", wrist turned" if turned else ", no turn"
+            counts[(kind, f"EE off > {args.err_deg:g} deg" if err > args.err_deg
                     else f"EE off <= {args.err_deg:g} deg", "toppled" if fell else "stayed")] += 1
     print(f"{len(sessions)} sessions in {args.study}")
     print("| block | EE orientation at release | after 2 s | releases |")

@@ -86,6 +86,8 @@ class _Arm:
         # When the commanded orientation is only reachable turned, the arm drives the turned
         # one and reports the EE in the commanded representative (see _choose_flip).
         self.flipped = False
+        self.released: str | None = None  # the block just let go, while the fingers are still around it
+        self.released_at = 0.0  # sim time the gripper opened on it
         self.ik_consts: tuple | None = None  # the DLS IK's per-arm arrays (limits with margin, gains), built once
 
 
@@ -322,6 +324,8 @@ class PybulletRobot(Robot):
         previous = {h: a.q_cmd.copy() for h, a in self._arms.items()}
         for hand in HANDS:
             arm = self._arms[hand]
+            if arm.released is not None:
+                self._near_released(arm)  # forgets the block once the fingers are clear of it
             pose = cmd.ee_target.get(hand) if cmd.ee_target else None
             if pose is not None:
                 pose = self._choose_flip(arm, pose)
@@ -344,6 +348,9 @@ class PybulletRobot(Robot):
             if closed != arm.closed:
                 arm.closed = closed
                 if not closed:
+                    if prm.flip_release_clearance_m > 0:
+                        arm.released = arm.attached if arm.attached is not None else arm.grasped
+                        arm.released_at = self.sim_time_s
                     self._detach(arm)
                 self._apply_gripper(arm)
         if moved:
@@ -593,9 +600,29 @@ class PybulletRobot(Robot):
             return Pose(pose.position, tuple(float(v) for v in cands[arm.flipped]))  # type: ignore[arg-type]
         keep = violation(cands[arm.flipped])
         if keep > 1e-3 and violation(cands[not arm.flipped]) < keep * 0.5:
+            if arm.released is not None:  # the open fingers are still around the block just let go
+                self.safety_counts["wrist_flip_held"] = self.safety_counts.get("wrist_flip_held", 0) + 1
+                return Pose(pose.position, tuple(float(v) for v in cands[arm.flipped]))  # type: ignore[arg-type]
             arm.flipped = not arm.flipped
             self.safety_counts["wrist_flip"] = self.safety_counts.get("wrist_flip", 0) + 1
         return Pose(pose.position, tuple(float(v) for v in cands[arm.flipped]))  # type: ignore[arg-type]
+
+    def _near_released(self, arm: _Arm) -> bool:
+        """Whether a finger or the hand is still within ``flip_release_clearance_m`` of the block
+        the gripper last opened on, at most ``flip_release_hold_s`` after it opened (forgotten
+        once they are clear of it, or after that time)."""
+        name = arm.released
+        d = self.params.flip_release_clearance_m
+        if (name is None or d <= 0 or name not in self._blocks
+                or self.sim_time_s - arm.released_at > self.params.flip_release_hold_s):
+            arm.released = None
+            return False
+        bid = self._blocks[name]
+        for link in (HAND_LINK, *FINGER_JOINTS):
+            if self._p.getClosestPoints(arm.body, bid, d, linkIndexA=link, physicsClientId=self._cid):
+                return True
+        arm.released = None
+        return False
 
     def _violation(self, qs: dict[str, np.ndarray], clear_only: bool = False) -> float:
         """How far (m) joint configurations ``qs`` break the arm-arm and arm-table clearances; 0 = clear.

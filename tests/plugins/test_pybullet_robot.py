@@ -277,6 +277,65 @@ def test_wrist_twin_only_with_open_gripper(task, closed):
         r.close()
 
 
+def _sweep_past_the_wrist_limit(r, start):
+    for yaw in np.linspace(0.0, -170.0, 35):
+        _hold(r, {"right": Pose(tuple(start), _yawed_top_down(float(yaw)))}, {"right": False}, 0.1)
+    _hold(r, {"right": Pose(tuple(start), _yawed_top_down(-170.0))}, {"right": False}, 1.0)
+
+
+def _just_let_go_under_the_fingers(r, task):
+    """Open gripper at the start pose with b0 held still just under the fingertips, as if the
+    gripper had just opened on it."""
+    p, cid = r._p, r._cid
+    start = np.asarray(r.observe().ee["right"].p)
+    _hold(r, {"right": Pose(tuple(start), _yawed_top_down(0.0))}, {"right": False}, 1.0)
+    bid = r._blocks["b0"]
+    p.changeDynamics(bid, -1, mass=0.0, physicsClientId=cid)  # stays where it is put
+    ee = np.asarray(r.observe().ee["right"].p)
+    half_z = task.size_m[2] / 2
+    p.resetBasePositionAndOrientation(bid, [float(ee[0]), float(ee[1]), float(ee[2]) - 0.025 - half_z],
+                                      [0, 0, 0, 1], physicsClientId=cid)
+    r._arms["right"].released = "b0"
+    r._arms["right"].released_at = r.sim_time_s
+    return start, ee, bid
+
+
+def test_wrist_does_not_turn_while_the_open_fingers_are_around_the_block_just_let_go(task):
+    """The sweep past the last joint's limit with the gripper just opened on a block (held
+    still just under the fingertips): the wrist keeps its orientation while the fingers are
+    within flip_release_clearance_m of it, so they do not swing through the block; once the
+    block is away, it turns. (The fingertips start 2 cm above the block; the clearance is set
+    wide, because held at the joint limit the arm drifts a few cm off the commanded position.)"""
+    r = PybulletRobot(PybulletParams(flip_release_clearance_m=0.15, flip_release_hold_s=60.0))
+    r.connect(_ctx(task))
+    try:
+        start, ee, bid = _just_let_go_under_the_fingers(r, task)
+        arm = r._arms["right"]
+        _sweep_past_the_wrist_limit(r, start)
+        assert arm.flipped is False
+        assert r.safety_counts.get("wrist_flip_held", 0) > 0
+        r._p.resetBasePositionAndOrientation(bid, [float(ee[0]), float(ee[1]) + 0.5, task.size_m[2] / 2],
+                                             [0, 0, 0, 1], physicsClientId=r._cid)
+        _hold(r, {"right": Pose(tuple(start), _yawed_top_down(0.0))}, {"right": False}, 1.5)
+        assert arm.released is None  # the fingers are clear of it: forgotten
+        _sweep_past_the_wrist_limit(r, start)
+        assert arm.flipped is True
+    finally:
+        r.close()
+
+
+def test_the_wrist_turns_after_flip_release_hold_s_though_the_fingers_are_still_near(task):
+    r = PybulletRobot(PybulletParams(flip_release_clearance_m=0.15, flip_release_hold_s=0.5))
+    r.connect(_ctx(task))
+    try:
+        start, _ee, _bid = _just_let_go_under_the_fingers(r, task)
+        _sweep_past_the_wrist_limit(r, start)
+        assert r._arms["right"].flipped is True
+        assert r._arms["right"].released is None
+    finally:
+        r.close()
+
+
 def _wound_wrist_error(params: PybulletParams, task) -> tuple[float, int]:
     """Turn a closed gripper's yaw half a turn one way, then back past the start: the
     warm-started IK winds joint 7 into its limit. Returns the final orientation error."""
