@@ -117,10 +117,10 @@ class PybulletParams(BaseModel):
         "the previous one (no more progress: a joint at its limit, a target out of reach); 1.0 stops only when the "
         "miss grows, a large value never.")
     flip_release_clearance_m: float = Field(
-        0.0, ge=0, description="Opt-in (0: off, the default; docs/robot.md gives its A/B). After the gripper opens "
-        "on a block, the wrist does not turn half a turn about the approach axis (to the twin orientation the joint "
-        "limits prefer) while a finger or the hand is this close to that block: turning, the arm would swing the "
-        "open fingers through it and knock it over; 0.03 was tried, m.")
+        0.03, ge=0, description="After the gripper opens on a block, the wrist does not turn half a turn about the "
+        "approach axis (to the twin orientation the joint limits prefer) while a finger or the hand is this close to "
+        "that block: turning, the arm would swing the open fingers through it and knock it over (0: it may turn at "
+        "once), m.")
     flip_release_hold_s: float = Field(
         1.0, ge=0, description="... for this long after the gripper opened at most: an arm held at a joint limit may "
         "not get its fingers clear without the turn, s.")

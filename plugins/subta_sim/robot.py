@@ -210,6 +210,12 @@ class PybulletRobot(Robot):
                 p.resetJointState(body, j, float(home_c[i]), **kw)
             for j in FINGER_JOINTS:
                 p.resetJointState(body, j, open_half, **kw)
+            # The floor (0.75 m under the table top) is there for blocks pushed off the table;
+            # no arm link can reach it, so the arms are not tested against it: the plane's
+            # unbounded box overlaps every link's, and its narrow-phase tests were about a tenth
+            # of each physics step.
+            for link in range(-1, p.getNumJoints(body, **kw)):
+                p.setCollisionFilterPair(self._floor, body, -1, link, 0, **kw)
             arm.q_cmd = home_c.copy()
             arm.ik_seed = list(arm.ik_rest)
             arm.finger_target = open_half
