@@ -336,6 +336,23 @@ def test_the_wrist_turns_after_flip_release_hold_s_though_the_fingers_are_still_
         r.close()
 
 
+def test_the_floor_collides_with_blocks_but_not_with_the_arms(robot):
+    """The floor under the table (for blocks pushed off it) is not collision-tested against the
+    arms, which cannot reach it: raised through the arms and a block, it touches only the block."""
+    p, cid = robot._p, robot._cid
+    bid = robot._blocks["b0"]
+    p.resetBasePositionAndOrientation(robot._floor, [0.0, 0.0, 0.3], [0, 0, 0, 1], physicsClientId=cid)
+    p.resetBasePositionAndOrientation(bid, [0.0, 0.5, 0.3], [0, 0, 0, 1], physicsClientId=cid)
+    p.performCollisionDetection(physicsClientId=cid)
+    touching = {c[2] for c in p.getContactPoints(bodyA=robot._floor, physicsClientId=cid)}
+    assert bid in touching
+    assert not touching & {a.body for a in robot._arms.values()}
+    # the arms do reach through it: their links are within 1 mm of the plane (closest points
+    # ignore the filter)
+    for arm in robot._arms.values():
+        assert p.getClosestPoints(robot._floor, arm.body, 0.001, physicsClientId=cid)
+
+
 def _wound_wrist_error(params: PybulletParams, task) -> tuple[float, int]:
     """Turn a closed gripper's yaw half a turn one way, then back past the start: the
     warm-started IK winds joint 7 into its limit. Returns the final orientation error."""
