@@ -331,7 +331,7 @@ class PybulletRobot(Robot):
         for hand in HANDS:
             arm = self._arms[hand]
             if arm.released is not None:
-                self._near_released(arm)  # forgets the block once the fingers are clear of it
+                self._forget_released_when_clear(arm)
             pose = cmd.ee_target.get(hand) if cmd.ee_target else None
             if pose is not None:
                 pose = self._choose_flip(arm, pose)
@@ -608,27 +608,21 @@ class PybulletRobot(Robot):
         if keep > 1e-3 and violation(cands[not arm.flipped]) < keep * 0.5:
             if arm.released is not None:  # the open fingers are still around the block just let go
                 self.safety_counts["wrist_flip_held"] = self.safety_counts.get("wrist_flip_held", 0) + 1
-                return Pose(pose.position, tuple(float(v) for v in cands[arm.flipped]))  # type: ignore[arg-type]
-            arm.flipped = not arm.flipped
-            self.safety_counts["wrist_flip"] = self.safety_counts.get("wrist_flip", 0) + 1
+            else:
+                arm.flipped = not arm.flipped
+                self.safety_counts["wrist_flip"] = self.safety_counts.get("wrist_flip", 0) + 1
         return Pose(pose.position, tuple(float(v) for v in cands[arm.flipped]))  # type: ignore[arg-type]
 
-    def _near_released(self, arm: _Arm) -> bool:
-        """Whether a finger or the hand is still within ``flip_release_clearance_m`` of the block
-        the gripper last opened on, at most ``flip_release_hold_s`` after it opened (forgotten
-        once they are clear of it, or after that time)."""
-        name = arm.released
-        d = self.params.flip_release_clearance_m
-        if (name is None or d <= 0 or name not in self._blocks
-                or self.sim_time_s - arm.released_at > self.params.flip_release_hold_s):
-            arm.released = None
-            return False
-        bid = self._blocks[name]
-        for link in (HAND_LINK, *FINGER_JOINTS):
-            if self._p.getClosestPoints(arm.body, bid, d, linkIndexA=link, physicsClientId=self._cid):
-                return True
+    def _forget_released_when_clear(self, arm: _Arm) -> None:
+        """Forget the block the gripper last opened on once the hand and fingers are all more
+        than ``flip_release_clearance_m`` from it, or ``flip_release_hold_s`` after it opened."""
+        if self.sim_time_s - arm.released_at <= self.params.flip_release_hold_s:
+            bid = self._blocks[arm.released]
+            d = self.params.flip_release_clearance_m
+            for link in (HAND_LINK, *FINGER_JOINTS):
+                if self._p.getClosestPoints(arm.body, bid, d, linkIndexA=link, physicsClientId=self._cid):
+                    return
         arm.released = None
-        return False
 
     def _violation(self, qs: dict[str, np.ndarray], clear_only: bool = False) -> float:
         """How far (m) joint configurations ``qs`` break the arm-arm and arm-table clearances; 0 = clear.

@@ -57,6 +57,7 @@ networkx and pydantic (and scipy's ``linear_sum_assignment`` when installed).
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from collections import OrderedDict
@@ -67,20 +68,18 @@ import networkx as nx
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-_SCIPY_LSA: list = []  # [scipy's linear_sum_assignment or None], filled on first use
 
-
+@functools.cache
 def _scipy_lsa():
     """scipy's ``linear_sum_assignment``, imported on first use (importing scipy.optimize takes
     about half a second, which a process that never plans, an M1 session, need not pay); None
     without scipy, which is not a core dependency: a pure-Python Hungarian does the same job."""
-    if not _SCIPY_LSA:
-        try:
-            from scipy.optimize import linear_sum_assignment
-        except ImportError:  # pragma: no cover - depends on the environment
-            linear_sum_assignment = None
-        _SCIPY_LSA.append(linear_sum_assignment)
-    return _SCIPY_LSA[0]
+    try:
+        from scipy.optimize import linear_sum_assignment
+    except ImportError:  # pragma: no cover - depends on the environment
+        return None
+    return linear_sum_assignment
+
 
 __all__ = ["GedCosts", "GedResult", "PreparedGraph", "prepare", "ged", "networkx_costs", "mapping_cost",
            "edge_subst_cost", "node_subst_cost", "clear_cache"]
@@ -658,7 +657,7 @@ def _hungarian_max(w: list[list[float]]) -> tuple[float, list[int]]:
 
 def _lsa_max(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rows and columns of a maximum-weight assignment of ``w`` (any shape)."""
-    lsa = _SCIPY_LSA[0] if _SCIPY_LSA else _scipy_lsa()
+    lsa = _scipy_lsa()
     if lsa is not None:
         return lsa(w, maximize=True)
     flip = w.shape[0] > w.shape[1]
