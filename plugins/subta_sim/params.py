@@ -108,10 +108,14 @@ class PybulletParams(BaseModel):
         "0.1 m per rad of orientation), a solve from the rest posture is tried and the arm moves over to it if it "
         "gets within half the miss (0: never).")
     ik_blocked_restart_ticks: int = Field(
-        3, ge=0, description="dls: after this many control periods in a row in which the clearance guard shortened "
-        "an arm's move (its elbow against the table or the other arm), a solve from the rest posture is tried, and "
-        "the arm moves over to it if that posture reaches the target (within ik_restart_residual_m) and is clear "
-        "(0: never). At most once per second per arm.")
+        3, ge=0, description="dls: after this many control periods, of the last twice as many, in which the "
+        "clearance guard shortened an arm's move (its elbow against the table or the other arm), the restarts' "
+        "solves are tried, and the arm moves over to one if it reaches the target (within ik_restart_residual_m) and "
+        "is clear (0: never). At most once per second per arm.")
+    ik_restart_wrist_turn: bool = Field(
+        True, description="dls: the restarts also solve from the rest posture with joint 7 turned half a turn (the "
+        "wrist the other way round) and take the better of the two (a posture clear of the table and the other arm "
+        "first); off: from the rest posture only (session 10 and before).")
     ik_stall_ratio: float = Field(
         0.97, gt=0, description="dls: after 3 iterations, stop once an iteration leaves the miss above this share of "
         "the previous one (no more progress: a joint at its limit, a target out of reach); 1.0 stops only when the "

@@ -69,7 +69,8 @@ class _Arm:
         self.q_cmd = np.zeros(7)
         self.ik_seed: list[float] = []
         self.ik_goal: np.ndarray | None = None  # a better IK branch the arm is moving over to
-        self.blocked_ticks = 0  # control periods in a row the clearance guard shortened this arm's move
+        self.blocked_ticks = 0  # control periods of the recent window in which the clearance guard shortened this arm's move
+        self.guard_history = 0  # bit i: the guard shortened this arm's move i control periods ago
         self.blocked_restart_at = -1e9  # sim time of the last restart tried for that reason
         self.closed = False
         self.finger_target = 0.04
@@ -369,7 +370,13 @@ class PybulletRobot(Robot):
             for hand in moved:
                 arm = self._arms[hand]
                 guarded = not np.array_equal(arm.q_cmd, before[hand])
-                arm.blocked_ticks = arm.blocked_ticks + 1 if guarded else 0
+                # The guard's count over the last 2 * ik_blocked_restart_ticks periods, not a run
+                # in a row: an arm blocked against the table alternates shortened moves, an
+                # escape, and one clear move back toward the target (a limit cycle a run in a row
+                # never counts).
+                window = max(1, 2 * prm.ik_blocked_restart_ticks)
+                arm.guard_history = ((arm.guard_history << 1) | int(guarded)) & ((1 << window) - 1)
+                arm.blocked_ticks = arm.guard_history.bit_count()
                 if guarded:
                     # The clearance guard's escape and partial moves come after the speed
                     # limit: bound the EE step again, so the limit holds whatever they chose.
@@ -400,8 +407,10 @@ class PybulletRobot(Robot):
                 arm.ik_goal = q_sol
             return q_sol, at_limit
         if prm.ik_restart_residual_m > 0 and resid > prm.ik_restart_residual_m:
-            q_alt, r_alt, lim_alt = self._solve_ik(arm, pos, q, rest, rest=rest, iterations=3 * prm.ik_iterations)
-            if r_alt < 0.5 * resid:
+            good = [c for c in self._restart_solves(arm, pos, q, rest) if c[1] < 0.5 * resid]
+            if good:
+                # The closest of those, one that is clear of the table and the other arm first.
+                q_alt, r_alt, lim_alt = min(good, key=lambda c: (not self._clear_with(arm, c[0]), c[1]))
                 self.safety_counts["ik_restart"] = self.safety_counts.get("ik_restart", 0) + 1
                 arm.ik_goal = q_alt
                 return q_alt, lim_alt
@@ -410,14 +419,35 @@ class PybulletRobot(Robot):
             # The target is reachable on this branch, but the way there is blocked (an elbow on
             # the table, a forearm against the other arm): another branch may reach it clear.
             arm.blocked_restart_at = self.sim_time_s
-            q_alt, r_alt, lim_alt = self._solve_ik(arm, pos, q, rest, rest=rest, iterations=3 * prm.ik_iterations)
-            if (r_alt <= prm.ik_restart_residual_m and float(np.max(np.abs(q_alt - arm.q_cmd))) > 0.3
-                    and self._violation({h: (q_alt if a is arm else a.q_cmd) for h, a in self._arms.items()},
-                                        clear_only=True) <= 1e-9):
-                self.safety_counts["ik_restart_blocked"] = self.safety_counts.get("ik_restart_blocked", 0) + 1
-                arm.ik_goal = q_alt
-                return q_alt, lim_alt
+            for q_alt, r_alt, lim_alt in self._restart_solves(arm, pos, q, rest):
+                if (r_alt <= prm.ik_restart_residual_m and float(np.max(np.abs(q_alt - arm.q_cmd))) > 0.3
+                        and self._clear_with(arm, q_alt)):
+                    self.safety_counts["ik_restart_blocked"] = self.safety_counts.get("ik_restart_blocked", 0) + 1
+                    arm.ik_goal = q_alt
+                    return q_alt, lim_alt
         return q_sol, at_limit
+
+    def _restart_solves(self, arm: _Arm, pos: np.ndarray, q: np.ndarray,
+                        rest: np.ndarray) -> list[tuple[np.ndarray, float, bool]]:
+        """The IK restarts' solutions: from the rest posture and, with ``ik_restart_wrist_turn``,
+        from the rest posture with joint 7 turned half a turn (the wrist the other way round,
+        which the solve from the rest posture does not reach: the arm standing a block up beside
+        the table with joint 6 at its limit, docs/robot.md)."""
+        prm = self.params
+        its = 3 * prm.ik_iterations
+        out = [self._solve_ik(arm, pos, q, rest, rest=rest, iterations=its)]
+        if prm.ik_restart_wrist_turn:
+            turned = rest.copy()
+            turned[6] += -math.pi if turned[6] > 0 else math.pi
+            m = prm.joint_limit_margin_rad
+            turned[6] = min(max(turned[6], arm.lower[6] + m), arm.upper[6] - m)
+            out.append(self._solve_ik(arm, pos, q, turned, rest=rest, iterations=its))
+        return out
+
+    def _clear_with(self, arm: _Arm, q_arm: np.ndarray) -> bool:
+        """Whether ``arm`` at joints ``q_arm``, the other arm where it is commanded, is clear."""
+        return self._violation({h: (q_arm if a is arm else a.q_cmd) for h, a in self._arms.items()},
+                               clear_only=True) <= 1e-9
 
     def _rest_for(self, arm: _Arm, pos: np.ndarray) -> np.ndarray:
         """Null-space rest posture for a target at ``pos``: the home posture with the base

@@ -381,6 +381,48 @@ def test_ik_restart_unwinds_a_wrist_stuck_at_its_limit(task):
     assert freed < 2.0, freed
 
 
+# The right arm standing horse's back leg up in the main job (M3 horse seed 0, tick 569 of
+# session 10's code): joint 6 at its upper limit, on an IK branch that reaches the pose only
+# with the forearm 3.4 cm into the table.
+_CYCLE_Q = (1.5271158132358649, 1.2581546451900518, -0.903424828596659, -2.0516730906747336,
+            0.9079128141427715, 3.8023, 1.254866642671762)
+_CYCLE_TARGET = Pose((0.06478986313895031, 0.5568026880327067, 0.12426841551356345),
+                     (0.42871279708600957, 0.5751757409193614, 0.42123319498046985, -0.5549241390668631))
+
+
+def _table_limit_cycle(params: PybulletParams, task) -> tuple[float, int, int]:
+    """Hold the arm at that posture's target for 5 s; the EE's miss and the guard's counts."""
+    r = PybulletRobot(params)
+    r.connect(_ctx(task))
+    try:
+        arm = r._arms["right"]
+        q0 = np.clip(np.asarray(_CYCLE_Q), arm.lower, arm.upper)
+        for i, j in enumerate(ARM_JOINTS):
+            r._p.resetJointState(arm.body, j, float(q0[i]), physicsClientId=r._cid)
+        arm.q_cmd = q0.copy()
+        arm.ik_seed = [*q0.tolist(), *arm.ik_seed[7:]]
+        arm.target_p, arm.target_q = np.asarray(_CYCLE_TARGET.p), np.asarray(_CYCLE_TARGET.q)
+        r._apply_arm(arm)
+        escapes0 = r.safety_counts.get("clearance_escape", 0)
+        obs = _hold(r, {"right": _CYCLE_TARGET}, {"right": True}, 5.0)
+        miss = float(np.linalg.norm(np.asarray(obs.ee["right"].p) - np.asarray(_CYCLE_TARGET.p)))
+        return (miss, r.safety_counts.get("clearance_escape", 0) - escapes0,
+                r.safety_counts.get("ik_restart", 0) + r.safety_counts.get("ik_restart_blocked", 0))
+    finally:
+        r.close()
+
+
+def test_an_arm_the_table_guard_holds_off_its_target_moves_over_to_the_wrist_turned_the_other_way(task):
+    """The solve from the rest posture lands on a branch with joint 6 at its limit and the
+    forearm in the table, as the stuck one does; from the rest posture with joint 7 turned
+    half a turn it reaches the pose clear of the table, and the arm moves over to it."""
+    miss, _escapes, restarts = _table_limit_cycle(PybulletParams(), task)
+    assert restarts >= 1
+    assert miss < 0.005, miss
+    stuck, escapes, restarts0 = _table_limit_cycle(PybulletParams(ik_restart_wrist_turn=False), task)
+    assert stuck > 0.05, stuck  # held 7-8 cm off, the guard lifting it out again and again
+    assert escapes >= 10
+
 @pytest.mark.parametrize("guard", [0.0, 0.01])
 def test_arm_block_clearance_keeps_the_hand_off_a_block_in_its_way(task, guard):
     """arm_block_clearance_m: joint moves that would drive the hand into a block the arm
