@@ -2,9 +2,10 @@
 
 The first placed block (the anchor) defines the reference frame of the trial; every
 other target pose is the goal graph's relative transform applied to that anchor.
-Placed blocks are matched to goal nodes (the assignment with the least total position
-error, over every goal variant, every goal node the anchor could be, and the box's
-symmetries). Errors are means over the placed blocks other than the anchor, whose error
+Placed blocks are matched to goal nodes: in each goal variant, the assignment with the
+least total position error over every goal node the anchor could be and the box's
+symmetries; across variants, the one with the most correctly placed blocks, then the least
+position error. Errors are means over the placed blocks other than the anchor, whose error
 is zero by construction.
 """
 
@@ -104,10 +105,12 @@ def placement_metrics(
     n_goal = max((len(g) for _, g in goals), default=0)
     if not placed:
         return PlacementMetrics(False, 0.0, None, None, 0, 0, n_goal)
-    best: tuple | None = None
     anchor_name, anchor_pose = placed[0]
     anchor_class = orientation_class(anchor_pose, size_m) if size_m else None
+    rest = placed[1:]
+    chosen = None
     for gname, gposes in goals:
+        best: tuple | None = None  # this variant's frame and matching with the least position error
         nodes = list(gposes)
         same = [n for n in nodes if size_m is None or orientation_class(gposes[n], size_m) == anchor_class]
         for anchor_node in same or nodes:
@@ -118,32 +121,38 @@ def placement_metrics(
                 t_world_task = anchor_pose.compose(sym).compose(gposes[anchor_node].inverse())
                 targets = {n: t_world_task.compose(gposes[n]) for n in nodes}
                 others = [n for n in nodes if n != anchor_node]
-                rest = placed[1:]
                 cost = np.array([[float(np.linalg.norm(p.p - targets[n].p)) for n in others] for _, p in rest])
                 pairs = _assign(cost.reshape(len(rest), len(others)))
                 total = sum(cost[i, j] for i, j in pairs) + 1.0 * (len(rest) - len(pairs))
                 total += 0.0 if anchor_ok else 10.0
                 if best is None or total < best[0] - 1e-12:
                     best = (total, gname, nodes, anchor_node, targets, others, pairs, anchor_ok)
-    assert best is not None
-    _, gname, nodes, anchor_node, targets, others, pairs, anchor_ok = best
-    # The anchor defines the frame, so its own error is zero; it is correct if its
-    # orientation class is that of the goal node it stands for.
-    per_block = [{"block": anchor_name, "goal_node": anchor_node, "pos_err_m": 0.0, "ori_err_deg": 0.0,
-                  "anchor": True, "correct": anchor_ok}]
-    pos, ori, correct = [], [], int(anchor_ok)
-    rest = placed[1:]
-    for i, j in pairs:
-        name, pose = rest[i]
-        target = targets[others[j]]
-        pe = float(np.linalg.norm(pose.p - target.p))
-        oe = box_angle_deg(pose, target)
-        ok = pe <= pos_tol_m and oe <= ori_tol_deg
-        correct += int(ok)
-        pos.append(pe)
-        ori.append(oe)
-        per_block.append({"block": name, "goal_node": others[j], "pos_err_m": pe, "ori_err_deg": oe,
-                          "anchor": False, "correct": ok})
+        if best is None:
+            continue
+        # The anchor defines the frame, so its own error is zero; it is correct if its
+        # orientation class is that of the goal node it stands for.
+        total, gname, nodes, anchor_node, targets, others, pairs, anchor_ok = best
+        per_block = [{"block": anchor_name, "goal_node": anchor_node, "pos_err_m": 0.0, "ori_err_deg": 0.0,
+                      "anchor": True, "correct": anchor_ok}]
+        pos, ori, correct = [], [], int(anchor_ok)
+        for i, j in pairs:
+            name, pose = rest[i]
+            target = targets[others[j]]
+            pe = float(np.linalg.norm(pose.p - target.p))
+            oe = box_angle_deg(pose, target)
+            ok = pe <= pos_tol_m and oe <= ori_tol_deg
+            correct += int(ok)
+            pos.append(pe)
+            ori.append(oe)
+            per_block.append({"block": name, "goal_node": others[j], "pos_err_m": pe, "ori_err_deg": oe,
+                              "anchor": False, "correct": ok})
+        # Across goal variants (a tail lying or on its side), the one the build matches in more
+        # correctly placed blocks, then the least position error: a lying tail 1 cm from the
+        # side-lying tail's spot is the lying variant's tail, not a side-lying tail turned 90 deg.
+        if chosen is None or correct > chosen[0] or (correct == chosen[0] and total < chosen[1] - 1e-12):
+            chosen = (correct, total, gname, nodes, per_block, pos, ori)
+    assert chosen is not None
+    correct, _total, gname, nodes, per_block, pos, ori = chosen
     n_goal = len(nodes)
     n_correct = min(correct, n_goal)
     return PlacementMetrics(

@@ -87,6 +87,28 @@ def test_anchor_of_the_wrong_orientation_class_is_not_correct():
     assert standing.per_block[0]["correct"] is False
 
 
+def test_a_goal_variant_is_chosen_by_its_correct_blocks_not_by_position_alone():
+    """Horse's tail may lie or lie on its side (two goal variants, 1 cm apart). A lying tail
+    put down a little toward the side-lying tail's spot is the lying variant's tail, within
+    tolerance, not a side-lying tail turned 90 deg (the main job of session 11)."""
+    horse = TaskLibrary().get("horse")
+    goals = [(g.name, g.poses) for g in horse.goals]
+    lie = dict(goals)["default"]
+    side = dict(goals)["tail-side-lie"]
+    w = _world(lie)
+    ws = _world(side)
+    tail = Pose(tuple(w["tail"].p + 0.7 * (ws["tail"].p - w["tail"].p)), w["tail"].quaternion)
+    order = ["leg_front", "leg_back", "body", "neck"]
+    placed = [(f"b{i}", w[n]) for i, n in enumerate(order)] + [("b4", tail)]
+    m = placement_metrics(placed, goals, 0.04, 15, horse.size_m)
+    assert m.goal == "default"
+    assert m.success and m.n_correct == 5
+    assert m.ori_err_deg == pytest.approx(0.0, abs=1e-4)
+    # position alone prefers the other variant: its tail spot is the nearer one
+    d_lie = float(np.linalg.norm(tail.p - w["tail"].p))
+    d_side = float(np.linalg.norm(tail.p - ws["tail"].p))
+    assert d_side < d_lie
+
 def test_block_off_the_table_is_lost_not_placed():
     from subta.session.runner import _placed_blocks
 
