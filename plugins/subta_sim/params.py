@@ -114,8 +114,9 @@ class PybulletParams(BaseModel):
         "is clear (0: never). At most once per second per arm.")
     ik_restart_wrist_turn: bool = Field(
         True, description="dls: the restarts also solve from the rest posture with joint 7 turned half a turn (the "
-        "wrist the other way round) and take the better of the two (a posture clear of the table and the other arm "
-        "first); off: from the rest posture only (session 10 and before).")
+        "wrist the other way round); the residual restart takes the closer of the two, a posture clear of the table "
+        "and the other arm first, the blocked restart the first that is clear; off: from the rest posture only "
+        "(session 10 and before).")
     ik_stall_ratio: float = Field(
         0.97, gt=0, description="dls: after 3 iterations, stop once an iteration leaves the miss above this share of "
         "the previous one (no more progress: a joint at its limit, a target out of reach); 1.0 stops only when the "

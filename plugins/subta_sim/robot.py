@@ -69,8 +69,7 @@ class _Arm:
         self.q_cmd = np.zeros(7)
         self.ik_seed: list[float] = []
         self.ik_goal: np.ndarray | None = None  # a better IK branch the arm is moving over to
-        self.blocked_ticks = 0  # control periods of the recent window in which the clearance guard shortened this arm's move
-        self.guard_history = 0  # bit i: the guard shortened this arm's move i control periods ago
+        self.guard_history = 0  # bit i: the clearance guard shortened this arm's move i control periods ago
         self.blocked_restart_at = -1e9  # sim time of the last restart tried for that reason
         self.closed = False
         self.finger_target = 0.04
@@ -376,7 +375,6 @@ class PybulletRobot(Robot):
                 # never counts).
                 window = max(1, 2 * prm.ik_blocked_restart_ticks)
                 arm.guard_history = ((arm.guard_history << 1) | int(guarded)) & ((1 << window) - 1)
-                arm.blocked_ticks = arm.guard_history.bit_count()
                 if guarded:
                     # The clearance guard's escape and partial moves come after the speed
                     # limit: bound the EE step again, so the limit holds whatever they chose.
@@ -414,7 +412,7 @@ class PybulletRobot(Robot):
                 self.safety_counts["ik_restart"] = self.safety_counts.get("ik_restart", 0) + 1
                 arm.ik_goal = q_alt
                 return q_alt, lim_alt
-        elif (prm.ik_blocked_restart_ticks > 0 and arm.blocked_ticks >= prm.ik_blocked_restart_ticks
+        elif (prm.ik_blocked_restart_ticks > 0 and arm.guard_history.bit_count() >= prm.ik_blocked_restart_ticks
               and self.sim_time_s - arm.blocked_restart_at >= 1.0):
             # The target is reachable on this branch, but the way there is blocked (an elbow on
             # the table, a forearm against the other arm): another branch may reach it clear.

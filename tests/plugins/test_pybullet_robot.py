@@ -419,9 +419,10 @@ def test_an_arm_the_table_guard_holds_off_its_target_moves_over_to_the_wrist_tur
     miss, _escapes, restarts = _table_limit_cycle(PybulletParams(), task)
     assert restarts >= 1
     assert miss < 0.005, miss
-    stuck, escapes, restarts0 = _table_limit_cycle(PybulletParams(ik_restart_wrist_turn=False), task)
+    stuck, escapes, _restarts = _table_limit_cycle(PybulletParams(ik_restart_wrist_turn=False), task)
     assert stuck > 0.05, stuck  # held 7-8 cm off, the guard lifting it out again and again
     assert escapes >= 10
+
 
 @pytest.mark.parametrize("guard", [0.0, 0.01])
 def test_arm_block_clearance_keeps_the_hand_off_a_block_in_its_way(task, guard):

@@ -109,6 +109,7 @@ def test_a_goal_variant_is_chosen_by_its_correct_blocks_not_by_position_alone():
     d_side = float(np.linalg.norm(tail.p - ws["tail"].p))
     assert d_side < d_lie
 
+
 def test_block_off_the_table_is_lost_not_placed():
     from subta.session.runner import _placed_blocks
 
