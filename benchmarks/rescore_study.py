@@ -28,6 +28,7 @@ sys.path.insert(0, str(ROOT))
 import pyarrow as pa  # noqa: E402
 import pyarrow.parquet as pq  # noqa: E402
 
+from subta.errors import UserError  # noqa: E402
 from subta.geometry import Pose  # noqa: E402
 from subta.metrics import placement_metrics  # noqa: E402
 from subta.session.runner import _placed_blocks  # noqa: E402
@@ -99,8 +100,8 @@ def main() -> int:
             try:
                 record = json.loads(line)
                 task = lib.get(record["task"])
-            except (ValueError, KeyError) as exc:
-                print(f"error: {src}:{n}: not a session record ({exc})", file=sys.stderr)
+            except (ValueError, KeyError, UserError) as exc:
+                print(f"error: {src}:{n}: not a session record ({str(exc).splitlines()[0]})", file=sys.stderr)
                 return 2
             note = ""
             if len(task.goals) > 1:
