@@ -248,8 +248,25 @@ def paper_rows(results: list[dict]) -> list[dict]:
                 return None if v is None else abs(v - ref) <= PAPER_BAND * ref
 
             rows.append({"mode": mode, "measure": key, "paper": paper[key], "n": a["n"], "n_ok": o["n"] if o else 0,
-                         "all": all_v, "all_within": within(all_v), "ok": ok_v, "ok_within": within(ok_v)})
+                         "all": all_v, "all_within": within(all_v), "ok": ok_v, "ok_within": within(ok_v),
+                         "all_se": _std_error(sub, mode, key, False) if all_v is not None else None,
+                         "ok_se": _std_error(sub, mode, key, True) if ok_v is not None else None})
     return rows
+
+
+def _std_error(results: list[dict], mode: str, key: str, successful: bool) -> float | None:
+    """Standard error of a study mean (sd / sqrt(n) over the sessions that have the value,
+    a success counting 1 and a failure 0), so a reader sees how far a "within 30 %" can be
+    trusted: the same code with other seeds gives a mean about this far off."""
+    rs = [r for r in results if r["mode"] == mode and (r["success"] or not successful)]
+    if key == "success_rate":
+        vals = [1.0 if r["success"] else 0.0 for r in rs]
+    else:
+        vals = [float(r[key]) for r in rs if r.get(key) is not None]
+    if len(vals) < 2:
+        return None
+    m = sum(vals) / len(vals)
+    return math.sqrt(sum((v - m) ** 2 for v in vals) / (len(vals) - 1) / len(vals))
 
 
 def paper_markdown(rows: list[dict]) -> str:
@@ -257,10 +274,13 @@ def paper_markdown(rows: list[dict]) -> str:
     names = {"time_s": "time (s)", "success_rate": "success rate", "progress": "progress",
              "ori_err_deg": "orientation error (deg)", "pos_err_m": "position error (m)"}
 
-    def cell(v, key, w):
+    def num(v, key):
+        return f"{v * 100:.1f}%" if key in ("success_rate", "progress") else f"{v:{fmt[key]}}"
+
+    def cell(v, key, w, se=None):
         if v is None:
             return "-"
-        txt = f"{v * 100:.1f}%" if key in ("success_rate", "progress") else f"{v:{fmt[key]}}"
+        txt = num(v, key) + ("" if se is None else f" (SE {num(se, key)})")
         return txt + ("" if w is None else (" (within 30 %)" if w else " (outside 30 %)"))
 
     out = ["| Mode | Measure | Paper (Table III Overall) | All sessions | Successful sessions only |",
@@ -268,7 +288,12 @@ def paper_markdown(rows: list[dict]) -> str:
     for r in rows:
         k = r["measure"]
         out.append(f"| {r['mode'].upper()} | {names[k]} | {cell(r['paper'], k, None)} | "
-                   f"{cell(r['all'], k, r['all_within'])} | {cell(r['ok'], k, r['ok_within'])} |")
+                   f"{cell(r['all'], k, r['all_within'], r.get('all_se'))} | "
+                   f"{cell(r['ok'], k, r['ok_within'], r.get('ok_se'))} |")
+    out.append("")
+    out.append("SE: the standard error of the study's mean (sd / sqrt(n) over the sessions; the success rate "
+               "as the mean of 1s and 0s). A figure within the 30 % band by less than about two SE could fall "
+               "outside it with other seeds.")
     return "\n".join(out)
 
 

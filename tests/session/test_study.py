@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 
@@ -105,7 +106,11 @@ def test_paper_comparison_over_all_and_over_successful_sessions():
     assert rows["success_rate"]["all"] == pytest.approx(2 / 3) and rows["success_rate"]["all_within"] is True
     assert rows["time_s"]["all"] is None and rows["time_s"]["ok"] == pytest.approx(80.0)
     md = paper_markdown(paper_rows(results))
-    assert "| M1 | orientation error (deg) | 4.95 | 33.00 (outside 30 %) | 5.00 (within 30 %) |" in md
+    assert "| M1 | orientation error (deg) | 4.95 | 33.00 (SE 28.00) (outside 30 %) | 5.00 (SE 0.00) (within 30 %) |" in md
+    # the standard error of each mean, sd / sqrt(n): ori over all 5, 5, 89 (sd 48.5, n 3); success 1, 1, 0
+    assert rows["ori_err_deg"]["all_se"] == pytest.approx(28.0)
+    assert rows["success_rate"]["all_se"] == pytest.approx(math.sqrt(1 / 3) / math.sqrt(3))
+    assert rows["pos_err_m"]["ok_se"] == pytest.approx(0.003)  # 0.030 and 0.036
     # a mode the paper has no figures for, or a study without the paper's tasks, gives no rows
     assert paper_rows([{**res("arch", True, 1.0, 0.01), "mode": "m9"}]) == []
     assert paper_rows([res("horse", True, 1.0, 0.01)]) == []
