@@ -13,6 +13,11 @@ two tables.
 2. Over all tasks, the metric's error of the correctly placed, non-anchor blocks
    (``metrics.json`` ``per_block``), split by how the block was last let go (target snap,
    plane snap, no snap) and by whether the anchor block was knocked during the session.
+3. Per task, the correctly placed non-anchor blocks last let go with a plane snap (not a
+   target snap): where the plan in force when that snap began put its targets. Either it
+   had no target yet (no frame: nothing placed, or no frontier), or the nearest target
+   was farther than ``--snap-m`` from the block, or it was within that but turned by more
+   than ``--snap-deg``, or it was within both. With the metric's mean error of each group.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import argparse
 import collections
 import glob
 import json
+import math
 import statistics
 import sys
 from pathlib import Path
@@ -65,11 +71,14 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dirs", nargs="+")
     ap.add_argument("--mode", default="m3")
+    ap.add_argument("--snap-m", type=float, default=0.06, help="the behaviors' target_snap_m (configs/m3.yaml)")
+    ap.add_argument("--snap-deg", type=float, default=35.0, help="the behaviors' target_snap_deg")
     args = ap.parse_args()
     import pandas as pd
 
     per_task: dict[str, list[tuple[float, float, float, float, float]]] = collections.defaultdict(list)
     split: dict[tuple[str, bool], list[tuple[float, float]]] = collections.defaultdict(list)
+    plane: dict[str, list[tuple[str, float, float, float]]] = collections.defaultdict(list)
     n_sessions = 0
     for root in args.dirs:
         for d in sorted(Path(p) for p in glob.glob(f"{root}/*-{args.mode}-seed*")):
@@ -85,12 +94,28 @@ def main() -> int:
                 if b.get("correct") and not b.get("anchor"):
                     split[(last.get(b["block"], "none"), knocked)].append((b["pos_err_m"], b["ori_err_deg"]))
             snaps = [(e, s) for how, e, s in rel if how == "target"]
-            if not snaps:
+            last_rel = {e["block"]: (how, s) for how, e, s in rel}
+            correct = {b["block"]: b for b in m.get("per_block", []) if b.get("correct") and not b.get("anchor")}
+            plane_lets = [(b, last_rel[b][1]) for b in correct if last_rel.get(b, ("none",))[0] == "plane"]
+            if not snaps and not plane_lets:
                 continue
             parts = sorted((d / "log").glob("part-*.parquet"))
             df = pd.concat([pd.read_parquet(p) for p in parts]).set_index("tick")
             plans = df["plan"].ffill()
             last_tick = int(df.index[-1])
+            task = d.name.split(f"-{args.mode}-seed")[0]
+            for b, s in plane_lets:
+                raw = plans.get(s["tick"])
+                plan = json.loads(raw) if isinstance(raw, str) else None
+                cands = [f["pose"] for f in (plan or {}).get("frontier") or [] if f.get("pose")]
+                at = _block_pose(df.loc[int(s["tick"])], b)
+                why, dist = "no target", math.nan
+                if cands:
+                    near = min(cands, key=lambda v: float(np.linalg.norm(np.asarray(v[:2]) - np.asarray(at.p[:2]))))
+                    dist = float(np.linalg.norm(np.asarray(near[:2]) - np.asarray(at.p[:2])))
+                    turned = box_angle_deg(at, Pose(tuple(near[:3]), tuple(near[3:]))) > args.snap_deg
+                    why = "far" if dist > args.snap_m else ("turned" if turned else "within")
+                plane[task].append((why, dist, correct[b]["pos_err_m"], correct[b]["ori_err_deg"]))
             for e, s in snaps:
                 raw = plans.get(s["tick"])
                 plan = json.loads(raw) if isinstance(raw, str) else None
@@ -134,6 +159,26 @@ def main() -> int:
     for (how, kn), v in sorted(split.items()):
         print(f"| {how} | {'yes' if kn else 'no'} | {len(v)} | {1000 * statistics.mean(x for x, _ in v):.1f} "
               f"| {statistics.mean(y for _, y in v):.2f} |")
+    print()
+    print(f"Correctly placed non-anchor blocks let go with a plane snap: the plan's nearest target when the snap "
+          f"began (none; farther than {100 * args.snap_m:g} cm; nearer but turned over {args.snap_deg:g} deg; "
+          f"within both). Block counts, the median distance of the far ones, and the metric's mean error")
+    print()
+    print("| task | plane snaps | no target | far | turned | within | far: median distance (cm) "
+          "| position error (mm) | orientation error (deg) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    every = []
+    for task in sorted(plane) + ["all"]:
+        v = every if task == "all" else plane[task]
+        if task != "all":
+            every += v
+        if not v:
+            continue
+        c = collections.Counter(w for w, *_ in v)
+        far = [x for w, x, *_ in v if w == "far"]
+        far_cm = f"{100 * statistics.median(far):.1f}" if far else "-"
+        print(f"| {task} | {len(v)} | {c['no target']} | {c['far']} | {c['turned']} | {c['within']} | {far_cm} | "
+              f"{1000 * statistics.mean(x[2] for x in v):.1f} | {statistics.mean(x[3] for x in v):.2f} |")
     return 0
 
 
