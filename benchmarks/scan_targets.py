@@ -74,6 +74,10 @@ def main() -> int:
     ap.add_argument("--snap-m", type=float, default=0.06, help="the behaviors' target_snap_m (configs/m3.yaml)")
     ap.add_argument("--snap-deg", type=float, default=35.0, help="the behaviors' target_snap_deg")
     args = ap.parse_args()
+    for root in args.dirs:
+        if not Path(root).is_dir():
+            print(f"error: {root}: no such folder (a `subta study --output` folder)", file=sys.stderr)
+            return 2
     import pandas as pd
 
     per_task: dict[str, list[tuple[float, float, float, float, float]]] = collections.defaultdict(list)

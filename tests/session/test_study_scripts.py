@@ -28,3 +28,8 @@ def test_rescore_study_refuses_to_overwrite_the_study_and_names_a_bad_record(tmp
     assert r.returncode == 2 and "must not be the study folder" in r.stderr
     r = _run("rescore_study.py", str(tmp_path), "--output", str(tmp_path / "out"))
     assert r.returncode == 2 and "results.jsonl:1: not a session record" in r.stderr
+
+
+def test_scan_targets_names_a_missing_study_folder(tmp_path):
+    r = _run("scan_targets.py", str(tmp_path / "nowhere"))
+    assert r.returncode == 2 and "nowhere: no such folder" in r.stderr
