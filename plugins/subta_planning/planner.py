@@ -58,6 +58,11 @@ class GedPlannerParams(BaseModel):
     reread_gain_m: float = Field(
         0.01, ge=0, description="... a reading replaces the search's only if it fits the placed blocks this much "
         "better (summed centre distances, m).")
+    disambiguate_reading: bool = Field(
+        False, description="With two or more blocks placed and several readings that cost no more and fit them "
+        "equally well (within reread_gain_m; e.g. snake's tail and body_1 look like its body_2 and head), take the "
+        "one whose next slots lie nearest a block a hand is carrying, as disambiguate_anchor does for one block "
+        "(off: the best fit, the search's reading on a tie).")
 
 
 _COS_1DEG = math.cos(math.radians(1.0))  # quaternion dot of two poses 2 degrees apart (half-angle)
@@ -156,10 +161,25 @@ def _fit(sig: dict, anchor: str, placed: list[str], cur_poses, goal_poses, size_
     return sum(float(np.linalg.norm(fr.compose(goal_poses[sig[b]]).p - cur_poses[b].p)) for b in placed)
 
 
+def _slot_distance(sig: dict, anchor: str, placed: list[str], gg, cur_poses, goal_poses, size_m,
+                   carried: list[Pose]) -> float:
+    """Under reading ``sig`` of the placed blocks: the horizontal distance from the nearest
+    carried block to the nearest goal slot that could be built next (its parents read as placed)."""
+    built = set(sig.values())
+    slots = [m for m in goal_poses if m not in built
+             and all(p in built for p in gg.predecessors(m) if gg.edges[p, m]["kind"] == "parent")]
+    if not slots or not carried:
+        return math.inf
+    fr = _frame(anchor, placed, sig, cur_poses, goal_poses, size_m)
+    return min(float(np.linalg.norm(fr.compose(goal_poses[m]).p[:2] - c.p[:2])) for m in slots for c in carried)
+
+
 def _reread(mapping: dict, anchor: str, placed: list[str], reserved: set, g, gg, cur_poses, goal_poses,
-            params: GedPlannerParams, size_m) -> dict:
+            params: GedPlannerParams, size_m, carried: list[Pose] | None = None) -> dict:
     """Of the readings of the placed blocks as goal nodes that cost no more than the
-    search's, the one whose goal poses (in the frame of the anchor) fit the blocks best."""
+    search's, the one whose goal poses (in the frame of the anchor) fit the blocks best;
+    with ``disambiguate_reading`` and a block carried, of those that fit about equally well,
+    the one whose next slots lie nearest it."""
     if len(placed) < 2 or len(goal_poses) > params.reread_max_nodes:
         return mapping
     nodes = [n for n in goal_poses if n not in reserved]
@@ -168,14 +188,23 @@ def _reread(mapping: dict, anchor: str, placed: list[str], reserved: set, g, gg,
     base_cost = _induced_cost(base, order, g, gg, params.costs)
     base_fit = _fit(base, anchor, order, cur_poses, goal_poses, size_m)
     best = (base_fit - params.reread_gain_m, base)
+    fits = [(base_fit, base)]
     for perm in itertools.permutations(nodes, len(order)):
         sig = dict(zip(order, perm, strict=True))
         if sig == base or _induced_cost(sig, order, g, gg, params.costs) > base_cost + 1e-9:
             continue
         f = _fit(sig, anchor, order, cur_poses, goal_poses, size_m)
+        fits.append((f, sig))
         if f < best[0] - 1e-9:
             best = (f, sig)
     sig = best[1]
+    if params.disambiguate_reading and carried and len(fits) > 1:
+        f_min = min(f for f, _ in fits)
+        good = [s for f, s in fits if f <= f_min + params.reread_gain_m + 1e-9]
+        if len(good) > 1:
+            # ties (no slot near any carried block): the reading chosen by fit
+            sig = min(good, key=lambda s: (_slot_distance(s, anchor, order, gg, cur_poses, goal_poses, size_m,
+                                                          carried), s is not best[1]))
     if sig is base:
         return mapping
     # the other blocks take over the nodes the placed ones gave up
@@ -346,7 +375,7 @@ def _next_step(g, cur_poses, all_poses, variant, res: GedResult, params: GedPlan
     reread = False
     if anchor is not None:
         new = _reread(mapping, anchor, placed, {mapping[c] for c in misplaced}, g, gg, cur_poses, variant.poses,
-                      params, size_m)
+                      params, size_m, carried)
         reread = new != mapping
         mapping = new
     if anchor is not None and structure == {anchor} and carried and params.disambiguate_anchor:

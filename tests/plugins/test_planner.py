@@ -231,3 +231,45 @@ def test_the_first_block_set_down_anchors_the_frame():
     single = planner("snake").plan(world(scene))
     assert single["anchor_block"] == "b2"
     assert np.linalg.norm(np.asarray(single["next_target_pose"][:3]) - exact["head"].p) > 0.03
+
+
+def test_two_blocks_that_read_two_ways_are_read_by_the_block_a_hand_brings():
+    """snake M3 seed 1: the person laid the head and then body_2. Two blocks side by side with
+    the 3 cm shift are as well the tail and body_1 (same edit cost, same fit), and the planner
+    read them so: its next slot lay 45 cm from the block the person brought, beyond the head,
+    and the block went down without a target snap. With ``disambiguate_reading`` the reading
+    whose next slot lies nearest the carried block is taken, on either side."""
+    goal = LIB.get("snake").goals[0]
+    exact = transform(goal.poses, YAW, AT)
+
+    def run(option: bool, carried_at: Pose) -> dict:
+        p = GedPlanner(GedPlannerParams(disambiguate_reading=option))
+        p.reset(SessionContext(task=LIB.get("snake"), mode="m3", seed=0, rate_hz=20.0, retarget=None))
+        scene = dict(loose_band(["b0", "b1", "b2", "b3"], random.Random(4)))
+        for name, node in (("b0", "head"), ("b1", "body_2")):
+            scene[name] = Pose((0.3, 0.3, 0.2))  # carried
+            p.plan(world(scene))
+            scene[name] = exact[node]
+            p.plan(world(scene))
+        scene["b2"] = Pose((float(carried_at.p[0]), float(carried_at.p[1]), 0.12))  # brought, above its slot
+        return p.plan(world(scene))
+
+    def nearest_slot(plan: dict, at: Pose) -> float:
+        return min(float(np.linalg.norm(np.asarray(f["pose"][:2]) - at.p[:2])) for f in plan["frontier"])
+
+    # the pair read as (head, body_2): body_1 comes next, beside body_2
+    on = run(True, exact["body_1"])
+    assert on["reading"] == {"b0": "head", "b1": "body_2"}
+    assert nearest_slot(on, exact["body_1"]) < 0.005
+    # read as (body_1, tail): body_2 comes next, beyond the head (the frame that puts the
+    # goal's tail and body_1 on the two blocks)
+    f = exact["head"].compose(goal.poses["body_1"].inverse())
+    beyond = f.compose(goal.poses["body_2"])
+    assert np.linalg.norm(f.compose(goal.poses["tail"]).p - exact["body_2"].p) < 1e-9  # the same pair
+    other = run(True, beyond)
+    assert other["reading"] == {"b0": "body_1", "b1": "tail"}
+    assert nearest_slot(other, beyond) < 0.005
+    # off, the reading does not follow the carried block: one of the two sides has no slot near it
+    off = [run(False, at) for at in (exact["body_1"], beyond)]
+    assert off[0]["reading"] == off[1]["reading"]
+    assert max(nearest_slot(pl, at) for pl, at in zip(off, (exact["body_1"], beyond), strict=True)) > 0.2
