@@ -262,11 +262,10 @@ def _std_error(results: list[dict], mode: str, key: str, successful: bool) -> fl
     if key == "success_rate":
         vals = [1.0 if r["success"] else 0.0 for r in rs]
     else:
-        vals = [float(r[key]) for r in rs if r.get(key) is not None]
+        vals = [float(r[key]) for r in rs if r.get(key) is not None and not math.isnan(float(r[key]))]
     if len(vals) < 2:
         return None
-    m = sum(vals) / len(vals)
-    return math.sqrt(sum((v - m) ** 2 for v in vals) / (len(vals) - 1) / len(vals))
+    return _mean_std(vals)[1] / math.sqrt(len(vals))
 
 
 def paper_markdown(rows: list[dict]) -> str:

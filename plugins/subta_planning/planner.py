@@ -161,14 +161,18 @@ def _fit(sig: dict, anchor: str, placed: list[str], cur_poses, goal_poses, size_
     return sum(float(np.linalg.norm(fr.compose(goal_poses[sig[b]]).p - cur_poses[b].p)) for b in placed)
 
 
+def _buildable(gg, nodes, built: set) -> list[str]:
+    """The goal nodes of ``nodes`` (in their order) not built yet whose goal parents are all built."""
+    return [m for m in nodes if m not in built
+            and all(p in built for p in gg.predecessors(m) if gg.edges[p, m]["kind"] == "parent")]
+
+
 def _slot_distance(sig: dict, anchor: str, placed: list[str], gg, cur_poses, goal_poses, size_m,
                    carried: list[Pose]) -> float:
     """Under reading ``sig`` of the placed blocks: the horizontal distance from the nearest
     carried block to the nearest goal slot that could be built next (its parents read as placed)."""
-    built = set(sig.values())
-    slots = [m for m in goal_poses if m not in built
-             and all(p in built for p in gg.predecessors(m) if gg.edges[p, m]["kind"] == "parent")]
-    if not slots or not carried:
+    slots = _buildable(gg, goal_poses, set(sig.values()))
+    if not slots:
         return math.inf
     fr = _frame(anchor, placed, sig, cur_poses, goal_poses, size_m)
     return min(float(np.linalg.norm(fr.compose(goal_poses[m]).p[:2] - c.p[:2])) for m in slots for c in carried)
@@ -387,11 +391,7 @@ def _next_step(g, cur_poses, all_poses, variant, res: GedResult, params: GedPlan
         for n in order:
             if gg.nodes[n].get("orientation") != kind or not _parentless(gg, n):
                 continue
-            fr = _frame(anchor, [anchor], {anchor: n}, cur_poses, variant.poses, size_m)
-            slots = [m for m in order if m != n and all(
-                p == n for p in gg.predecessors(m) if gg.edges[p, m]["kind"] == "parent")]
-            d = min((float(np.linalg.norm(fr.compose(variant.poses[m]).p[:2] - c.p[:2]))
-                     for m in slots for c in carried), default=math.inf)
+            d = _slot_distance({anchor: n}, anchor, [anchor], gg, cur_poses, variant.poses, size_m, carried)
             if best is None or d < best[0] - 1e-9:
                 best = (d, n)
         if best is not None and best[1] != mapping[anchor]:
@@ -436,9 +436,7 @@ def _next_step(g, cur_poses, all_poses, variant, res: GedResult, params: GedPlan
     # with two hands, each held block can go to its own slot (the blocks are identical).
     frontier = []
     if node is not None and anchor is not None:  # before the first block is down there is no frame
-        cands = [node] if corrective else [node, *(
-            n for n in order if n != node and n not in built_goal
-            and all(p in built_goal for p in gg.predecessors(n) if gg.edges[p, n]["kind"] == "parent"))]
+        cands = [node] if corrective else [node, *(n for n in _buildable(gg, order, built_goal) if n != node)]
         frontier = [{"node": n, "pose": frame.compose(variant.poses[n]).as_list()} for n in cands]
     if not corrective and node is not None:
         loose = [c for c in all_poses if c not in structure]
