@@ -37,7 +37,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from subta.contracts import ACTIONS, HANDS, RobotCommand, SessionContext, WorldState
-from subta.geometry import Pose, quat_from_matrix, rotation_z
+from subta.geometry import Pose, quat_angle_deg, quat_from_matrix, quat_slerp, rotation_z
 from subta.metrics import BOX_SYMMETRIES, box_angle_deg
 from subta.scene.graph import BlockGeometry
 
@@ -86,6 +86,10 @@ class SnapParams(BaseModel):
     target_snap_xy_tol_m: float = Field(
         0.004, gt=0, description="M3: horizontal distance from the target below which the target snap lowers.")
     target_snap_height_m: float = Field(0.08, gt=0, description="M3: ... and it is at most this far above the target.")
+    target_snap_not_rising: bool = Field(
+        True, description="M3: the target snap engages only while the hand is not rising (as the plane snap): a block "
+        "lifted up past its target on the way there is not snapped (lifting on would leave the snap at once, and then "
+        "no snap is offered for the rest of that carry). Off: height and distance alone decide (session 12).")
     approach_radius_m: float = Field(0.25, gt=0, description="Behavior 1 considers blocks this close to the hand.")
     support_manual_grasps: bool = Field(
         True, description="A block grasped without Snap to Object (by hand) still gets the placement behaviors "
@@ -106,6 +110,16 @@ class SnapParams(BaseModel):
         "wrist joint at its limit, the clearance guard holding the arm); 0: it holds until the operator lifts out. "
         "Opt-in; an M2 A/B with 0.5 s lowered success (docs/results.md, session 7).")
     grasp_timeout_s: float = Field(1.5, gt=0, description="Grasp Object gives up if the fingers have no block by then.")
+    release_hold_offset_m: float = Field(
+        0.04, ge=0, description="After letting go of a block held through the re-indexed offset (reindex_on_grasp), the "
+        "EE keeps following the hand through that offset until it has risen this far above where it let go (or "
+        "release_hold_max_s has passed); then the offset fades out over release_fade_s, so the open fingers do not "
+        "jump sideways through the block just set down. 0: the EE jumps back to the hand at once (session 12), m.")
+    release_hold_max_s: float = Field(1.5, ge=0, description="... the fade begins at the latest this long after the "
+                                      "release, s.")
+    release_fade_s: float = Field(0.5, ge=0, description="... and the offset is gone this long after it began to "
+                                  "fade (a half turn of the gripper about its approach axis is kept, not turned "
+                                  "back: the gripper is symmetric), s.")
     lift_m: float = Field(0.05, gt=0, description="Safe lift height of Unsnap Surface.")
     contact_press_m: float = Field(0.002, ge=0, description="Snap to Surface aims this far into the plane to keep contact.")
     grasp_depth_m: float = Field(0.012, description="Grasp point below the block's top face (fingertip depth).")
@@ -146,6 +160,12 @@ class HandState:
     # pose, away from where the hand is, so from the grasp on the EE follows the hand by the
     # offset it had then (EE = hand * reindex), as a clutch does, instead of jumping back.
     reindex: Pose | None = None
+    # After a release: the re-index offset kept while the fingers withdraw, the EE height at the
+    # release and its time, and when the offset began to fade (see SnapParams.release_hold_offset_m).
+    withdraw_offset: Pose | None = None
+    withdraw_z: float = 0.0
+    withdraw_t: float = 0.0
+    withdraw_fade_t: float | None = None
     snap_to_target: bool = False  # the current Snap to Surface drives to the planner's target (M3)
     snap_node: str | None = None  # the goal node (slot) of that target
     snap_block_target: Pose | None = None  # where the current Snap to Surface puts the block
@@ -161,6 +181,10 @@ class HandState:
 
     def __str__(self) -> str:
         return self.state
+
+
+_IDENTITY_Q = np.array([0.0, 0.0, 0.0, 1.0])
+_HALF_TURN_Q = np.array([0.0, 0.0, 1.0, 0.0])  # 180 degrees about the EE's approach (z) axis
 
 
 def _pose(p: np.ndarray, r: np.ndarray) -> Pose:
@@ -341,7 +365,10 @@ class SnapBehaviors:
                     hs.grasp_offset = ee_now.inverse().compose(bp)
                     hs.hold_pose = ee_now
                     hs.snap_hand_z = float(user.p[2])
-                    hs.reindex = None
+                    # Right after a release the EE may still follow the hand through the last
+                    # grasp's offset: the new grasp keeps it (no jump), else the EE is the hand.
+                    hs.reindex = self._withdraw_offset(hs, t) if hs.withdraw_offset is not None else None
+                    hs.withdraw_offset = None
                     hs.no_resnap = False
                     self._go(hs, hand, "align_with_surface", "block grasped by hand (no Snap to Object)", t)
             if hs.state == "free":
@@ -427,6 +454,7 @@ class SnapBehaviors:
                     hs.hold_pose = hs.grasp_pose
                     hs.snap_hand_z = float(user.p[2])
                     hs.reindex = user.inverse().compose(hs.grasp_pose) if p.reindex_on_grasp else None
+                    hs.withdraw_offset = None
                     self._go(hs, hand, "align_with_surface", "block grasped on its plane", t)
                 elif t - hs.since_s > p.grasp_timeout_s:
                     self._go(hs, hand, "free", "fingers closed on nothing", t)
@@ -524,6 +552,10 @@ class SnapBehaviors:
                 if hs.hold_pose is not None:
                     ee_out[hand] = hs.hold_pose
                 grip_out[hand] = False
+                leaving = grip or (held is None and obs.gripper_width_m.get(hand, 0.0) > 0.07)
+                if leaving and hs.reindex is not None and p.release_hold_offset_m > 0:
+                    hs.withdraw_offset, hs.withdraw_z, hs.withdraw_t = hs.reindex, float(ee_now.p[2]), t
+                    hs.withdraw_fade_t = None
                 if grip:
                     self._go(hs, hand, "free", "grip pressed again", t)
                     hs.block = None
@@ -532,10 +564,40 @@ class SnapBehaviors:
                     hs.block = None
                     hs.grasp_offset = None
                     hs.no_resnap = False
+            if hs.withdraw_offset is not None and hs.state in ("free", "approach_object"):
+                # The fingers withdraw from the block just let go through the grasp's offset;
+                # once they are clear above it, the offset fades out.
+                if hs.withdraw_fade_t is None and (float(ee_now.p[2]) - hs.withdraw_z >= p.release_hold_offset_m
+                                                   or t - hs.withdraw_t >= p.release_hold_max_s):
+                    hs.withdraw_fade_t = t
+                off = self._withdraw_offset(hs, t)
+                ee_out[hand] = user.compose(off)
+                if hs.withdraw_fade_t is not None and t - hs.withdraw_fade_t >= p.release_fade_s \
+                        and float(np.linalg.norm(off.p)) < 1e-9 and quat_angle_deg(off.q, _IDENTITY_Q) < 1e-6:
+                    hs.withdraw_offset = None
             world.behaviors[hand] = hs.public()
         events, self.events = self.events, []
         world.behaviors["events"] = events
         return RobotCommand(ee_target=ee_out, gripper_closed=grip_out)
+
+    def _withdraw_offset(self, hs: HandState, t: float) -> Pose:
+        """The kept re-index offset after a release, faded by the time since its fade began:
+        the translation shrinks linearly to 0 and the rotation turns to the nearer of no turn and
+        a half turn about the approach axis (the open gripper looks the same either way)."""
+        off = hs.withdraw_offset
+        assert off is not None
+        fade = self.params.release_fade_s
+        if hs.withdraw_fade_t is None:
+            s = 1.0
+        elif fade <= 0:
+            s = 0.0
+        else:
+            s = max(0.0, 1.0 - (t - hs.withdraw_fade_t) / fade)
+        if s >= 1.0:
+            return off
+        end = min((_IDENTITY_Q, _HALF_TURN_Q), key=lambda e: quat_angle_deg(off.q, e))
+        q = quat_slerp(end, off.q, s) if s > 0 else end
+        return Pose(tuple(float(v) * s for v in off.p), tuple(float(v) for v in q))  # type: ignore[arg-type]
 
     def _clear_of_neighbours(self, world: WorldState, moving: str | None, target: Pose) -> Pose:
         """Shift a target pose sideways out of blocks resting beside it (tracking noise and
@@ -594,7 +656,8 @@ class SnapBehaviors:
             # still descending) snaps onto it; height only has to be plausible.
             d = float(np.linalg.norm(block_now.p[:2] - target.p[:2]))
             dz = float(block_now.p[2] - target.p[2])
-            if d < p.target_snap_m and -0.02 < dz < p.target_snap_height_m and \
+            rising = p.target_snap_not_rising and hs.hand_vel is not None and float(hs.hand_vel[2]) > 0.02
+            if d < p.target_snap_m and -0.02 < dz < p.target_snap_height_m and not rising and \
                     box_angle_deg(block_now, target) < p.target_snap_deg:
                 # Of the box's symmetric equivalents, the one nearest the held block (least wrist turn).
                 best = max((target.compose(Pose.from_matrix(s, np.zeros(3))) for s in BOX_SYMMETRIES),

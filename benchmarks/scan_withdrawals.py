@@ -1,0 +1,128 @@
+"""How far the open gripper moved sideways right after letting go of a block, and whether
+that block moved, over the sessions of studies.
+
+    python benchmarks/scan_withdrawals.py runs/study-DIR [runs/study-DIR2 ...] [--by-task]
+
+For every behavior event `release_object -> free` ("block released": the fingers are open
+and hold nothing) it reads the session's tick log (`log/*.parquet`) from that tick on:
+
+* the largest horizontal distance the actual EE went from where it was at that tick while
+  it was still less than `--clear-m` (3 cm) above that height (the fingers still around or
+  just over the block; within `--window-s`, 1 s);
+* whether the block let go had moved more than `--moved-m` (1 cm) `--after-s` (1.5 s) later.
+
+Prints per mode (and task): the releases, the median and 90th percentile of that sideways
+motion, how many went more than 1 cm, and how many released blocks moved. M1 has no
+behavior events and is skipped. A folder that does not exist exits with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import math
+import statistics
+import sys
+from pathlib import Path
+
+
+def _quantile(xs: list[float], q: float) -> float:
+    xs = sorted(xs)
+    if not xs:
+        return math.nan
+    k = min(len(xs) - 1, max(0, int(math.ceil(q * len(xs))) - 1))
+    return xs[k]
+
+
+def _scan_session(sess: Path, args: argparse.Namespace) -> list[tuple[float, bool]]:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    releases = []
+    with open(sess / "events.jsonl") as fh:
+        for line in fh:
+            e = json.loads(line)
+            if e.get("type") == "behavior" and e.get("from") == "release_object" and e.get("to") == "free" \
+                    and e.get("cause") == "block released" and e.get("block"):
+                releases.append((int(e["tick"]), e["hand"], e["block"]))
+    if not releases:
+        return []
+    parts = sorted((sess / "log").glob("*.parquet"))
+    if not parts:
+        return []
+    cols = None
+    tabs = []
+    for part in parts:
+        tab = pq.read_table(part)
+        if cols is None:
+            cols = [c for c in tab.column_names if c == "tick" or ".ee." in c or c.startswith("block.")]
+        tabs.append(tab.select([c for c in cols if c in tab.column_names]))
+    d = pa.concat_tables(tabs, promote_options="default").to_pydict()
+    index = {tk: i for i, tk in enumerate(d["tick"])}
+    rate = 1.0 / max(1e-9, (d.get("t_s", [0, 0.05])[1] - d.get("t_s", [0, 0.05])[0])) if "t_s" in d else 20.0
+    win = int(round(args.window_s * rate))
+    after = int(round(args.after_s * rate))
+    out = []
+    n = len(d["tick"])
+    for tick, hand, block in releases:
+        i0 = index.get(tick)
+        if i0 is None or f"{hand}.ee.x" not in d or f"block.{block}.x" not in d:
+            continue
+        x0, y0, z0 = (d[f"{hand}.ee.{k}"][i0] for k in "xyz")
+        side = 0.0
+        for i in range(i0, min(n, i0 + win + 1)):
+            if d[f"{hand}.ee.z"][i] - z0 >= args.clear_m:
+                break
+            side = max(side, math.hypot(d[f"{hand}.ee.x"][i] - x0, d[f"{hand}.ee.y"][i] - y0))
+        j = min(n - 1, i0 + after)
+        b0 = [d[f"block.{block}.{k}"][i0] for k in "xyz"]
+        b1 = [d[f"block.{block}.{k}"][j] for k in "xyz"]
+        moved = math.dist(b0, b1) > args.moved_m
+        out.append((side, moved))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("dirs", nargs="+", type=Path)
+    ap.add_argument("--by-task", action="store_true")
+    ap.add_argument("--clear-m", type=float, default=0.03)
+    ap.add_argument("--window-s", type=float, default=1.0)
+    ap.add_argument("--after-s", type=float, default=1.5)
+    ap.add_argument("--moved-m", type=float, default=0.01)
+    args = ap.parse_args(argv)
+    for d in args.dirs:
+        if not d.is_dir():
+            print(f"scan_withdrawals: {d}: no such study folder", file=sys.stderr)
+            return 2
+    rows: dict[tuple[str, str], list[tuple[float, bool]]] = collections.defaultdict(list)
+    seen = set()
+    for d in args.dirs:
+        for ev in sorted(d.glob("*/events.jsonl")):
+            sess = ev.parent
+            if sess.name in seen:
+                continue
+            seen.add(sess.name)
+            try:
+                with open(sess / "config.json") as fh:
+                    cfg = json.load(fh)
+            except (OSError, json.JSONDecodeError):
+                continue
+            mode = str(cfg.get("mode"))
+            if mode == "m1":
+                continue
+            key = (mode, str(cfg.get("task")) if args.by_task else "all")
+            rows[key] += _scan_session(sess, args)
+    print(f"{'mode':5s} {'task':14s} {'releases':>8s} {'side med mm':>11s} {'side p90 mm':>11s} "
+          f"{'side >1cm':>9s} {'block moved':>11s}")
+    for (mode, task), xs in sorted(rows.items()):
+        side = [s for s, _ in xs]
+        med = statistics.median(side) * 1e3 if side else math.nan
+        print(f"{mode:5s} {task:14s} {len(xs):8d} {med:11.1f} {_quantile(side, 0.9) * 1e3:11.1f} "
+              f"{sum(s > 0.01 for s in side):9d} {sum(m for _, m in xs):11d}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
