@@ -368,3 +368,99 @@ def test_target_servo_moves_the_held_block_onto_its_target():
             assert abs(off_mm - 4.0) < 0.1, off_mm
         else:
             assert off_mm < want_mm, off_mm
+
+
+def _snapped_grasp_then_carry(rig):
+    """A snapped grasp with the hand 1 cm beside and 3.2 cm above the grasp pose (so the
+    re-index offset is not zero), then the safe lift into approach_surface. Returns the hand."""
+    hand = Pose((0.02, 0.51, 0.05), DOWN)
+    rig.tick(Pose((0.0, 0.5, 0.2), DOWN))
+    rig.tick(hand)
+    rig.tick(hand)  # align_with_object
+    rig.tick(hand, grip=True)
+    rig.grasped["right"] = "b0"
+    rig.tick(hand, grip=True)  # align_with_surface, re-indexed
+    up = Pose((0.02, 0.51, 0.05 + 0.06), DOWN)
+    rig.tick(up, grip=True)  # unsnap_surface
+    rig.ee["right"] = Pose((0.02, 0.50, 0.08), DOWN)
+    _, st = rig.tick(Pose((0.02, 0.51, 0.2), DOWN), grip=True)
+    assert st["state"] == "approach_surface"
+    return Pose((0.22, 0.51, 0.2), DOWN)
+
+
+def test_after_a_release_the_ee_keeps_the_grasp_offset_until_clear_then_fades_it_out():
+    rig = Rig()
+    hand = _snapped_grasp_then_carry(rig)
+    offset = rig.b.hands["right"].reindex
+    assert offset is not None and np.linalg.norm(offset.p) > 0.03
+    rig.tick(hand, grip=True)
+    _, st = rig.tick(hand, grip=False)  # let go where the hand is (no snap)
+    assert st["state"] == "release_object"
+    rig.grasped["right"] = None
+    out, st = rig.tick(hand)
+    assert st["state"] == "free" and rig.events[-1]["cause"] == "block released"
+    # The open fingers stay where they let go: the EE still follows the hand through the offset.
+    kept = hand.compose(offset)
+    assert np.allclose(out.ee_target["right"].p, kept.p, atol=1e-9)
+    # Rising 3 cm (< release_hold_offset_m = 4 cm): still the offset.
+    raised = Pose((hand.p[0], hand.p[1], hand.p[2] + 0.03), DOWN)
+    out, _ = rig.tick(raised)
+    assert np.allclose(out.ee_target["right"].p, raised.compose(offset).p, atol=1e-9)
+    # 5 cm up (the EE gets there a tick later): the fade begins then and takes release_fade_s
+    # (0.5 s = 10 ticks).
+    clear = Pose((hand.p[0], hand.p[1], hand.p[2] + 0.05), DOWN)
+    out, _ = rig.tick(clear)
+    assert np.allclose(out.ee_target["right"].p, clear.compose(offset).p, atol=1e-9)
+    full = float(np.linalg.norm(clear.compose(offset).p - clear.p))
+    gaps = []
+    for _ in range(11):
+        out, st = rig.tick(clear)
+        gaps.append(float(np.linalg.norm(out.ee_target["right"].p - clear.p)))
+    assert abs(gaps[0] - full) < 1e-9  # the first tick with the EE 4 cm up: the fade starts
+    assert all(b < a for a, b in zip(gaps, gaps[1:], strict=False))  # then it shrinks every tick ...
+    assert max(a - b for a, b in zip(gaps, gaps[1:], strict=False)) < 0.11 * full  # ... by a tenth: no jump
+    assert gaps[-1] < 1e-9 and rig.b.hands["right"].withdraw_offset is None
+    out, _ = rig.tick(clear)
+    assert np.allclose(out.ee_target["right"].p, clear.p, atol=1e-12)
+
+
+def test_with_release_hold_off_the_ee_jumps_back_to_the_hand_at_the_release():
+    rig = Rig(release_hold_offset_m=0.0)
+    hand = _snapped_grasp_then_carry(rig)
+    rig.tick(hand, grip=True)
+    rig.tick(hand, grip=False)
+    rig.grasped["right"] = None
+    out, st = rig.tick(hand)
+    assert st["state"] == "free"  # the EE is still held where it let go on this tick ...
+    assert np.linalg.norm(out.ee_target["right"].p - hand.p) > 0.03
+    out, st = rig.tick(hand)
+    assert np.allclose(out.ee_target["right"].p, hand.p, atol=1e-12)  # ... and jumps 3 cm on the next
+
+
+def test_m3_target_snap_waits_while_the_hand_rises():
+    target = [0.25, 0.55, 0.015, *quat_from_rpy(0, 0, math.radians(95))]
+    for not_rising, expect in ((True, "approach_surface"), (False, "snap_to_surface")):
+        rig = Rig(mode="m3", plan={"next_target_pose": target, "next_target_block": "b0", "anchor_block": "b1"},
+                  target_snap_not_rising=not_rising)
+        b = rig.b.hands["right"]
+        b.state, b.block = "approach_surface", "b0"
+        b.grasp_offset = Pose((0.0, 0.0, 0.018))
+        rig.grasped["right"] = "b0"
+        rig.ee["right"] = Pose((0.24, 0.56, 0.2), DOWN)
+        hand = Pose((0.27, 0.56, 0.015 + 0.018 + 0.01), DOWN)
+        b.last_user = Pose((0.27, 0.56, hand.p[2] - 0.01), DOWN)  # 1 cm lower a tick ago: rising 0.2 m/s
+        _, st = rig.tick(hand, grip=True)
+        assert st["state"] == expect
+    # Once the hand stops rising (here: the next tick at the same height), the snap engages.
+    rig = Rig(mode="m3", plan={"next_target_pose": target, "next_target_block": "b0", "anchor_block": "b1"})
+    b = rig.b.hands["right"]
+    b.state, b.block = "approach_surface", "b0"
+    b.grasp_offset = Pose((0.0, 0.0, 0.018))
+    rig.grasped["right"] = "b0"
+    rig.ee["right"] = Pose((0.24, 0.56, 0.2), DOWN)
+    hand = Pose((0.27, 0.56, 0.043), DOWN)
+    b.last_user = Pose((0.27, 0.56, 0.033), DOWN)
+    _, st = rig.tick(hand, grip=True)
+    assert st["state"] == "approach_surface"
+    _, st = rig.tick(hand, grip=True)
+    assert st["state"] == "snap_to_surface"
