@@ -8,11 +8,16 @@ and hold nothing) it reads the session's tick log (`log/*.parquet`) from that ti
 
 * the largest horizontal distance the actual EE went from where it was at that tick while
   it was still less than `--clear-m` (3 cm) above that height (the fingers still around or
-  just over the block; within `--window-s`, 1 s);
+  just over the block; within `--window-s`, 1 s). This includes the person's own withdrawal
+  (back along the gripper's approach axis, which is horizontal for a block stood up);
+* over the same ticks, the largest horizontal change of the offset between the commanded EE
+  and the operator's hand from the tick before (the system's part: a re-indexed grasp
+  offset dropped at the release makes the command jump; the retargeting's scale is 1, so
+  the offset is otherwise constant);
 * whether the block let go had moved more than `--moved-m` (1 cm) `--after-s` (1.5 s) later.
 
-Prints per mode (and task): the releases, the median and 90th percentile of that sideways
-motion, how many went more than 1 cm, and how many released blocks moved. M1 has no
+Prints per mode (and task): the releases, the median and 90th percentile of each motion and
+how many were over 1 cm, and how many released blocks moved. M1 has no
 behavior events and is skipped. A folder that does not exist exits with code 2.
 """
 
@@ -35,7 +40,7 @@ def _quantile(xs: list[float], q: float) -> float:
     return xs[k]
 
 
-def _scan_session(sess: Path, args: argparse.Namespace) -> list[tuple[float, bool]]:
+def _scan_session(sess: Path, args: argparse.Namespace) -> list[tuple[float, float, bool]]:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -56,7 +61,8 @@ def _scan_session(sess: Path, args: argparse.Namespace) -> list[tuple[float, boo
     for part in parts:
         tab = pq.read_table(part)
         if cols is None:
-            cols = [c for c in tab.column_names if c == "tick" or ".ee." in c or c.startswith("block.")]
+            cols = [c for c in tab.column_names
+                    if c == "tick" or ".ee." in c or ".ee_cmd." in c or ".hand." in c or c.startswith("block.")]
         tabs.append(tab.select([c for c in cols if c in tab.column_names]))
     d = pa.concat_tables(tabs, promote_options="default").to_pydict()
     index = {tk: i for i, tk in enumerate(d["tick"])}
@@ -70,16 +76,20 @@ def _scan_session(sess: Path, args: argparse.Namespace) -> list[tuple[float, boo
         if i0 is None or f"{hand}.ee.x" not in d or f"block.{block}.x" not in d:
             continue
         x0, y0, z0 = (d[f"{hand}.ee.{k}"][i0] for k in "xyz")
-        side = 0.0
+        ib = max(0, i0 - 1)
+        ox, oy = (d[f"{hand}.ee_cmd.{k}"][ib] - d[f"{hand}.hand.{k}"][ib] for k in "xy")
+        side = jump = 0.0
         for i in range(i0, min(n, i0 + win + 1)):
             if d[f"{hand}.ee.z"][i] - z0 >= args.clear_m:
                 break
             side = max(side, math.hypot(d[f"{hand}.ee.x"][i] - x0, d[f"{hand}.ee.y"][i] - y0))
+            jump = max(jump, math.hypot(d[f"{hand}.ee_cmd.x"][i] - d[f"{hand}.hand.x"][i] - ox,
+                                        d[f"{hand}.ee_cmd.y"][i] - d[f"{hand}.hand.y"][i] - oy))
         j = min(n - 1, i0 + after)
         b0 = [d[f"block.{block}.{k}"][i0] for k in "xyz"]
         b1 = [d[f"block.{block}.{k}"][j] for k in "xyz"]
         moved = math.dist(b0, b1) > args.moved_m
-        out.append((side, moved))
+        out.append((side, jump, moved))
     return out
 
 
@@ -96,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
         if not d.is_dir():
             print(f"scan_withdrawals: {d}: no such study folder", file=sys.stderr)
             return 2
-    rows: dict[tuple[str, str], list[tuple[float, bool]]] = collections.defaultdict(list)
+    rows: dict[tuple[str, str], list[tuple[float, float, bool]]] = collections.defaultdict(list)
     seen = set()
     for d in args.dirs:
         for ev in sorted(d.glob("*/events.jsonl")):
@@ -114,13 +124,16 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             key = (mode, str(cfg.get("task")) if args.by_task else "all")
             rows[key] += _scan_session(sess, args)
-    print(f"{'mode':5s} {'task':14s} {'releases':>8s} {'side med mm':>11s} {'side p90 mm':>11s} "
-          f"{'side >1cm':>9s} {'block moved':>11s}")
+    print(f"{'mode':5s} {'task':14s} {'releases':>8s} {'EE side med/p90 mm':>18s} {'>1cm':>5s} "
+          f"{'cmd jump med/p90 mm':>19s} {'>1cm':>5s} {'block moved':>11s}")
     for (mode, task), xs in sorted(rows.items()):
-        side = [s for s, _ in xs]
-        med = statistics.median(side) * 1e3 if side else math.nan
-        print(f"{mode:5s} {task:14s} {len(xs):8d} {med:11.1f} {_quantile(side, 0.9) * 1e3:11.1f} "
-              f"{sum(s > 0.01 for s in side):9d} {sum(m for _, m in xs):11d}")
+        side = [s for s, _, _ in xs]
+        jump = [j for _, j, _ in xs]
+        cells = []
+        for v in (side, jump):
+            med = statistics.median(v) * 1e3 if v else math.nan
+            cells.append(f"{med:8.1f} / {_quantile(v, 0.9) * 1e3:6.1f} {sum(x > 0.01 for x in v):5d}")
+        print(f"{mode:5s} {task:14s} {len(xs):8d} {cells[0]:>24s} {cells[1]:>25s} {sum(m for _, _, m in xs):11d}")
     return 0
 
 

@@ -111,10 +111,11 @@ class SnapParams(BaseModel):
         "Opt-in; an M2 A/B with 0.5 s lowered success (docs/results.md, session 7).")
     grasp_timeout_s: float = Field(1.5, gt=0, description="Grasp Object gives up if the fingers have no block by then.")
     release_hold_offset_m: float = Field(
-        0.04, ge=0, description="After letting go of a block held through the re-indexed offset (reindex_on_grasp), the "
-        "EE keeps following the hand through that offset until it has risen this far above where it let go (or "
-        "release_hold_max_s has passed); then the offset fades out over release_fade_s, so the open fingers do not "
-        "jump sideways through the block just set down. 0: the EE jumps back to the hand at once (session 12), m.")
+        0.04, ge=0, description="After letting go of a block, the EE keeps the offset from the hand it had when the "
+        "fingers opened (a re-indexed grasp, a surface snap that drove the EE away from the hand) and follows the hand "
+        "through it until it has risen this far above where it let go (or release_hold_max_s has passed); then the "
+        "offset fades out over release_fade_s, so the open fingers do not jump sideways through the block just set "
+        "down. 0: the EE jumps back to the hand at once (session 12), m.")
     release_hold_max_s: float = Field(1.5, ge=0, description="... the fade begins at the latest this long after the "
                                       "release, s.")
     release_fade_s: float = Field(0.5, ge=0, description="... and the offset is gone this long after it began to "
@@ -160,7 +161,7 @@ class HandState:
     # pose, away from where the hand is, so from the grasp on the EE follows the hand by the
     # offset it had then (EE = hand * reindex), as a clutch does, instead of jumping back.
     reindex: Pose | None = None
-    # After a release: the re-index offset kept while the fingers withdraw, the EE height at the
+    # After a release: the hand-to-EE offset kept while the fingers withdraw, the EE height at the
     # release and its time, and when the offset began to fade (see SnapParams.release_hold_offset_m).
     withdraw_offset: Pose | None = None
     withdraw_z: float = 0.0
@@ -553,9 +554,11 @@ class SnapBehaviors:
                     ee_out[hand] = hs.hold_pose
                 grip_out[hand] = False
                 leaving = grip or (held is None and obs.gripper_width_m.get(hand, 0.0) > 0.07)
-                if leaving and hs.reindex is not None and p.release_hold_offset_m > 0:
-                    hs.withdraw_offset, hs.withdraw_z, hs.withdraw_t = hs.reindex, float(ee_now.p[2]), t
-                    hs.withdraw_fade_t = None
+                if leaving and p.release_hold_offset_m > 0:
+                    # Where the EE is held now, relative to the hand (a re-indexed grasp, a snap that
+                    # drove the EE away from the hand): kept while the fingers withdraw.
+                    hs.withdraw_offset = user.inverse().compose(ee_out[hand])
+                    hs.withdraw_z, hs.withdraw_t, hs.withdraw_fade_t = float(ee_now.p[2]), t, None
                 if grip:
                     self._go(hs, hand, "free", "grip pressed again", t)
                     hs.block = None

@@ -464,3 +464,28 @@ def test_m3_target_snap_waits_while_the_hand_rises():
     assert st["state"] == "approach_surface"
     _, st = rig.tick(hand, grip=True)
     assert st["state"] == "snap_to_surface"
+
+
+def test_after_a_surface_snap_the_open_fingers_stay_where_the_snap_held_them():
+    # A block grasped by hand (no re-index) and snapped onto the table: the snap holds the EE
+    # while the hand drifts 3 cm sideways and 3 cm up. Letting go must not jump the EE to the hand.
+    rig = Rig()
+    b = rig.b.hands["right"]
+    b.state, b.block = "approach_surface", "b0"
+    b.grasp_offset = Pose((0.0, 0.0, 0.018))
+    rig.grasped["right"] = "b0"
+    rig.ee["right"] = Pose((0.2, 0.5, 0.06), DOWN)
+    hand = Pose((0.2, 0.5, 0.018 + 0.03), DOWN)
+    rig.tick(hand, grip=True)
+    out, st = rig.tick(hand, grip=True)
+    assert st["state"] == "snap_to_surface"
+    held = out.ee_target["right"]
+    rig.ee["right"] = held
+    drifted = Pose((0.23, 0.5, hand.p[2] + 0.03), DOWN)
+    out, st = rig.tick(drifted, grip=False)
+    assert st["state"] == "release_object"
+    rig.grasped["right"] = None
+    for _ in range(3):
+        out, st = rig.tick(drifted)
+        assert st["state"] == "free"
+        assert np.allclose(out.ee_target["right"].p, held.p, atol=1e-9)
