@@ -18,7 +18,8 @@ and hold nothing) it reads the session's tick log (`log/*.parquet`) from that ti
 
 Prints per mode (and task): the releases, the median and 90th percentile of each motion and
 how many were over 1 cm, and how many released blocks moved. M1 has no
-behavior events and is skipped. A folder that does not exist exits with code 2.
+behavior events and is skipped. A folder that does not exist, or an unreadable line of an
+`events.jsonl`, exits with code 2 and names it.
 """
 
 from __future__ import annotations
@@ -40,14 +41,21 @@ def _quantile(xs: list[float], q: float) -> float:
     return xs[k]
 
 
+class BadRecord(ValueError):
+    """A session's recording that cannot be read (named by file and line)."""
+
+
 def _scan_session(sess: Path, args: argparse.Namespace) -> list[tuple[float, float, bool]]:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     releases = []
     with open(sess / "events.jsonl") as fh:
-        for line in fh:
-            e = json.loads(line)
+        for n, line in enumerate(fh, 1):
+            try:
+                e = json.loads(line)
+            except json.JSONDecodeError as err:
+                raise BadRecord(f"{sess / 'events.jsonl'}:{n}: not an event ({err.msg})") from None
             if e.get("type") == "behavior" and e.get("from") == "release_object" and e.get("to") == "free" \
                     and e.get("cause") == "block released" and e.get("block"):
                 releases.append((int(e["tick"]), e["hand"], e["block"]))
@@ -56,14 +64,10 @@ def _scan_session(sess: Path, args: argparse.Namespace) -> list[tuple[float, flo
     parts = sorted((sess / "log").glob("*.parquet"))
     if not parts:
         return []
-    cols = None
-    tabs = []
-    for part in parts:
-        tab = pq.read_table(part)
-        if cols is None:
-            cols = [c for c in tab.column_names
-                    if c == "tick" or ".ee." in c or ".ee_cmd." in c or ".hand." in c or c.startswith("block.")]
-        tabs.append(tab.select([c for c in cols if c in tab.column_names]))
+    names = pq.read_schema(parts[0]).names
+    cols = [c for c in names
+            if c in ("tick", "t_s") or ".ee." in c or ".ee_cmd." in c or ".hand." in c or c.startswith("block.")]
+    tabs = [pq.read_table(part, columns=cols) for part in parts]  # only the columns it needs
     d = pa.concat_tables(tabs, promote_options="default").to_pydict()
     index = {tk: i for i, tk in enumerate(d["tick"])}
     rate = 1.0 / max(1e-9, (d.get("t_s", [0, 0.05])[1] - d.get("t_s", [0, 0.05])[0])) if "t_s" in d else 20.0
@@ -123,7 +127,11 @@ def main(argv: list[str] | None = None) -> int:
             if mode == "m1":
                 continue
             key = (mode, str(cfg.get("task")) if args.by_task else "all")
-            rows[key] += _scan_session(sess, args)
+            try:
+                rows[key] += _scan_session(sess, args)
+            except BadRecord as err:
+                print(f"scan_withdrawals: {err}", file=sys.stderr)
+                return 2
     print(f"{'mode':5s} {'task':14s} {'releases':>8s} {'EE side med/p90 mm':>18s} {'>1cm':>5s} "
           f"{'cmd jump med/p90 mm':>19s} {'>1cm':>5s} {'block moved':>11s}")
     for (mode, task), xs in sorted(rows.items()):

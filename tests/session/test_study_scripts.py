@@ -33,3 +33,40 @@ def test_rescore_study_refuses_to_overwrite_the_study_and_names_a_bad_record(tmp
 def test_scan_targets_names_a_missing_study_folder(tmp_path):
     r = _run("scan_targets.py", str(tmp_path / "nowhere"))
     assert r.returncode == 2 and "nowhere: no such folder" in r.stderr
+
+
+def test_scan_withdrawals_measures_a_hand_made_release_and_names_bad_input(tmp_path):
+    import json
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    r = _run("scan_withdrawals.py", str(tmp_path / "nowhere"))
+    assert r.returncode == 2 and "nowhere: no such study folder" in r.stderr
+    sess = tmp_path / "study" / "arch-m2-seed0"
+    (sess / "log").mkdir(parents=True)
+    (sess / "config.json").write_text(json.dumps({"mode": "m2", "task": "arch"}))
+    release = {"tick": 2, "t_s": 0.1, "type": "behavior", "hand": "right", "from": "release_object",
+               "to": "free", "cause": "block released", "block": "b0"}
+    (sess / "events.jsonl").write_text(json.dumps(release) + "\n")
+    # The hand stays put; the command jumps 2 cm sideways on the release tick and the EE follows
+    # it 1.5 cm, still low; the block is dragged 1.2 cm.
+    n = 40
+    cols = {"tick": list(range(n)), "t_s": [0.05 * i for i in range(n)]}
+    for k, v in (("x", 0.0), ("y", 0.5), ("z", 0.1)):
+        cols[f"right.hand.{k}"] = [v] * n
+        cols[f"right.ee_cmd.{k}"] = [v + (0.02 if k == "x" and i >= 2 else 0.0) for i in range(n)]
+        cols[f"right.ee.{k}"] = [v + (0.015 if k == "x" and i >= 3 else 0.0) for i in range(n)]
+        cols[f"block.b0.{k}"] = [v - 0.05 + (0.012 if k == "x" and i >= 4 else 0.0) for i in range(n)]
+    pq.write_table(pa.table(cols), sess / "log" / "part-00000.parquet")
+    r = _run("scan_withdrawals.py", str(tmp_path / "study"))
+    assert r.returncode == 0, r.stderr
+    row = [line.split() for line in r.stdout.splitlines() if line.startswith("m2")][0]
+    # mode task releases | EE side med / p90 >1cm | cmd jump med / p90 >1cm | block moved
+    assert row[2] == "1"
+    assert abs(float(row[3]) - 15.0) < 0.05 and row[6] == "1"
+    assert abs(float(row[7]) - 20.0) < 0.05 and row[10] == "1"
+    assert row[11] == "1"
+    (sess / "events.jsonl").write_text(json.dumps(release) + "\n{broken\n")
+    r = _run("scan_withdrawals.py", str(tmp_path / "study"))
+    assert r.returncode == 2 and "events.jsonl:2: not an event" in r.stderr
