@@ -366,8 +366,8 @@ class SnapBehaviors:
                     hs.grasp_offset = ee_now.inverse().compose(bp)
                     hs.hold_pose = ee_now
                     hs.snap_hand_z = float(user.p[2])
-                    # Right after a release the EE may still follow the hand through the last
-                    # grasp's offset: the new grasp keeps it (no jump), else the EE is the hand.
+                    # Right after a release the EE may still follow the hand through the kept
+                    # offset: the new grasp keeps it (no jump), else the EE is the hand.
                     hs.reindex = self._withdraw_offset(hs, t) if hs.withdraw_offset is not None else None
                     hs.withdraw_offset = None
                     hs.no_resnap = False
@@ -568,8 +568,8 @@ class SnapBehaviors:
                     hs.grasp_offset = None
                     hs.no_resnap = False
             if hs.withdraw_offset is not None and hs.state in ("free", "approach_object"):
-                # The fingers withdraw from the block just let go through the grasp's offset;
-                # once they are clear above it, the offset fades out.
+                # The fingers withdraw from the block just let go through the kept offset; once
+                # they are clear above it, the offset fades out (a pure half turn stays).
                 if hs.withdraw_fade_t is None and (float(ee_now.p[2]) - hs.withdraw_z >= p.release_hold_offset_m
                                                    or t - hs.withdraw_t >= p.release_hold_max_s):
                     hs.withdraw_fade_t = t
@@ -584,7 +584,7 @@ class SnapBehaviors:
         return RobotCommand(ee_target=ee_out, gripper_closed=grip_out)
 
     def _withdraw_offset(self, hs: HandState, t: float) -> Pose:
-        """The kept re-index offset after a release, faded by the time since its fade began:
+        """The hand-to-EE offset kept after a release, faded by the time since its fade began:
         the translation shrinks linearly to 0 and the rotation turns to the nearer of no turn and
         a half turn about the approach axis (the open gripper looks the same either way)."""
         off = hs.withdraw_offset
