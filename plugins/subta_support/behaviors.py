@@ -161,8 +161,10 @@ class HandState:
     # pose, away from where the hand is, so from the grasp on the EE follows the hand by the
     # offset it had then (EE = hand * reindex), as a clutch does, instead of jumping back.
     reindex: Pose | None = None
-    # After a release: the hand-to-EE offset kept while the fingers withdraw, the EE height at the
-    # release and its time, and when the offset began to fade (see SnapParams.release_hold_offset_m).
+    # After a release: the hand-to-EE offset kept while the fingers withdraw (its position part a
+    # world-frame displacement from the hand, never downward; its rotation in the hand's frame),
+    # the EE height at the release and its time, and when the offset began to fade (see
+    # SnapParams.release_hold_offset_m).
     withdraw_offset: Pose | None = None
     withdraw_z: float = 0.0
     withdraw_t: float = 0.0
@@ -368,7 +370,8 @@ class SnapBehaviors:
                     hs.snap_hand_z = float(user.p[2])
                     # Right after a release the EE may still follow the hand through the kept
                     # offset: the new grasp keeps it (no jump), else the EE is the hand.
-                    hs.reindex = self._withdraw_offset(hs, t) if hs.withdraw_offset is not None else None
+                    hs.reindex = user.inverse().compose(self._withdraw_target(hs, user, t)) \
+                        if hs.withdraw_offset is not None else None
                     hs.withdraw_offset = None
                     hs.no_resnap = False
                     self._go(hs, hand, "align_with_surface", "block grasped by hand (no Snap to Object)", t)
@@ -556,8 +559,14 @@ class SnapBehaviors:
                 leaving = grip or (held is None and obs.gripper_width_m.get(hand, 0.0) > 0.07)
                 if leaving and p.release_hold_offset_m > 0:
                     # Where the EE is held now, relative to the hand (a re-indexed grasp, a snap that
-                    # drove the EE away from the hand): kept while the fingers withdraw.
-                    hs.withdraw_offset = user.inverse().compose(ee_out[hand])
+                    # drove the EE away from the hand): kept sideways while the fingers withdraw. Below
+                    # the hand it is not kept: the EE rises straight up to the hand's height at once
+                    # (so the person, who waits for a gripper that trails the hand, is not held up).
+                    held_at = ee_out[hand]
+                    d = np.asarray(held_at.p, dtype=float) - np.asarray(user.p, dtype=float)
+                    d[2] = max(0.0, float(d[2]))
+                    q_rel = user.inverse().compose(held_at).quaternion
+                    hs.withdraw_offset = Pose(tuple(float(v) for v in d), q_rel)
                     hs.withdraw_z, hs.withdraw_t, hs.withdraw_fade_t = float(ee_now.p[2]), t, None
                 if grip:
                     self._go(hs, hand, "free", "grip pressed again", t)
@@ -573,20 +582,20 @@ class SnapBehaviors:
                 if hs.withdraw_fade_t is None and (float(ee_now.p[2]) - hs.withdraw_z >= p.release_hold_offset_m
                                                    or t - hs.withdraw_t >= p.release_hold_max_s):
                     hs.withdraw_fade_t = t
-                off = self._withdraw_offset(hs, t)
-                ee_out[hand] = user.compose(off)
+                d, q = self._withdraw_faded(hs, t)
+                ee_out[hand] = self._withdraw_target(hs, user, t)
                 if hs.withdraw_fade_t is not None and t - hs.withdraw_fade_t >= p.release_fade_s \
-                        and float(np.linalg.norm(off.p)) < 1e-9 and quat_angle_deg(off.q, _IDENTITY_Q) < 1e-6:
+                        and float(np.linalg.norm(d)) < 1e-9 and quat_angle_deg(q, _IDENTITY_Q) < 1e-6:
                     hs.withdraw_offset = None
             world.behaviors[hand] = hs.public()
         events, self.events = self.events, []
         world.behaviors["events"] = events
         return RobotCommand(ee_target=ee_out, gripper_closed=grip_out)
 
-    def _withdraw_offset(self, hs: HandState, t: float) -> Pose:
-        """The hand-to-EE offset kept after a release, faded by the time since its fade began:
-        the translation shrinks linearly to 0 and the rotation turns to the nearer of no turn and
-        a half turn about the approach axis (the open gripper looks the same either way)."""
+    def _withdraw_faded(self, hs: HandState, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The offset kept after a release, faded by the time since its fade began: the world
+        displacement shrinks linearly to 0 and the rotation turns to the nearer of no turn and a
+        half turn about the approach axis (the open gripper looks the same either way)."""
         off = hs.withdraw_offset
         assert off is not None
         fade = self.params.release_fade_s
@@ -597,10 +606,16 @@ class SnapBehaviors:
         else:
             s = max(0.0, 1.0 - (t - hs.withdraw_fade_t) / fade)
         if s >= 1.0:
-            return off
+            return off.p, off.q
         end = min((_IDENTITY_Q, _HALF_TURN_Q), key=lambda e: quat_angle_deg(off.q, e))
         q = quat_slerp(end, off.q, s) if s > 0 else end
-        return Pose(tuple(float(v) * s for v in off.p), tuple(float(v) for v in q))  # type: ignore[arg-type]
+        return off.p * s, q
+
+    def _withdraw_target(self, hs: HandState, user: Pose, t: float) -> Pose:
+        """The EE pose for hand pose ``user`` through the faded kept offset."""
+        d, q = self._withdraw_faded(hs, t)
+        r = user.compose(Pose((0.0, 0.0, 0.0), tuple(float(v) for v in q)))  # type: ignore[arg-type]
+        return Pose(tuple(float(v) for v in np.asarray(user.p, dtype=float) + d), r.quaternion)
 
     def _clear_of_neighbours(self, world: WorldState, moving: str | None, target: Pose) -> Pose:
         """Shift a target pose sideways out of blocks resting beside it (tracking noise and

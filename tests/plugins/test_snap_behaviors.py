@@ -396,22 +396,26 @@ def test_after_a_release_the_ee_keeps_the_grasp_offset_until_clear_then_fades_it
     rig.tick(hand, grip=True)
     _, st = rig.tick(hand, grip=False)  # let go where the hand is (no snap)
     assert st["state"] == "release_object"
+    held = hand.compose(offset)  # where the EE holds the block: 1 cm beside and 3.2 cm below the hand
+    assert abs(held.p[1] - (hand.p[1] - 0.01)) < 1e-9 and abs(held.p[2] - (hand.p[2] - 0.032)) < 1e-9
     rig.grasped["right"] = None
     out, st = rig.tick(hand)
     assert st["state"] == "free" and rig.events[-1]["cause"] == "block released"
-    # The open fingers stay where they let go: the EE still follows the hand through the offset.
-    kept = hand.compose(offset)
-    assert np.allclose(out.ee_target["right"].p, kept.p, atol=1e-9)
-    # Rising 3 cm (< release_hold_offset_m = 4 cm): still the offset.
-    raised = Pose((hand.p[0], hand.p[1], hand.p[2] + 0.03), DOWN)
+    # The open fingers stay where they let go sideways; below the hand the offset is not kept:
+    # the EE goes straight up to the hand's height.
+    up = np.array([held.p[0], held.p[1], hand.p[2]])
+    out, _ = rig.tick(hand)
+    assert np.allclose(out.ee_target["right"].p, up, atol=1e-9)
+    # The EE is 3.7 cm up (< release_hold_offset_m = 4 cm): still beside the hand.
+    raised = Pose((hand.p[0], hand.p[1], hand.p[2] + 0.005), DOWN)
     out, _ = rig.tick(raised)
-    assert np.allclose(out.ee_target["right"].p, raised.compose(offset).p, atol=1e-9)
+    assert np.allclose(out.ee_target["right"].p, up + [0, 0, 0.005], atol=1e-9)
     # 5 cm up (the EE gets there a tick later): the fade begins then and takes release_fade_s
     # (0.5 s = 10 ticks).
-    clear = Pose((hand.p[0], hand.p[1], hand.p[2] + 0.05), DOWN)
+    clear = Pose((hand.p[0], hand.p[1], hand.p[2] + 0.02), DOWN)
     out, _ = rig.tick(clear)
-    assert np.allclose(out.ee_target["right"].p, clear.compose(offset).p, atol=1e-9)
-    full = float(np.linalg.norm(clear.compose(offset).p - clear.p))
+    full = 0.01
+    assert np.allclose(out.ee_target["right"].p, np.array(clear.p) + [0, -full, 0], atol=1e-9)
     gaps = []
     for _ in range(11):
         out, st = rig.tick(clear)
@@ -422,6 +426,7 @@ def test_after_a_release_the_ee_keeps_the_grasp_offset_until_clear_then_fades_it
     assert gaps[-1] < 1e-9 and rig.b.hands["right"].withdraw_offset is None
     out, _ = rig.tick(clear)
     assert np.allclose(out.ee_target["right"].p, clear.p, atol=1e-12)
+    assert abs(float(out.ee_target["right"].rotation[:, 2] @ clear.rotation[:, 2]) - 1.0) < 1e-9
 
 
 def test_with_release_hold_off_the_ee_jumps_back_to_the_hand_at_the_release():
@@ -485,7 +490,10 @@ def test_after_a_surface_snap_the_open_fingers_stay_where_the_snap_held_them():
     out, st = rig.tick(drifted, grip=False)
     assert st["state"] == "release_object"
     rig.grasped["right"] = None
-    for _ in range(3):
+    for _ in range(2):  # straight up to the hand's height, not sideways to the hand
         out, st = rig.tick(drifted)
         assert st["state"] == "free"
-        assert np.allclose(out.ee_target["right"].p, held.p, atol=1e-9)
+        assert np.allclose(out.ee_target["right"].p, [held.p[0], held.p[1], drifted.p[2]], atol=1e-9)
+    # The (perfect) EE is now 4.7 cm up: the sideways offset fades, a tenth per tick.
+    out, st = rig.tick(drifted)
+    assert abs(out.ee_target["right"].p[0] - (held.p[0] + 0.003)) < 1e-9
