@@ -111,9 +111,10 @@ class SnapParams(BaseModel):
         "Opt-in; an M2 A/B with 0.5 s lowered success (docs/results.md, session 7).")
     grasp_timeout_s: float = Field(1.5, gt=0, description="Grasp Object gives up if the fingers have no block by then.")
     release_hold_offset_m: float = Field(
-        0.04, ge=0, description="After letting go of a block, the EE keeps the offset from the hand it had when the "
-        "fingers opened (a re-indexed grasp, a surface snap that drove the EE away from the hand) and follows the hand "
-        "through it until it has risen this far above where it let go (or release_hold_max_s has passed); then the "
+        0.04, ge=0, description="After letting go of a block, the EE keeps the sideways offset from the hand it had "
+        "when the fingers opened (a re-indexed grasp, a surface snap that drove the EE away from the hand; below the "
+        "hand it rises straight up to the hand's height at once) and follows the hand through it until it has risen "
+        "this far above where it let go (or release_hold_max_s has passed); then the "
         "offset fades out over release_fade_s, so the open fingers do not jump sideways through the block just set "
         "down. 0: the EE jumps back to the hand at once (session 12), m.")
     release_hold_max_s: float = Field(1.5, ge=0, description="... the fade begins at the latest this long after the "
