@@ -119,6 +119,11 @@ class SnapParams(BaseModel):
         "down. 0: the EE jumps back to the hand at once (session 12), m.")
     release_hold_max_s: float = Field(1.5, ge=0, description="... the fade begins at the latest this long after the "
                                       "release, s.")
+    release_roll_clear_m: float = Field(
+        0.0, ge=0, description="Opt-in (session 13, not yet in a study): the rotation part of that offset starts to "
+        "fade only once the EE is this far above where it let go (or release_hold_max_s has passed); 0: with the "
+        "sideways part. For a side grasp the rotation's fade is a roll about the approach axis that swings an open "
+        "finger down by up to about 4 cm (docs/support.md), m.")
     release_fade_s: float = Field(0.5, ge=0, description="... and the offset is gone this long after it began to "
                                   "fade (a half turn of the gripper about its approach axis is kept, not turned "
                                   "back: the gripper is symmetric), s.")
@@ -170,6 +175,7 @@ class HandState:
     withdraw_z: float = 0.0
     withdraw_t: float = 0.0
     withdraw_fade_t: float | None = None
+    withdraw_roll_t: float | None = None  # when the rotation part began to fade (release_roll_clear_m)
     snap_to_target: bool = False  # the current Snap to Surface drives to the planner's target (M3)
     snap_node: str | None = None  # the goal node (slot) of that target
     snap_block_target: Pose | None = None  # where the current Snap to Surface puts the block
@@ -569,6 +575,7 @@ class SnapBehaviors:
                     q_rel = user.inverse().compose(held_at).quaternion
                     hs.withdraw_offset = Pose(tuple(float(v) for v in d), q_rel)
                     hs.withdraw_z, hs.withdraw_t, hs.withdraw_fade_t = float(ee_now.p[2]), t, None
+                    hs.withdraw_roll_t = None
                 if grip:
                     self._go(hs, hand, "free", "grip pressed again", t)
                     hs.block = None
@@ -583,9 +590,14 @@ class SnapBehaviors:
                 if hs.withdraw_fade_t is None and (float(ee_now.p[2]) - hs.withdraw_z >= p.release_hold_offset_m
                                                    or t - hs.withdraw_t >= p.release_hold_max_s):
                     hs.withdraw_fade_t = t
+                if hs.withdraw_roll_t is None and (float(ee_now.p[2]) - hs.withdraw_z
+                                                   >= max(p.release_hold_offset_m, p.release_roll_clear_m)
+                                                   or t - hs.withdraw_t >= p.release_hold_max_s):
+                    hs.withdraw_roll_t = t
                 d, q = self._withdraw_faded(hs, t)
                 ee_out[hand] = self._withdraw_target(hs, user, t)
                 if hs.withdraw_fade_t is not None and t - hs.withdraw_fade_t >= p.release_fade_s \
+                        and hs.withdraw_roll_t is not None and t - hs.withdraw_roll_t >= p.release_fade_s \
                         and float(np.linalg.norm(d)) < 1e-9 and quat_angle_deg(q, _IDENTITY_Q) < 1e-6:
                     hs.withdraw_offset = None
             world.behaviors[hand] = hs.public()
@@ -600,16 +612,23 @@ class SnapBehaviors:
         off = hs.withdraw_offset
         assert off is not None
         fade = self.params.release_fade_s
-        if hs.withdraw_fade_t is None:
-            s = 1.0
-        elif fade <= 0:
-            s = 0.0
+
+        def share(since: float | None) -> float:  # what is left of the offset: 1 -> 0
+            if since is None:
+                return 1.0
+            if fade <= 0:
+                return 0.0
+            return max(0.0, 1.0 - (t - since) / fade)
+
+        s = share(hs.withdraw_fade_t)
+        # The rotation fades with the sideways part unless release_roll_clear_m asks for more
+        # clearance first (the roll of a side grasp swings a finger down).
+        s_rot = s if self.params.release_roll_clear_m <= 0 else share(hs.withdraw_roll_t)
+        if s_rot >= 1.0:
+            q = off.q
         else:
-            s = max(0.0, 1.0 - (t - hs.withdraw_fade_t) / fade)
-        if s >= 1.0:
-            return off.p, off.q
-        end = min((_IDENTITY_Q, _HALF_TURN_Q), key=lambda e: quat_angle_deg(off.q, e))
-        q = quat_slerp(end, off.q, s) if s > 0 else end
+            end = min((_IDENTITY_Q, _HALF_TURN_Q), key=lambda e: quat_angle_deg(off.q, e))
+            q = quat_slerp(end, off.q, s_rot) if s_rot > 0 else end
         return off.p * s, q
 
     def _withdraw_target(self, hs: HandState, user: Pose, t: float) -> Pose:

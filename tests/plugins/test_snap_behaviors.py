@@ -497,3 +497,27 @@ def test_after_a_surface_snap_the_open_fingers_stay_where_the_snap_held_them():
     # The (perfect) EE is now 4.7 cm up: the sideways offset fades, a tenth per tick.
     out, st = rig.tick(drifted)
     assert abs(out.ee_target["right"].p[0] - (held.p[0] + 0.003)) < 1e-9
+
+
+def test_release_roll_clear_keeps_the_gripper_turned_until_higher():
+    from subta.geometry import quat_angle_deg
+
+    turned = tuple(quat_from_matrix(np.array([[0.0, 1, 0], [1, 0, 0], [0, 0, -1]])
+                                    @ np.array([[math.cos(0.5), -math.sin(0.5), 0], [math.sin(0.5), math.cos(0.5), 0],
+                                                [0, 0, 1]])))  # DOWN turned 28.6 deg about the tool axis
+    angles = {}
+    for clear in (0.0, 0.10):
+        rig = Rig(release_roll_clear_m=clear)
+        b = rig.b.hands["right"]
+        hand = Pose((0.2, 0.5, 0.05), DOWN)
+        b.state, b.block, b.hold_pose = "release_object", "b0", Pose((0.21, 0.5, 0.05), turned)
+        rig.ee["right"] = b.hold_pose
+        rig.tick(hand)  # fingers open, nothing held: free, the offset kept
+        assert b.state == "free" and b.withdraw_offset is not None
+        up = Pose((0.2, 0.5, 0.05 + 0.06), DOWN)
+        for _ in range(12):  # 6 cm up: the sideways part fades out in 0.5 s
+            out, _ = rig.tick(up)
+        assert abs(out.ee_target["right"].p[0] - 0.2) < 1e-9
+        angles[clear] = quat_angle_deg(out.ee_target["right"].q, np.array(DOWN))
+    assert angles[0.0] < 1e-6  # the roll faded with it ...
+    assert abs(angles[0.10] - math.degrees(0.5)) < 1e-6  # ... or waits for 10 cm
