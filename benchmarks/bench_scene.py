@@ -23,7 +23,7 @@ import time
 
 
 def _step_us(p, data: str, arms: int = 2, blocks: int = 5, iters: int = 20, table: bool = True,
-             motors: bool = True, steps: int = 2400) -> float:
+             motors: bool = True, arm_collisions: bool = True, steps: int = 2400) -> float:
     cid = p.connect(p.DIRECT)
     kw = {"physicsClientId": cid}
     p.setGravity(0, 0, -9.81, **kw)
@@ -39,6 +39,9 @@ def _step_us(p, data: str, arms: int = 2, blocks: int = 5, iters: int = 20, tabl
         body = p.loadURDF(urdf, [x, 0, 0], q, useFixedBase=True, flags=p.URDF_IGNORE_VISUAL_SHAPES, **kw)
         for j in range(7):
             p.resetJointState(body, j, home[j], **kw)
+        if not arm_collisions:
+            for link in range(-1, p.getNumJoints(body, **kw)):
+                p.setCollisionFilterGroupMask(body, link, 0, 0, **kw)
         if motors:
             for j in range(7):
                 p.setJointMotorControl2(body, j, p.POSITION_CONTROL, targetPosition=home[j], force=87,
@@ -80,6 +83,8 @@ def main() -> int:
         ("no table, no blocks", {"table": False, "blocks": 0}),
         ("no arms, no blocks", {"arms": 0, "blocks": 0}),
         ("arms without motors", {"motors": False}),
+        ("one arm, no table, no blocks", {"arms": 1, "table": False, "blocks": 0}),
+        ("... with the arm's collisions off", {"arms": 1, "table": False, "blocks": 0, "arm_collisions": False}),
         ("10 solver iterations", {"iters": 10}),
         ("50 solver iterations", {"iters": 50}),
     ]

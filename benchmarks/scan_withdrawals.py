@@ -70,7 +70,8 @@ def _scan_session(sess: Path, args: argparse.Namespace) -> list[tuple[float, flo
     tabs = [pq.read_table(part, columns=cols) for part in parts]  # only the columns it needs
     d = pa.concat_tables(tabs, promote_options="default").to_pydict()
     index = {tk: i for i, tk in enumerate(d["tick"])}
-    rate = 1.0 / max(1e-9, (d.get("t_s", [0, 0.05])[1] - d.get("t_s", [0, 0.05])[0])) if "t_s" in d else 20.0
+    ts = d["t_s"]
+    rate = 1.0 / (ts[1] - ts[0]) if len(ts) > 1 and ts[1] > ts[0] else 20.0  # ticks per second
     win = int(round(args.window_s * rate))
     after = int(round(args.after_s * rate))
     out = []

@@ -193,8 +193,16 @@ class HandState:
         return self.state
 
 
+_RISING_M_S = 0.02  # a hand rising faster than this is lifting, not setting a block down (no snap)
 _IDENTITY_Q = np.array([0.0, 0.0, 0.0, 1.0])
 _HALF_TURN_Q = np.array([0.0, 0.0, 1.0, 0.0])  # 180 degrees about the EE's approach (z) axis
+
+
+def _through_offset(user: Pose, d: np.ndarray, q: np.ndarray) -> Pose:
+    """The EE pose for hand pose ``user`` through a kept release offset: world displacement
+    ``d``, rotation ``q`` in the hand's frame (see HandState.withdraw_offset)."""
+    r = user.compose(Pose((0.0, 0.0, 0.0), tuple(float(v) for v in q)))  # type: ignore[arg-type]
+    return Pose(tuple(float(v) for v in np.asarray(user.p, dtype=float) + d), r.quaternion)
 
 
 def _pose(p: np.ndarray, r: np.ndarray) -> Pose:
@@ -377,7 +385,7 @@ class SnapBehaviors:
                     hs.snap_hand_z = float(user.p[2])
                     # Right after a release the EE may still follow the hand through the kept
                     # offset: the new grasp keeps it (no jump), else the EE is the hand.
-                    hs.reindex = user.inverse().compose(self._withdraw_target(hs, user, t)) \
+                    hs.reindex = user.inverse().compose(_through_offset(user, *self._withdraw_faded(hs, t))) \
                         if hs.withdraw_offset is not None else None
                     hs.withdraw_offset = None
                     hs.no_resnap = False
@@ -563,8 +571,8 @@ class SnapBehaviors:
                 if hs.hold_pose is not None:
                     ee_out[hand] = hs.hold_pose
                 grip_out[hand] = False
-                leaving = grip or (held is None and obs.gripper_width_m.get(hand, 0.0) > 0.07)
-                if leaving and p.release_hold_offset_m > 0:
+                opened = held is None and obs.gripper_width_m.get(hand, 0.0) > 0.07  # let go of the block
+                if (grip or opened) and p.release_hold_offset_m > 0:
                     # Where the EE is held now, relative to the hand (a re-indexed grasp, a snap that
                     # drove the EE away from the hand): kept sideways while the fingers withdraw. Below
                     # the hand it is not kept: the EE rises straight up to the hand's height at once
@@ -579,7 +587,7 @@ class SnapBehaviors:
                 if grip:
                     self._go(hs, hand, "free", "grip pressed again", t)
                     hs.block = None
-                elif held is None and obs.gripper_width_m.get(hand, 0.0) > 0.07:
+                elif opened:
                     self._go(hs, hand, "free", "block released", t)
                     hs.block = None
                     hs.grasp_offset = None
@@ -587,15 +595,14 @@ class SnapBehaviors:
             if hs.withdraw_offset is not None and hs.state in ("free", "approach_object"):
                 # The fingers withdraw from the block just let go through the kept offset; once
                 # they are clear above it, the offset fades out (a pure half turn stays).
-                if hs.withdraw_fade_t is None and (float(ee_now.p[2]) - hs.withdraw_z >= p.release_hold_offset_m
-                                                   or t - hs.withdraw_t >= p.release_hold_max_s):
+                rise = float(ee_now.p[2]) - hs.withdraw_z
+                late = t - hs.withdraw_t >= p.release_hold_max_s
+                if hs.withdraw_fade_t is None and (rise >= p.release_hold_offset_m or late):
                     hs.withdraw_fade_t = t
-                if hs.withdraw_roll_t is None and (float(ee_now.p[2]) - hs.withdraw_z
-                                                   >= max(p.release_hold_offset_m, p.release_roll_clear_m)
-                                                   or t - hs.withdraw_t >= p.release_hold_max_s):
+                if hs.withdraw_roll_t is None and (rise >= max(p.release_hold_offset_m, p.release_roll_clear_m) or late):
                     hs.withdraw_roll_t = t
                 d, q = self._withdraw_faded(hs, t)
-                ee_out[hand] = self._withdraw_target(hs, user, t)
+                ee_out[hand] = _through_offset(user, d, q)
                 if hs.withdraw_fade_t is not None and t - hs.withdraw_fade_t >= p.release_fade_s \
                         and hs.withdraw_roll_t is not None and t - hs.withdraw_roll_t >= p.release_fade_s \
                         and float(np.linalg.norm(d)) < 1e-9 and quat_angle_deg(q, _IDENTITY_Q) < 1e-6:
@@ -630,12 +637,6 @@ class SnapBehaviors:
             end = min((_IDENTITY_Q, _HALF_TURN_Q), key=lambda e: quat_angle_deg(off.q, e))
             q = quat_slerp(end, off.q, s_rot) if s_rot > 0 else end
         return off.p * s, q
-
-    def _withdraw_target(self, hs: HandState, user: Pose, t: float) -> Pose:
-        """The EE pose for hand pose ``user`` through the faded kept offset."""
-        d, q = self._withdraw_faded(hs, t)
-        r = user.compose(Pose((0.0, 0.0, 0.0), tuple(float(v) for v in q)))  # type: ignore[arg-type]
-        return Pose(tuple(float(v) for v in np.asarray(user.p, dtype=float) + d), r.quaternion)
 
     def _clear_of_neighbours(self, world: WorldState, moving: str | None, target: Pose) -> Pose:
         """Shift a target pose sideways out of blocks resting beside it (tracking noise and
@@ -694,7 +695,7 @@ class SnapBehaviors:
             # still descending) snaps onto it; height only has to be plausible.
             d = float(np.linalg.norm(block_now.p[:2] - target.p[:2]))
             dz = float(block_now.p[2] - target.p[2])
-            rising = p.target_snap_not_rising and hs.hand_vel is not None and float(hs.hand_vel[2]) > 0.02
+            rising = p.target_snap_not_rising and hs.hand_vel is not None and float(hs.hand_vel[2]) > _RISING_M_S
             if d < p.target_snap_m and -0.02 < dz < p.target_snap_height_m and not rising and \
                     box_angle_deg(block_now, target) < p.target_snap_deg:
                 # Of the box's symmetric equivalents, the one nearest the held block (least wrist turn).
@@ -710,7 +711,7 @@ class SnapBehaviors:
         # A plane snap is for putting a block down, not for a block carried past low:
         # the hand must be nearly still horizontally and not rising.
         vel = hs.hand_vel if hs.hand_vel is not None else np.zeros(3)
-        if float(np.linalg.norm(vel[:2])) > p.place_speed_m_s or vel[2] > 0.02:
+        if float(np.linalg.norm(vel[:2])) > p.place_speed_m_s or vel[2] > _RISING_M_S:
             return None
         # Only a block held (nearly) level snaps onto a plane: one still being turned over
         # (lie -> stand) would be set down on the wrong face.

@@ -70,3 +70,8 @@ def test_scan_withdrawals_measures_a_hand_made_release_and_names_bad_input(tmp_p
     (sess / "events.jsonl").write_text(json.dumps(release) + "\n{broken\n")
     r = _run("scan_withdrawals.py", str(tmp_path / "study"))
     assert r.returncode == 2 and "events.jsonl:2: not an event" in r.stderr
+
+
+def test_trace_block_contacts_refuses_a_window_that_ends_before_it_starts():
+    r = _run("trace_block_contacts.py", "--task", "horse", "--block", "b3", "--from", "5", "--to", "2")
+    assert r.returncode == 2 and "--to must not be before --from" in r.stderr
