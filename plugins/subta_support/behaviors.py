@@ -120,9 +120,9 @@ class SnapParams(BaseModel):
     release_hold_max_s: float = Field(1.5, ge=0, description="... the fade begins at the latest this long after the "
                                       "release, s.")
     release_roll_clear_m: float = Field(
-        0.0, ge=0, description="Opt-in (session 13, not yet in a study): the rotation part of that offset starts to "
+        0.10, ge=0, description="The rotation part of that offset starts to "
         "fade only once the EE is this far above where it let go (or release_hold_max_s has passed); 0: with the "
-        "sideways part. For a side grasp the rotation's fade is a roll about the approach axis that swings an open "
+        "sideways part (session 13). For a side grasp the rotation's fade is a roll about the approach axis that swings an open "
         "finger down by up to about 4 cm (docs/support.md), m.")
     release_fade_s: float = Field(0.5, ge=0, description="... and the offset is gone this long after it began to "
                                   "fade (a half turn of the gripper about its approach axis is kept, not turned "
@@ -487,23 +487,26 @@ class SnapBehaviors:
                 hs.no_resnap = False
             if hs.state == "align_with_surface":
                 assert hs.hold_pose is not None
+                # On-plane: x, y and yaw from the operator, height and tilt held.
+                yaw_user = math.atan2(mapped.rotation[1, 0], mapped.rotation[0, 0])
+                yaw_hold = math.atan2(hs.hold_pose.rotation[1, 0], hs.hold_pose.rotation[0, 0])
+                r = rotation_z(yaw_user - yaw_hold) @ hs.hold_pose.rotation
+                on_plane = _pose(np.array([mapped.p[0], mapped.p[1], hs.hold_pose.p[2]]), r)
                 if not grip:
+                    # Let go where the block was slid to, not back at the grasp pose (session 14).
+                    hs.hold_pose = on_plane
                     self._go(hs, hand, "release_object", "grip opened", t)
                 elif float(user.p[2]) - hs.snap_hand_z > p.delta2_m:
                     self._go(hs, hand, "unsnap_surface", "controller lifted past delta2", t)
                 else:
-                    # On-plane: x, y and yaw from the operator, height and tilt held.
-                    yaw_user = math.atan2(mapped.rotation[1, 0], mapped.rotation[0, 0])
-                    yaw_hold = math.atan2(hs.hold_pose.rotation[1, 0], hs.hold_pose.rotation[0, 0])
-                    r = rotation_z(yaw_user - yaw_hold) @ hs.hold_pose.rotation
-                    pos = np.array([mapped.p[0], mapped.p[1], hs.hold_pose.p[2]])
-                    ee_out[hand] = _pose(pos, r)
+                    ee_out[hand] = on_plane
                     hs.feedback["highlight_plane"] = {"z_m": 0.0}
             if hs.state == "unsnap_surface":
                 assert hs.hold_pose is not None
                 lift_z = hs.hold_pose.p[2] + p.lift_m
                 ee_out[hand] = _pose(np.array([ee_now.p[0], ee_now.p[1], lift_z]), hs.hold_pose.rotation)
                 if not grip:
+                    hs.hold_pose = _pose(np.array(ee_now.p, dtype=float), hs.hold_pose.rotation)  # where it is now
                     self._go(hs, hand, "release_object", "grip opened", t)
                 elif ee_now.p[2] > lift_z - 0.01:
                     self._go(hs, hand, "approach_surface", "safe lift done", t)

@@ -423,9 +423,17 @@ def test_after_a_release_the_ee_keeps_the_grasp_offset_until_clear_then_fades_it
     assert abs(gaps[0] - full) < 1e-9  # the first tick with the EE 4 cm up: the fade starts
     assert all(b < a for a, b in zip(gaps, gaps[1:], strict=False))  # then it shrinks every tick ...
     assert max(a - b for a, b in zip(gaps, gaps[1:], strict=False)) < 0.11 * full  # ... by a tenth: no jump
-    assert gaps[-1] < 1e-9 and rig.b.hands["right"].withdraw_offset is None
+    assert gaps[-1] < 1e-9
     out, _ = rig.tick(clear)
     assert np.allclose(out.ee_target["right"].p, clear.p, atol=1e-12)
+    # The (here zero) rotation part waits for release_roll_clear_m (10 cm) before it fades; then
+    # the offset is dropped.
+    assert rig.b.hands["right"].withdraw_offset is not None
+    high = Pose((hand.p[0], hand.p[1], hand.p[2] + 0.08), DOWN)
+    for _ in range(12):
+        out, _ = rig.tick(high)
+    assert rig.b.hands["right"].withdraw_offset is None
+    assert np.allclose(out.ee_target["right"].p, high.p, atol=1e-12)
     assert abs(float(out.ee_target["right"].rotation[:, 2] @ clear.rotation[:, 2]) - 1.0) < 1e-9
 
 
@@ -521,3 +529,26 @@ def test_release_roll_clear_keeps_the_gripper_turned_until_higher():
         angles[clear] = quat_angle_deg(out.ee_target["right"].q, np.array(DOWN))
     assert angles[0.0] < 1e-6  # the roll faded with it ...
     assert abs(angles[0.10] - math.degrees(0.5)) < 1e-6  # ... or waits for 10 cm
+
+
+def test_a_release_from_align_with_surface_lets_go_where_the_block_was_slid_to():
+    rig = Rig()
+    hand = Pose((0.02, 0.51, 0.05), DOWN)
+    rig.tick(Pose((0.0, 0.5, 0.2), DOWN))
+    rig.tick(hand)
+    rig.tick(hand)  # align_with_object
+    rig.tick(hand, grip=True)
+    rig.grasped["right"] = "b0"
+    _, st = rig.tick(hand, grip=True)
+    assert st["state"] == "align_with_surface"
+    grasp = rig.b.hands["right"].hold_pose
+    slid = Pose((0.08, 0.47, 0.05), DOWN)  # on-plane: 6 cm along x, 4 cm back along y
+    out, _ = rig.tick(slid, grip=True)
+    on_plane = out.ee_target["right"]
+    assert abs(on_plane.p[0] - grasp.p[0] - 0.06) < 1e-9 and abs(on_plane.p[2] - grasp.p[2]) < 1e-12
+    out, st = rig.tick(slid, grip=False)
+    assert st["state"] == "release_object"
+    # The fingers open where the block is now, not back at the grasp pose 7 cm away (which
+    # would drag the block back along the table).
+    assert np.allclose(out.ee_target["right"].p, on_plane.p, atol=1e-12)
+    assert np.linalg.norm(out.ee_target["right"].p - grasp.p) > 0.07
