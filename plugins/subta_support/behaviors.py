@@ -110,6 +110,17 @@ class SnapParams(BaseModel):
         "wrist joint at its limit, the clearance guard holding the arm); 0: it holds until the operator lifts out. "
         "Opt-in; an M2 A/B with 0.5 s lowered success (docs/results.md, session 7).")
     grasp_timeout_s: float = Field(1.5, gt=0, description="Grasp Object gives up if the fingers have no block by then.")
+    object_snap_over_m: float = Field(
+        0.02, ge=0, description="Snap to Object drives the open fingers to this far above the block's top face first "
+        "(straight up if they are lower) and lowers them onto the grasp pose only once they are over it; a straight "
+        "line from beside a standing block swept the fingers through it and knocked it over (session 14). 0: straight "
+        "line, m.")
+    object_snap_xy_tol_m: float = Field(
+        0.01, gt=0, description="... the horizontal distance from the grasp pose below which the fingers are lowered, m.")
+    snap_block_moved_m: float = Field(
+        0.01, ge=0, description="Snap to Object and Align with Object end (the hand is free) when the block has moved "
+        "this far from where it was when the snap engaged, or turned by more than 10 degrees: the grasp pose is stale "
+        "(0: never), m.")
     release_hold_offset_m: float = Field(
         0.04, ge=0, description="After letting go of a block, the EE keeps the sideways offset from the hand it had "
         "when the fingers opened (a re-indexed grasp, a surface snap that drove the EE away from the hand; below the "
@@ -179,6 +190,7 @@ class HandState:
     snap_to_target: bool = False  # the current Snap to Surface drives to the planner's target (M3)
     snap_node: str | None = None  # the goal node (slot) of that target
     snap_block_target: Pose | None = None  # where the current Snap to Surface puts the block
+    snap_block_pose: Pose | None = None  # the block's tracked pose when Snap to Object engaged
     released: tuple[str, np.ndarray, float] | None = None  # (block, hand position, time) of the last release
     prev_held: str | None = None  # the block held on the previous tick
     since_s: float = 0.0
@@ -434,10 +446,19 @@ class SnapBehaviors:
                         hs.grasp_pose = grasp
                         hs.hold_pose = grasp
                         hs.snap_hand_z = float(user.p[2])
+                        hs.snap_block_pose = tb.pose
                         self._go(hs, hand, "snap_to_object", f"hand {d * 100:.1f} cm from block < delta1", t)
             if hs.state in ("snap_to_object", "align_with_object"):
                 assert hs.grasp_pose is not None
-                if float(user.p[2]) - hs.snap_hand_z > p.delta2_m:
+                tb = world.blocks.get(hs.block or "")
+                moved = p.snap_block_moved_m > 0 and tb is not None and hs.snap_block_pose is not None and (
+                    float(np.linalg.norm(tb.pose.p - hs.snap_block_pose.p)) > p.snap_block_moved_m
+                    or quat_angle_deg(tb.pose.q, hs.snap_block_pose.q) > 10.0)
+                if moved:
+                    # Knocked or pushed (by the other arm, by these fingers): the grasp pose is stale.
+                    self._go(hs, hand, "free", "block moved since the snap engaged", t)
+                    hs.block = None
+                elif float(user.p[2]) - hs.snap_hand_z > p.delta2_m:
                     self._go(hs, hand, "free", "controller lifted past delta2 (override)", t)
                     hs.block = None
                 elif float(np.linalg.norm(user.p[:2] - hs.grasp_pose.p[:2])) > p.unsnap_dist_m:
@@ -452,6 +473,16 @@ class SnapBehaviors:
                 else:
                     ee_out[hand] = hs.grasp_pose
                     grip_out[hand] = False
+                    g = hs.grasp_pose
+                    if hs.state == "snap_to_object" and p.object_snap_over_m > 0 and \
+                            float(np.linalg.norm(ee_now.p[:2] - g.p[:2])) > p.object_snap_xy_tol_m:
+                        # Over the grasp pose first, then down: from beside the block (a standing
+                        # one), a straight line sweeps the open fingers through it.
+                        clear_z = float(g.p[2]) + p.grasp_depth_m + p.object_snap_over_m
+                        if float(ee_now.p[2]) < clear_z - 0.005:
+                            ee_out[hand] = Pose((ee_now.p[0], ee_now.p[1], clear_z), g.quaternion)
+                        else:
+                            ee_out[hand] = Pose((g.p[0], g.p[1], max(clear_z, float(ee_now.p[2]))), g.quaternion)
                     if hs.state == "snap_to_object":
                         hs.feedback["highlight_block"] = hs.block
                         err = float(np.linalg.norm(ee_now.p - hs.grasp_pose.p))

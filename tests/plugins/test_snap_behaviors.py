@@ -53,12 +53,17 @@ def test_approach_then_snap_to_object_drives_to_the_grasp_pose():
     assert st["state"] == "approach_object"
     out, st = rig.tick(Pose((0.02, 0.51, 0.05), DOWN))  # 3.6 cm from the grasp point < delta1
     assert st["state"] == "snap_to_object" and st["highlight_block"] == "b0"
-    target = out.ee_target["right"]
+    target = rig.b.hands["right"].grasp_pose
+    # The EE (at the hand's last pose, 2 cm off to the side) is first driven over the grasp
+    # pose at its own height, then down (object_snap_over_m).
+    assert np.allclose(out.ee_target["right"].p, [target.p[0], target.p[1], 0.2], atol=1e-9)
     # Centred across the block's width; along its length it stays where the hand aims (2 cm).
     assert np.allclose(target.p[:2], [0.02, 0.5], atol=1e-9)
     assert target.p[2] == np.float64(0.03 - 0.012)
     assert target.rotation[2, 2] < -0.999  # approach axis down
     assert abs(target.rotation[:, 1] @ np.array([0.0, 1.0, 0.0])) > 0.999  # fingers close across the width
+    out, st = rig.tick(Pose((0.02, 0.51, 0.05), DOWN))  # over it (the perfect robot): down
+    assert st["state"] == "snap_to_object" and np.allclose(out.ee_target["right"].p, target.p, atol=1e-12)
     out, st = rig.tick(Pose((0.02, 0.51, 0.05), DOWN))
     assert st["state"] == "align_with_object"
     assert "snap" in rig.events[1]["cause"] or "delta1" in rig.events[1]["cause"]
@@ -329,7 +334,7 @@ def test_snap_to_object_tilts_the_grasp_with_a_leaning_block():
         rig.tick(Pose((0.0, 0.5, 0.2), DOWN))
         out, st = rig.tick(Pose((0.01, 0.51, 0.06), DOWN))
         assert st["state"] == "snap_to_object"
-        g = out.ee_target["right"]
+        g = rig.b.hands["right"].grasp_pose
         up = r_b[:, 2]
         z = g.rotation[:, 2]
         if tilted:
@@ -552,3 +557,57 @@ def test_a_release_from_align_with_surface_lets_go_where_the_block_was_slid_to()
     # would drag the block back along the table).
     assert np.allclose(out.ee_target["right"].p, on_plane.p, atol=1e-12)
     assert np.linalg.norm(out.ee_target["right"].p - grasp.p) > 0.07
+
+
+STAND = (-0.5, -0.5, -0.5, 0.5)  # the block's long axis up (arch's legs)
+
+
+def test_snap_to_a_standing_block_from_beside_goes_over_it_first_then_down():
+    rig = Rig()
+    rig.block = Pose((0.0, 0.5, 0.075), STAND)  # top face at 0.15 m
+    top = 0.15
+    beside = Pose((0.0, 0.46, 0.125), DOWN)  # beside it, the fingertips below its top
+    rig.ee["right"] = beside
+    out, st = rig.tick(beside)  # approach and, 2.5 cm from the grasp pose, the snap at once
+    assert st["state"] == "snap_to_object"
+    grasp = rig.b.hands["right"].grasp_pose
+    assert abs(grasp.p[2] - (top - 0.012)) < 1e-9
+    # Straight up first, to 2 cm above the top face ...
+    cmd = out.ee_target["right"]
+    assert np.allclose(cmd.p, [0.0, 0.46, top + 0.02], atol=1e-9)
+    lows = []
+    ee = np.array(beside.p)
+    for _ in range(40):  # a robot that moves at most 1 cm a tick toward the command
+        step = np.array(cmd.p) - ee
+        n = float(np.linalg.norm(step))
+        ee = ee + step * min(1.0, 0.01 / max(n, 1e-12))
+        rig.ee["right"] = Pose(tuple(ee), cmd.quaternion)
+        if float(np.linalg.norm(ee[:2] - [0.0, 0.5])) < 0.035:
+            lows.append(float(ee[2]))  # over the block's footprint
+        out, st = rig.tick(beside)
+        cmd = out.ee_target["right"]
+        if st["state"] != "snap_to_object":
+            break
+    assert st["state"] == "align_with_object"
+    # ... then over it, and only lowered once within 1 cm of the grasp pose horizontally: no
+    # fingertip below the top face while it is more than 1 cm off to the side.
+    assert lows and min(lows[:3]) > top
+    assert np.allclose(rig.ee["right"].p, grasp.p, atol=0.006)
+
+
+def test_snap_to_object_ends_when_the_block_is_knocked_away():
+    rig = Rig()
+    hand = Pose((0.02, 0.51, 0.05), DOWN)
+    rig.tick(Pose((0.0, 0.5, 0.2), DOWN))
+    _, st = rig.tick(hand)
+    assert st["state"] == "snap_to_object"
+    rig.block = Pose((0.05, 0.5, 0.015))  # pushed 5 cm
+    _, st = rig.tick(hand)
+    assert st["state"] == "free" and rig.events[-1]["cause"] == "block moved since the snap engaged"
+    # With the check off, the snap drives on to the stale grasp pose.
+    rig = Rig(snap_block_moved_m=0.0)
+    rig.tick(Pose((0.0, 0.5, 0.2), DOWN))
+    rig.tick(hand)
+    rig.block = Pose((0.05, 0.5, 0.015))
+    out, st = rig.tick(hand)
+    assert st["state"] == "snap_to_object" and abs(out.ee_target["right"].p[0] - 0.02) < 0.03
