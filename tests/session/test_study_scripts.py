@@ -75,3 +75,55 @@ def test_scan_withdrawals_measures_a_hand_made_release_and_names_bad_input(tmp_p
 def test_trace_block_contacts_refuses_a_window_that_ends_before_it_starts():
     r = _run("trace_block_contacts.py", "--task", "horse", "--block", "b3", "--from", "5", "--to", "2")
     assert r.returncode == 2 and "--to must not be before --from" in r.stderr
+
+
+def test_scan_grasps_sorts_hand_made_failed_grasps_and_snaps_and_names_bad_input(tmp_path):
+    import json
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    r = _run("scan_grasps.py", str(tmp_path / "nowhere"))
+    assert r.returncode == 2 and "nowhere: no such study folder" in r.stderr
+    sess = tmp_path / "study" / "pyramid-m2-seed0"
+    (sess / "log").mkdir(parents=True)
+    (sess / "config.json").write_text(json.dumps({"mode": "m2", "task": "pyramid"}))
+
+    def snap(tick, hand):
+        return {"tick": tick, "t_s": tick / 20, "type": "behavior", "hand": hand, "from": "approach_object",
+                "to": "snap_to_object", "cause": "hand 3.0 cm from block < delta1"}
+
+    def end(tick, hand, to, cause):
+        return {"tick": tick, "t_s": tick / 20, "type": "behavior", "hand": hand, "from": "snap_to_object",
+                "to": to, "cause": cause}
+
+    def failed(tick, hand, block):
+        return {"tick": tick, "t_s": tick / 20, "type": "operator", "event": "grasp_failed", "hand": hand,
+                "block": block, "goal": "g", "retries": 1}
+
+    events = [snap(1, "right"), end(3, "right", "align_with_object", "EE at grasp pose"),
+              snap(4, "left"), end(9, "left", "free", "block moved since the snap engaged"),
+              snap(10, "right"), end(20, "right", "free", "grasp pose not reached in time"),
+              failed(12, "right", "b0"),  # nothing held, the EE 1 cm over b0: a miss at the block
+              failed(15, "left", "b1"),  # nothing held, b1 knocked 20 cm away
+              failed(18, "right", "b0")]  # the fingers hold b1
+    (sess / "events.jsonl").write_text("".join(json.dumps(e) + "\n" for e in events))
+    n = 25
+    cols = {"tick": list(range(n)), "t_s": [0.05 * i for i in range(n)],
+            "left.grasped": [""] * n, "right.grasped": ["b1" if i >= 16 else "" for i in range(n)]}
+    for k, v in (("x", 0.0), ("y", 0.5), ("z", 0.03)):
+        cols[f"right.ee.{k}"] = [v + (0.01 if k == "z" else 0.0)] * n
+        cols[f"left.ee.{k}"] = [v] * n
+        cols[f"block.b0.{k}"] = [v] * n
+        cols[f"block.b1.{k}"] = [v + (0.2 if k == "x" and i >= 13 else 0.0) for i in range(n)]
+    pq.write_table(pa.table(cols), sess / "log" / "part-00000.parquet")
+    r = _run("scan_grasps.py", str(tmp_path / "study"))
+    assert r.returncode == 0, r.stderr
+    rows = [[c.strip() for c in line.split("|")[1:-1]] for line in r.stdout.splitlines() if line.startswith("| M2")]
+    # mode task sessions failed | held another | empty at | empty away
+    assert rows[0] == ["M2", "all", "1", "3", "1", "1", "1"]
+    # mode task snaps | reached timed-out block-moved overridden
+    assert rows[1] == ["M2", "all", "3", "1", "1", "1", "0"]
+    (sess / "events.jsonl").write_text(json.dumps(events[0]) + "\n{broken\n")
+    r = _run("scan_grasps.py", str(tmp_path / "study"))
+    assert r.returncode == 2 and "events.jsonl:2: not an event" in r.stderr
