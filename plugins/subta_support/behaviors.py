@@ -117,6 +117,12 @@ class SnapParams(BaseModel):
         "line, m.")
     object_snap_xy_tol_m: float = Field(
         0.01, gt=0, description="... the horizontal distance from the grasp pose below which the fingers are lowered, m.")
+    side_grasp_snap: bool = Field(
+        False, description="Opt-in (session 14, piloted, not in a study): a hand that comes with its approach axis more "
+        "than 60 degrees from straight down (a person taking a block from the side) is snapped to a side grasp: "
+        "along the block's horizontal face it points at, closing across its other horizontal side, at the height "
+        "it aims; the fingers are driven back along that approach first, level with the grasp, then in. Off: every "
+        "snapped grasp is top-down, and a side approach is turned to it.")
     snap_block_moved_m: float = Field(
         0.01, ge=0, description="Snap to Object and Align with Object end (the hand is free) when the block has moved "
         "this far from where it was when the snap engaged, or turned by more than 10 degrees: the grasp pose is stale "
@@ -260,6 +266,42 @@ class SnapBehaviors:
         if new == "free":
             hs.reindex = None
 
+    def _side_grasp_pose(self, block: Pose, ee_now: Pose, aim: Pose) -> Pose | None:
+        """A grasp from the side (``side_grasp_snap``): the tool axis into the horizontal face of
+        the block that the hand's approach points at most directly, the fingers closing across
+        its other horizontal side (None if that is wider than the open gripper), centred on the
+        face, and along the block's vertical axis where the hand aims (clamped inside it)."""
+        r = block.rotation
+        vertical = int(np.argmax(np.abs(r[2, :])))
+        horiz = [k for k in range(3) if k != vertical]
+        z_hand = aim.rotation[:, 2]
+        best = None
+        for k in horiz:
+            for sgn in (1.0, -1.0):
+                n = sgn * r[:, k].copy()
+                n[2] = 0.0
+                n /= np.linalg.norm(n)
+                score = float(-n @ z_hand)  # the approach points into this face
+                if best is None or score > best[0]:
+                    best = (score, k, n)
+        assert best is not None
+        _, k, n = best
+        c = horiz[0] if horiz[1] == k else horiz[1]
+        if self.size[c] > 0.075:
+            return None
+        half = self.size / 2
+        up = r[:, vertical] * (1.0 if r[2, vertical] > 0 else -1.0)
+        reach = max(0.0, half[vertical] - self.params.grasp_end_margin_m)
+        shift = float(np.clip((aim.p - block.p) @ up, -reach, reach))
+        pos = block.p + n * max(0.0, half[k] - self.params.grasp_depth_m) + up * shift
+        z = -n
+        y = r[:, c].copy()
+        y[2] = 0.0
+        y /= np.linalg.norm(y)
+        if float(y @ ee_now.rotation[:, 1]) < 0:
+            y = -y
+        return _pose(pos, np.column_stack([np.cross(y, z), y, z]))
+
     def _grasp_pose(self, block: Pose, ee_now: Pose, aim: Pose | None = None) -> Pose:
         """Top-down grasp closing across the block's narrowest horizontal side (for a block
         leaning by 2 to ``grasp_follow_tilt_deg``, tilted with it).
@@ -268,6 +310,10 @@ class SnapBehaviors:
         (``aim``, clamped inside the block), so the snap corrects the fine error but keeps
         the person's intent: an end grasp for standing a block up stays an end grasp.
         """
+        if self.params.side_grasp_snap and aim is not None and float(aim.rotation[2, 2]) > -0.5:
+            side = self._side_grasp_pose(block, ee_now, aim)
+            if side is not None:
+                return side
         r = block.rotation
         vertical = int(np.argmax(np.abs(r[2, :])))
         horiz = [k for k in range(3) if k != vertical]
@@ -474,7 +520,15 @@ class SnapBehaviors:
                     ee_out[hand] = hs.grasp_pose
                     grip_out[hand] = False
                     g = hs.grasp_pose
-                    if hs.state == "snap_to_object" and p.object_snap_over_m > 0 and \
+                    gz = g.rotation[:, 2]
+                    if hs.state == "snap_to_object" and p.object_snap_over_m > 0 and float(gz[2]) > -0.5:
+                        # A side grasp: back along the approach first, level with the grasp
+                        # (the fingertips that far outside the face), then straight in.
+                        rel = np.asarray(ee_now.p, dtype=float) - np.asarray(g.p, dtype=float)
+                        if float(np.linalg.norm(rel - (rel @ gz) * gz)) > p.object_snap_xy_tol_m:
+                            pre = np.asarray(g.p, dtype=float) - gz * (p.grasp_depth_m + p.object_snap_over_m)
+                            ee_out[hand] = Pose(tuple(pre), g.quaternion)
+                    elif hs.state == "snap_to_object" and p.object_snap_over_m > 0 and \
                             float(np.linalg.norm(ee_now.p[:2] - g.p[:2])) > p.object_snap_xy_tol_m:
                         # Over the grasp pose first, then down: from beside the block (a standing
                         # one), a straight line sweeps the open fingers through it.

@@ -611,3 +611,43 @@ def test_snap_to_object_ends_when_the_block_is_knocked_away():
     rig.block = Pose((0.05, 0.5, 0.015))
     out, st = rig.tick(hand)
     assert st["state"] == "snap_to_object" and abs(out.ee_target["right"].p[0] - 0.02) < 0.03
+
+
+def test_side_grasp_snap_takes_a_standing_block_from_the_side_it_is_approached():
+    side_q = tuple(quat_from_matrix(np.column_stack([(0.0, 0, 1), (1.0, 0, 0), (0.0, 1, 0)])))  # tool z along +y
+    block = Pose((0.0, 0.5, 0.075), STAND)
+    r_b = block.rotation
+    for on in (True, False):
+        rig = Rig(side_grasp_snap=on)
+        rig.block = block
+        hand = Pose((0.0, 0.455, 0.11), side_q)  # 3 cm in front of it, level with its upper part
+        rig.ee["right"] = hand
+        out, st = rig.tick(hand)
+        if not on:
+            # Top-down only, 5.3 cm from the hand (more than delta1): no snap.
+            assert st["state"] == "approach_object"
+            assert rig.b._grasp_pose(block, hand, hand).rotation[2, 2] < -0.999
+            continue
+        g = rig.b.hands["right"].grasp_pose
+        z = g.rotation[:, 2]
+        assert st["state"] == "snap_to_object"
+        assert np.allclose(z, [0.0, 1.0, 0.0], atol=1e-9)  # straight into the face the hand points at
+        # The fingers close across the block's other horizontal side (which is narrower than the open gripper).
+        k_face = int(np.argmax(np.abs(r_b.T @ z)))
+        k_close = int(np.argmax(np.abs(r_b.T @ g.rotation[:, 1])))
+        vertical = int(np.argmax(np.abs(r_b[2, :])))
+        assert len({k_face, k_close, vertical}) == 3 and rig.b.size[k_close] < 0.075
+        # On that face, 1.2 cm in, centred across it, at the height the hand aims.
+        face_y = 0.5 - rig.b.size[k_face] / 2
+        assert abs(g.p[1] - (face_y + 0.012)) < 1e-9 and abs(g.p[0]) < 1e-9 and abs(g.p[2] - 0.11) < 1e-9
+        # The hand is on the approach line: the command goes straight in (no detour over the top).
+        assert np.allclose(out.ee_target["right"].p, g.p, atol=1e-9)
+        # From 2 cm off that line, back along the approach first: 3.2 cm outside the face, level with it.
+        rig = Rig(side_grasp_snap=True)
+        rig.block = block
+        off = Pose((0.02, 0.455, 0.11), side_q)
+        rig.ee["right"] = off
+        out, st = rig.tick(off)
+        assert st["state"] == "snap_to_object"
+        g = rig.b.hands["right"].grasp_pose
+        assert np.allclose(out.ee_target["right"].p, np.array(g.p) - [0.0, 0.032, 0.0], atol=1e-9)
