@@ -198,6 +198,11 @@ class SyntheticParams(BaseModel):
     snap_lift_out_m: float = Field(
         0.10, gt=0, description="M2/M3: how far the person lifts the hand to get out of a snap that does not "
         "finish, m.")
+    snap_check: bool = Field(
+        False, description="M2/M3, opt-in (session 14, piloted, not in a study): once a plane snap (not a planned "
+        "target's) has set the block down, the person looks at it before letting go, as without support: a block "
+        "more than release_check_m beside or release_check_deg turned from where they mean it makes them lift out "
+        "of the snap and place it themselves. Off: they let go once the snap is done.")
     snap_release_s: float = Field(
         0.35, ge=0, description="M2/M3: after a surface snap engages, the person lets go this long after "
         "noticing it (they relax instead of fine-positioning), s.")
@@ -1016,6 +1021,27 @@ class SyntheticOperator(Operator):
                 self._zone = None
             self._begin_next_step(hs, t)
 
+    def _snap_misplaced(self, hs: _Hand, t: float) -> bool:
+        """Whether the block a plane snap has set down is, to the person, clearly off where they
+        mean to put it (``snap_check``): beyond the check they make before any release. A snap
+        onto a planned target (M3, highlighted) is not second-guessed here."""
+        p = self.params
+        if "highlight_target" in self._support.get(hs.name, {}):
+            return False
+        step = hs.step
+        bp = self._blocks.get(step.block) if step is not None and step.block else None
+        if bp is None or hs.target is None:
+            return False
+        r_t = hs.target.rotation
+        ang = math.degrees(min(_rot_angle(r_t @ m, bp.rotation) for m in _SYMS))
+        dp = hs.target.p - bp.p
+        off = float(np.hypot(dp[0], dp[1]))
+        if ang <= p.release_check_deg and off <= p.release_check_m:
+            return False
+        self._event(t, "snap_rejected", hand=hs.name, block=step.block, goal=step.goal_id,
+                    off_deg=round(ang, 2), off_m=round(off, 4))
+        return True
+
     def _adjust_before_release(self, hs: _Hand, t: float) -> bool:
         """Before letting go the person looks at the block in the gripper: if it is clearly
         off where they mean to put it (tilted, or beside the spot, because the robot did not
@@ -1239,6 +1265,13 @@ class SyntheticOperator(Operator):
                 # drop it, they lift the controller (which leaves the snap) and place it themselves.
                 hs.snap_seen_t = None
                 # A clear lift from where the hand is now (well past the snap's release height).
+                hs.phase = "approach" if hs.place_ee is not None else "lift"
+                self._move(hs, t, hs.p + _UP * p.snap_lift_out_m, hs.q)
+                return
+            elif t >= hs.snap_seen_t + p.snap_release_s and done and p.snap_check and self._snap_misplaced(hs, t):
+                # The plane snap set the block down clearly off where the person means it: they
+                # lift out of the snap (which then leaves the placement to them) and place it.
+                hs.snap_seen_t = None
                 hs.phase = "approach" if hs.place_ee is not None else "lift"
                 self._move(hs, t, hs.p + _UP * p.snap_lift_out_m, hs.q)
                 return

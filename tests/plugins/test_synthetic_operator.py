@@ -664,3 +664,69 @@ def test_a_failed_grasp_far_from_the_gripper_moves_the_waiting_hand_aside():
     n = len([e for e in op.events if e["event"] == "clear_way"])
     op._retry(left, 12.0, "grasp_failed")
     assert not right.aside and len([e for e in op.events if e["event"] == "clear_way"]) == n
+
+
+class PlaneSnapWorld(FakeWorld):
+    """A plane snap as the snap behaviors give it, but one that sets every block after the first
+    down ``shift_m`` off along +y: once a held block's bottom is within 4 cm of the table the EE
+    is driven there (the block resting on the table) and the support reports the snap done,
+    until the hand is lifted 5 cm above where it engaged (the override; no new snap for that
+    carry)."""
+
+    def __init__(self, *args, shift_m: float = 0.03, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.shift_m = shift_m
+        self.snap: dict[str, tuple[Pose, float] | None] = {h: None for h in HANDS}
+        self.overridden: dict[str, bool] = {h: False for h in HANDS}
+        self.placed = 0
+
+    def state(self) -> WorldState:
+        ws = super().state()
+        ws.behaviors = {h: ({"state": "snap_to_surface", "snap_done": True, "highlight_plane": True}
+                            if self.snap[h] is not None else {"state": "approach_surface"
+                                                               if self.grasped[h] else "free"}) for h in HANDS}
+        return ws
+
+    def step(self, out, retarget: Retarget) -> None:
+        held = dict(self.grasped)
+        super().step(out, retarget)
+        for h in HANDS:
+            if held[h] is not None and self.grasped[h] is None:  # let go
+                self.snap[h], self.overridden[h] = None, False
+                self.placed += 1
+                continue
+            name = self.grasped[h]
+            if name is None:
+                continue
+            hand_z = float(retarget.hand_to_ee(out.hands[h].pose).p[2])
+            if self.snap[h] is not None:
+                ee, z0 = self.snap[h]
+                if hand_z - z0 > 0.05:
+                    self.snap[h], self.overridden[h] = None, True
+                else:
+                    self.ee[h] = ee
+                    self.blocks[name] = ee.compose(self.offset[h])
+                continue
+            block = self.blocks[name]
+            if self.placed >= 1 and not self.overridden[h] and block.p[2] - HALF[2] < 0.04:
+                rest = Pose((block.p[0], block.p[1] + self.shift_m, HALF[2]), block.quaternion)
+                ee = rest.compose(self.offset[h].inverse())
+                self.snap[h] = (ee, hand_z)
+                self.ee[h] = ee
+                self.blocks[name] = rest
+
+
+def test_with_snap_check_the_person_lifts_out_of_a_plane_snap_that_set_the_block_down_off():
+    """snap_check: a plane snap sets blocks down 3 cm beside where the person means them. The
+    person sees it before letting go, lifts out of the snap and places the block themselves.
+    Without the check they let go where the snap put it."""
+    errs = {}
+    for check in (True, False):
+        op, world, outs = _run("snake", SyntheticParams(noise_scale=0.0, tremor_scale=0.0, snap_check=check),
+                               world_cls=PlaneSnapWorld)
+        assert outs[-1].done
+        rejected = [e for e in op.events if e["event"] == "snap_rejected"]
+        assert bool(rejected) == check
+        assert all(abs(e["off_m"] - 0.03) < 0.005 for e in rejected)
+        errs[check] = max(e_m for e_m, _ in _errors(op, world, "snake").values())
+    assert errs[True] < 0.01 and errs[False] > 0.025, errs
