@@ -117,6 +117,11 @@ class SnapParams(BaseModel):
         "line, m.")
     object_snap_xy_tol_m: float = Field(
         0.01, gt=0, description="... the horizontal distance from the grasp pose below which the fingers are lowered, m.")
+    plane_snap_min_overlap: float = Field(
+        0.0, ge=0, le=1, description="Opt-in (session 14, piloted, not in a study): a block's top face counts as the "
+        "plane under the held block only if their footprints overlap by at least this share of the smaller of the "
+        "two (a lintel over a leg's whole top: 1; a block carried past the edge of its neighbour: a sliver). 0: a "
+        "block whose centre lies within half its long side (+1 cm) of the held block's counts (session 13).")
     side_grasp_snap: bool = Field(
         False, description="Opt-in (session 14, piloted, not in a study): a hand that comes with its approach axis more "
         "than 60 degrees from straight down (a person taking a block from the side) is snapped to a side grasp: "
@@ -225,6 +230,57 @@ def _through_offset(user: Pose, d: np.ndarray, q: np.ndarray) -> Pose:
 
 def _pose(p: np.ndarray, r: np.ndarray) -> Pose:
     return Pose(tuple(float(v) for v in p), tuple(float(v) for v in quat_from_matrix(r)))  # type: ignore[arg-type]
+
+
+def _footprint(g: BlockGeometry) -> np.ndarray:
+    """The block's footprint on the table: the rectangle along its horizontal axes u and v,
+    counter-clockwise (4 x 2)."""
+    hu, hv = 0.5 * g.extent_along(g.u), 0.5 * g.extent_along(g.v)
+    c, u, v = g.c[:2], g.u[:2], g.v[:2]
+    return np.array([c - hu * u - hv * v, c + hu * u - hv * v, c + hu * u + hv * v, c - hu * u + hv * v])
+
+
+def _polygon_area(pts: np.ndarray) -> float:
+    if len(pts) < 3:
+        return 0.0
+    x, y = pts[:, 0], pts[:, 1]
+    return 0.5 * abs(float(x @ np.roll(y, -1) - y @ np.roll(x, -1)))
+
+
+def _clip_convex(subject: np.ndarray, clip: np.ndarray) -> np.ndarray:
+    """The intersection of two convex polygons (counter-clockwise), by clipping ``subject``
+    against each edge of ``clip`` in turn (Sutherland-Hodgman)."""
+    out = [p for p in subject]
+    n = len(clip)
+    for i in range(n):
+        a, b = clip[i], clip[(i + 1) % n]
+        edge = b - a
+
+        def inside(p, a=a, edge=edge) -> bool:
+            return float(edge[0] * (p[1] - a[1]) - edge[1] * (p[0] - a[0])) >= -1e-12
+
+        pts, out = out, []
+        for j in range(len(pts)):
+            cur, prev = pts[j], pts[j - 1]
+            if inside(cur):
+                if not inside(prev):
+                    out.append(_cross_point(prev, cur, a, b))
+                out.append(cur)
+            elif inside(prev):
+                out.append(_cross_point(prev, cur, a, b))
+        if not out:
+            break
+    return np.array(out).reshape(-1, 2)
+
+
+def _cross_point(p1: np.ndarray, p2: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Where the segment p1-p2 crosses the line through a and b."""
+    d, e = p2 - p1, b - a
+    den = float(d[0] * e[1] - d[1] * e[0])
+    if abs(den) < 1e-15:
+        return p1
+    t = float((a[0] - p1[0]) * e[1] - (a[1] - p1[1]) * e[0]) / den
+    return p1 + t * d
 
 
 def _level_rotation(r: np.ndarray) -> np.ndarray:
@@ -371,8 +427,14 @@ class SnapBehaviors:
             o = BlockGeometry(tb.pose, tuple(self.size))
             if o.top > g.bottom + 0.01:
                 continue
-            d = np.abs(o.c[:2] - g.c[:2])
-            if np.linalg.norm(d) < 0.5 * (o.extent_along(o.u) + 0.02) and o.top > best_z:
+            if self.params.plane_snap_min_overlap > 0:
+                a_g, a_o = _footprint(g), _footprint(o)
+                share = _polygon_area(_clip_convex(a_g, a_o)) / max(1e-12, min(_polygon_area(a_g), _polygon_area(a_o)))
+                under = share >= self.params.plane_snap_min_overlap
+            else:
+                d = np.abs(o.c[:2] - g.c[:2])
+                under = bool(np.linalg.norm(d) < 0.5 * (o.extent_along(o.u) + 0.02))
+            if under and o.top > best_z:
                 best_z, best_name, best_geo = o.top, name, o
         return best_z, best_name, best_geo
 

@@ -651,3 +651,24 @@ def test_side_grasp_snap_takes_a_standing_block_from_the_side_it_is_approached()
         assert st["state"] == "snap_to_object"
         g = rig.b.hands["right"].grasp_pose
         assert np.allclose(out.ee_target["right"].p, np.array(g.p) - [0.0, 0.032, 0.0], atol=1e-9)
+
+
+def test_plane_snap_min_overlap_ignores_a_neighbour_the_held_block_only_grazes():
+    def world_with(blocks):
+        obs = RobotObservation(ee={}, gripper_width_m={}, joints={}, grasped={}, blocks=blocks)
+        return WorldState(tick=0, t_s=0.0, robot=obs, blocks={n: TrackedBlock(p) for n, p in blocks.items()})
+
+    neighbour = Pose((0.0, 0.5, 0.015))  # lying, top face at 0.03 m
+    # Carried 4 cm beside it (a 1 cm strip of its 5 cm width over the neighbour), 2.5 cm up.
+    held = Pose((0.0, 0.54, 0.07))
+    leg = Pose((0.0, 0.5, 0.075), STAND)  # a standing leg, top face at 0.15 m
+    lintel = Pose((0.05, 0.5, 0.18))  # lying across it: the leg's whole top is under it
+    for share, want_graze in ((0.0, "b1"), (0.5, None)):
+        b = Rig(plane_snap_min_overlap=share).b
+        z, name, _ = b._support_plane(world_with({"b1": neighbour}), "b0", held)
+        assert name == want_graze and abs(z - (0.03 if want_graze else 0.0)) < 1e-9
+        z, name, _ = b._support_plane(world_with({"b1": leg}), "b0", lintel)
+        if share > 0:
+            assert name == "b1" and abs(z - 0.15) < 1e-9
+        else:  # the old rule: the leg's centre is 5 cm from the lintel's, more than 3.5 cm
+            assert name is None
