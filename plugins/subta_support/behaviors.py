@@ -118,10 +118,11 @@ class SnapParams(BaseModel):
     object_snap_xy_tol_m: float = Field(
         0.01, gt=0, description="... the horizontal distance from the grasp pose below which the fingers are lowered, m.")
     plane_snap_min_overlap: float = Field(
-        0.0, ge=0, le=1, description="Opt-in (session 14, piloted, not in a study): a block's top face counts as the "
-        "plane under the held block only if their footprints overlap by at least this share of the smaller of the "
-        "two (a lintel over a leg's whole top: 1; a block carried past the edge of its neighbour: a sliver). 0: a "
-        "block whose centre lies within half its long side (+1 cm) of the held block's counts (session 13).")
+        0.0, ge=0, le=1, description="Opt-in (session 14, piloted, not in a study): the plane under the held block is "
+        "the top face of the highest block whose footprint overlaps its own (or the table), and a plane snap is "
+        "offered only if that overlap is at least this share of the smaller footprint (a lintel over a leg's whole "
+        "top: 1; a block carried over the edge of its neighbour: a sliver, no snap). 0: a block whose centre lies "
+        "within half its long side (+1 cm) of the held block's is the plane (session 13).")
     side_grasp_snap: bool = Field(
         False, description="Opt-in (session 14, piloted, not in a study): a hand that comes with its approach axis more "
         "than 60 degrees from straight down (a person taking a block from the side) is snapped to a side grasp: "
@@ -417,10 +418,12 @@ class SnapBehaviors:
             return sum(probs[ACTIONS.index(a)] for a in PICK_ACTIONS) >= self.params.pick_threshold
         return False
 
-    def _support_plane(self, world: WorldState, held: str, block_pose: Pose) -> tuple[float, str | None, Any]:
-        """Highest plane under the held block: the table (z = 0) or a block's top face."""
+    def _support_plane(self, world: WorldState, held: str, block_pose: Pose) -> tuple[float | None, str | None, Any]:
+        """Highest plane under the held block: the table (z = 0) or a block's top face (None:
+        with ``plane_snap_min_overlap``, the highest block under it is under only a sliver)."""
         g = BlockGeometry(block_pose, tuple(self.size))
         best_z, best_name, best_geo = 0.0, None, None
+        best_share = 1.0
         for name, tb in world.blocks.items():
             if name == held:
                 continue
@@ -428,14 +431,21 @@ class SnapBehaviors:
             if o.top > g.bottom + 0.01:
                 continue
             if self.params.plane_snap_min_overlap > 0:
+                # Any block under part of the held one is in the way down; the highest of them is
+                # the plane, and if it is under only a sliver there is no plane to snap to.
                 a_g, a_o = _footprint(g), _footprint(o)
                 share = _polygon_area(_clip_convex(a_g, a_o)) / max(1e-12, min(_polygon_area(a_g), _polygon_area(a_o)))
-                under = share >= self.params.plane_snap_min_overlap
+                if share > 0.02 and o.top > best_z:
+                    best_z, best_name, best_geo = o.top, name, o
+                    best_share = share
+                continue
             else:
                 d = np.abs(o.c[:2] - g.c[:2])
                 under = bool(np.linalg.norm(d) < 0.5 * (o.extent_along(o.u) + 0.02))
             if under and o.top > best_z:
                 best_z, best_name, best_geo = o.top, name, o
+        if best_share < self.params.plane_snap_min_overlap:
+            return None, best_name, best_geo
         return best_z, best_name, best_geo
 
     def _supporting(self, world: WorldState) -> set[str]:
@@ -870,6 +880,8 @@ class SnapBehaviors:
         if tilt > p.level_tol_deg:
             return None
         plane_z, support, geo = self._support_plane(world, hs.block or "", block_now)
+        if plane_z is None:
+            return None  # over the edge of a block it cannot rest on: no plane to snap to
         g = BlockGeometry(block_now, tuple(self.size))
         gap = g.bottom - plane_z
         if gap < p.delta3_m:

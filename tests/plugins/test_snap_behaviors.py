@@ -663,10 +663,19 @@ def test_plane_snap_min_overlap_ignores_a_neighbour_the_held_block_only_grazes()
     held = Pose((0.0, 0.54, 0.07))
     leg = Pose((0.0, 0.5, 0.075), STAND)  # a standing leg, top face at 0.15 m
     lintel = Pose((0.05, 0.5, 0.18))  # lying across it: the leg's whole top is under it
-    for share, want_graze in ((0.0, "b1"), (0.5, None)):
+    for share in (0.0, 0.5):
         b = Rig(plane_snap_min_overlap=share).b
         z, name, _ = b._support_plane(world_with({"b1": neighbour}), "b0", held)
-        assert name == want_graze and abs(z - (0.03 if want_graze else 0.0)) < 1e-9
+        assert name == "b1"
+        if share > 0:
+            assert z is None  # grazed (a fifth of the footprint): no plane to snap to, not the table under it
+        else:
+            assert abs(z - 0.03) < 1e-9  # the old rule: snapped onto the neighbour's top
+        z, name, _ = b._support_plane(world_with({"b1": Pose((0.0, 0.6, 0.015))}), "b0", held)
+        if share > 0:
+            assert name is None and z == 0.0  # 1 cm clear of it: the table
+        else:
+            assert name == "b1"  # the old rule: its centre is within 8.5 cm
         z, name, _ = b._support_plane(world_with({"b1": leg}), "b0", lintel)
         if share > 0:
             assert name == "b1" and abs(z - 0.15) < 1e-9
