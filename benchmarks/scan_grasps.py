@@ -23,29 +23,15 @@ from __future__ import annotations
 
 import argparse
 import collections
-import json
 import math
 import sys
 from pathlib import Path
 
+from _recordings import BadRecord, missing_folder, read_events, study_sessions
+
 GRASP_KINDS = ("held another block", "empty, at the block", "empty, away from it")
 SNAP_ENDS = (("EE at grasp pose", "reached"), ("grasp pose not reached", "timed out"),
              ("block moved", "block moved"), ("override", "overridden"))
-
-
-class BadRecord(ValueError):
-    """A session's recording that cannot be read (named by file and line)."""
-
-
-def _events(sess: Path) -> list[dict]:
-    out = []
-    with open(sess / "events.jsonl") as fh:
-        for n, line in enumerate(fh, 1):
-            try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError as err:
-                raise BadRecord(f"{sess / 'events.jsonl'}:{n}: not an event ({err.msg})") from None
-    return out
 
 
 def _snap_end(cause: str) -> str:
@@ -59,7 +45,7 @@ def _scan_session(sess: Path, far_m: float) -> tuple[collections.Counter, collec
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    events = _events(sess)
+    events = read_events(sess)
     grasps: collections.Counter = collections.Counter()
     snaps: collections.Counter = collections.Counter()
     for i, e in enumerate(events):
@@ -94,34 +80,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--by-task", action="store_true")
     ap.add_argument("--far-m", type=float, default=0.05)
     args = ap.parse_args(argv)
-    for d in args.dirs:
-        if not d.is_dir():
-            print(f"scan_grasps: {d}: no such study folder", file=sys.stderr)
-            return 2
+    if missing_folder(args.dirs, "scan_grasps"):
+        return 2
     grasps: dict[tuple[str, str], collections.Counter] = collections.defaultdict(collections.Counter)
     snaps: dict[tuple[str, str], collections.Counter] = collections.defaultdict(collections.Counter)
     sessions: collections.Counter = collections.Counter()
-    seen = set()
-    for d in args.dirs:
-        for ev in sorted(d.glob("*/events.jsonl")):
-            sess = ev.parent
-            if sess.name in seen:
-                continue
-            seen.add(sess.name)
-            try:
-                with open(sess / "config.json") as fh:
-                    cfg = json.load(fh)
-            except (OSError, json.JSONDecodeError):
-                continue
-            key = (str(cfg.get("mode")), str(cfg.get("task")) if args.by_task else "all")
-            try:
-                g, s = _scan_session(sess, args.far_m)
-            except BadRecord as err:
-                print(f"scan_grasps: {err}", file=sys.stderr)
-                return 2
-            sessions[key] += 1
-            grasps[key] += g
-            snaps[key] += s
+    for sess, cfg in study_sessions(args.dirs):
+        key = (str(cfg.get("mode")), str(cfg.get("task")) if args.by_task else "all")
+        try:
+            g, s = _scan_session(sess, args.far_m)
+        except BadRecord as err:
+            print(f"scan_grasps: {err}", file=sys.stderr)
+            return 2
+        sessions[key] += 1
+        grasps[key] += g
+        snaps[key] += s
     print(f"Failed grasps (operator grasp_failed), by what the fingers held; 'away': the EE more than "
           f"{args.far_m * 100:.0f} cm from the meant block\n")
     print("| mode | task | sessions | failed grasps | " + " | ".join(GRASP_KINDS) + " |")

@@ -26,11 +26,12 @@ from __future__ import annotations
 
 import argparse
 import collections
-import json
 import math
 import statistics
 import sys
 from pathlib import Path
+
+from _recordings import BadRecord, missing_folder, read_events, study_sessions
 
 
 def _quantile(xs: list[float], q: float) -> float:
@@ -41,24 +42,13 @@ def _quantile(xs: list[float], q: float) -> float:
     return xs[k]
 
 
-class BadRecord(ValueError):
-    """A session's recording that cannot be read (named by file and line)."""
-
-
 def _scan_session(sess: Path, args: argparse.Namespace) -> list[tuple[float, float, bool]]:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    releases = []
-    with open(sess / "events.jsonl") as fh:
-        for n, line in enumerate(fh, 1):
-            try:
-                e = json.loads(line)
-            except json.JSONDecodeError as err:
-                raise BadRecord(f"{sess / 'events.jsonl'}:{n}: not an event ({err.msg})") from None
-            if e.get("type") == "behavior" and e.get("from") == "release_object" and e.get("to") == "free" \
-                    and e.get("cause") == "block released" and e.get("block"):
-                releases.append((int(e["tick"]), e["hand"], e["block"]))
+    releases = [(int(e["tick"]), e["hand"], e["block"]) for e in read_events(sess)
+                if e.get("type") == "behavior" and e.get("from") == "release_object" and e.get("to") == "free"
+                and e.get("cause") == "block released" and e.get("block")]
     if not releases:
         return []
     parts = sorted((sess / "log").glob("*.parquet"))
@@ -107,32 +97,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--after-s", type=float, default=1.5)
     ap.add_argument("--moved-m", type=float, default=0.01)
     args = ap.parse_args(argv)
-    for d in args.dirs:
-        if not d.is_dir():
-            print(f"scan_withdrawals: {d}: no such study folder", file=sys.stderr)
-            return 2
+    if missing_folder(args.dirs, "scan_withdrawals"):
+        return 2
     rows: dict[tuple[str, str], list[tuple[float, float, bool]]] = collections.defaultdict(list)
-    seen = set()
-    for d in args.dirs:
-        for ev in sorted(d.glob("*/events.jsonl")):
-            sess = ev.parent
-            if sess.name in seen:
-                continue
-            seen.add(sess.name)
-            try:
-                with open(sess / "config.json") as fh:
-                    cfg = json.load(fh)
-            except (OSError, json.JSONDecodeError):
-                continue
-            mode = str(cfg.get("mode"))
-            if mode == "m1":
-                continue
-            key = (mode, str(cfg.get("task")) if args.by_task else "all")
-            try:
-                rows[key] += _scan_session(sess, args)
-            except BadRecord as err:
-                print(f"scan_withdrawals: {err}", file=sys.stderr)
-                return 2
+    for sess, cfg in study_sessions(args.dirs):
+        mode = str(cfg.get("mode"))
+        if mode == "m1":
+            continue
+        key = (mode, str(cfg.get("task")) if args.by_task else "all")
+        try:
+            rows[key] += _scan_session(sess, args)
+        except BadRecord as err:
+            print(f"scan_withdrawals: {err}", file=sys.stderr)
+            return 2
     print(f"{'mode':5s} {'task':14s} {'releases':>8s} {'EE side med/p90 mm':>18s} {'>1cm':>5s} "
           f"{'cmd jump med/p90 mm':>19s} {'>1cm':>5s} {'block moved':>11s}")
     for (mode, task), xs in sorted(rows.items()):

@@ -224,6 +224,13 @@ def _rot_angle(a: np.ndarray, b: np.ndarray) -> float:
     return math.acos(min(1.0, max(-1.0, c)))
 
 
+def _seen_error(target: Pose, block: Pose) -> tuple[np.ndarray, float, np.ndarray]:
+    """How a block is off where the person means it: the box symmetry that brings the target
+    nearest the block, the angle left (deg), and the target's position minus the block's."""
+    r_t = target.rotation
+    s = min(_SYMS, key=lambda m: _rot_angle(r_t @ m, block.rotation))
+    return s, math.degrees(_rot_angle(r_t @ s, block.rotation)), target.p - block.p
+
 def _sym_angle(a: np.ndarray, b: np.ndarray) -> float:
     """Smallest rotation between two block orientations, over the box symmetries."""
     return min(_rot_angle(a @ s, b) for s in _SYMS)
@@ -1032,9 +1039,7 @@ class SyntheticOperator(Operator):
         bp = self._blocks.get(step.block) if step is not None and step.block else None
         if bp is None or hs.target is None:
             return False
-        r_t = hs.target.rotation
-        ang = math.degrees(min(_rot_angle(r_t @ m, bp.rotation) for m in _SYMS))
-        dp = hs.target.p - bp.p
+        _, ang, dp = _seen_error(hs.target, bp)
         off = float(np.hypot(dp[0], dp[1]))
         if ang <= p.release_check_deg and off <= p.release_check_m:
             return False
@@ -1051,11 +1056,8 @@ class SyntheticOperator(Operator):
         bp = self._blocks.get(step.block) if step is not None and step.block else None
         if bp is None or hs.target is None or hs.adjustments >= p.max_release_adjustments:
             return False
-        r_t = hs.target.rotation
-        s = min(_SYMS, key=lambda m: _rot_angle(r_t @ m, bp.rotation))
-        r_err = (r_t @ s) @ bp.rotation.T
-        ang = math.degrees(_rot_angle(r_t @ s, bp.rotation))
-        dp = hs.target.p - bp.p
+        s, ang, dp = _seen_error(hs.target, bp)
+        r_err = (hs.target.rotation @ s) @ bp.rotation.T
         gap = -float(dp[2])  # how far the block is still above where it should rest
         dp[2] = 0.0
         # A gap is judged on a block that has come to rest: one still coming down behind a

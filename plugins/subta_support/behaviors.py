@@ -435,15 +435,12 @@ class SnapBehaviors:
                 # the plane, and if it is under only a sliver there is no plane to snap to.
                 a_g, a_o = _footprint(g), _footprint(o)
                 share = _polygon_area(_clip_convex(a_g, a_o)) / max(1e-12, min(_polygon_area(a_g), _polygon_area(a_o)))
-                if share > 0.02 and o.top > best_z:
-                    best_z, best_name, best_geo = o.top, name, o
-                    best_share = share
-                continue
+                under = share > 0.02
             else:
-                d = np.abs(o.c[:2] - g.c[:2])
-                under = bool(np.linalg.norm(d) < 0.5 * (o.extent_along(o.u) + 0.02))
+                share = 1.0
+                under = bool(np.linalg.norm(o.c[:2] - g.c[:2]) < 0.5 * (o.extent_along(o.u) + 0.02))
             if under and o.top > best_z:
-                best_z, best_name, best_geo = o.top, name, o
+                best_z, best_name, best_geo, best_share = o.top, name, o, share
         if best_share < self.params.plane_snap_min_overlap:
             return None, best_name, best_geo
         return best_z, best_name, best_geo

@@ -375,16 +375,22 @@ def test_target_servo_moves_the_held_block_onto_its_target():
             assert off_mm < want_mm, off_mm
 
 
-def _snapped_grasp_then_carry(rig):
+def _snapped_grasp(rig):
     """A snapped grasp with the hand 1 cm beside and 3.2 cm above the grasp pose (so the
-    re-index offset is not zero), then the safe lift into approach_surface. Returns the hand."""
+    re-index offset is not zero), into align_with_surface. Returns the hand and the state."""
     hand = Pose((0.02, 0.51, 0.05), DOWN)
     rig.tick(Pose((0.0, 0.5, 0.2), DOWN))
     rig.tick(hand)
     rig.tick(hand)  # align_with_object
     rig.tick(hand, grip=True)
     rig.grasped["right"] = "b0"
-    rig.tick(hand, grip=True)  # align_with_surface, re-indexed
+    _, st = rig.tick(hand, grip=True)  # align_with_surface, re-indexed
+    return hand, st
+
+
+def _snapped_grasp_then_carry(rig):
+    """The snapped grasp above, then the safe lift into approach_surface. Returns the hand."""
+    _snapped_grasp(rig)
     up = Pose((0.02, 0.51, 0.05 + 0.06), DOWN)
     rig.tick(up, grip=True)  # unsnap_surface
     rig.ee["right"] = Pose((0.02, 0.50, 0.08), DOWN)
@@ -538,13 +544,7 @@ def test_release_roll_clear_keeps_the_gripper_turned_until_higher():
 
 def test_a_release_from_align_with_surface_lets_go_where_the_block_was_slid_to():
     rig = Rig()
-    hand = Pose((0.02, 0.51, 0.05), DOWN)
-    rig.tick(Pose((0.0, 0.5, 0.2), DOWN))
-    rig.tick(hand)
-    rig.tick(hand)  # align_with_object
-    rig.tick(hand, grip=True)
-    rig.grasped["right"] = "b0"
-    _, st = rig.tick(hand, grip=True)
+    _, st = _snapped_grasp(rig)
     assert st["state"] == "align_with_surface"
     grasp = rig.b.hands["right"].hold_pose
     slid = Pose((0.08, 0.47, 0.05), DOWN)  # on-plane: 6 cm along x, 4 cm back along y

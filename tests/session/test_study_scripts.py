@@ -127,3 +127,32 @@ def test_scan_grasps_sorts_hand_made_failed_grasps_and_snaps_and_names_bad_input
     (sess / "events.jsonl").write_text(json.dumps(events[0]) + "\n{broken\n")
     r = _run("scan_grasps.py", str(tmp_path / "study"))
     assert r.returncode == 2 and "events.jsonl:2: not an event" in r.stderr
+
+
+def test_compare_sessions_pairs_a_pilot_with_its_study_and_names_bad_input(tmp_path):
+    import json
+
+    r = _run("compare_sessions.py", "--pilot", str(tmp_path / "nowhere"), "--study", str(tmp_path))
+    assert r.returncode == 2 and "nowhere: no such study folder" in r.stderr
+
+    def session(root, seed, success, knocked, events):
+        sess = root / f"snake-m2-seed{seed}"
+        sess.mkdir(parents=True)
+        (sess / "config.json").write_text(json.dumps({"mode": "m2", "task": "snake"}))
+        (sess / "metrics.json").write_text(json.dumps({"success": success, "progress": 1.0 if success else 0.5,
+                                                       "knocked": [{"block": "b0"}] * knocked}))
+        (sess / "events.jsonl").write_text("".join(json.dumps({"event": e}) + "\n" for e in events))
+        return sess
+
+    pilot, study = tmp_path / "pilot", tmp_path / "study"
+    session(pilot, 0, True, 1, ["snap_rejected", "snap_rejected"])
+    session(study, 0, False, 3, ["grasp_failed"])
+    session(pilot, 1, True, 0, [])  # no pair in the study: left out
+    r = _run("compare_sessions.py", "--pilot", str(pilot), "--study", str(study))
+    assert r.returncode == 0, r.stderr
+    row = [[c.strip() for c in line.split("|")[1:-1]] for line in r.stdout.splitlines()
+           if line.startswith("| snake")][0]
+    assert row == ["snake", "M2", "1", "1 / 0", "1 / 0", "100 / 50 %", "1 / 3", "0 / 1", "2 / 0"]
+    (study / "snake-m2-seed0" / "events.jsonl").write_text('{"event": "grasp_failed"}\n{broken\n')
+    r = _run("compare_sessions.py", "--pilot", str(pilot), "--study", str(study))
+    assert r.returncode == 2 and "events.jsonl:2: not an event" in r.stderr

@@ -1,0 +1,55 @@
+"""What the scan scripts share: the sessions of study folders and their event logs.
+
+The scripts run as ``python benchmarks/scan_*.py``, so this folder is on their import path.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+
+class BadRecord(ValueError):
+    """A session's recording that cannot be read (named by file and line)."""
+
+
+def missing_folder(dirs: list[Path], tool: str) -> bool:
+    """Print which of ``dirs`` is not a folder (as ``tool``) and say whether one is missing."""
+    for d in dirs:
+        if not d.is_dir():
+            print(f"{tool}: {d}: no such study folder", file=sys.stderr)
+            return True
+    return False
+
+
+def study_sessions(dirs: list[Path]) -> Iterator[tuple[Path, dict]]:
+    """Every session folder of the study folders with its resolved config; a session whose
+    name came up in an earlier folder is skipped (folders are pooled), as is one without a
+    readable ``config.json``."""
+    seen = set()
+    for d in dirs:
+        for ev in sorted(d.glob("*/events.jsonl")):
+            sess = ev.parent
+            if sess.name in seen:
+                continue
+            seen.add(sess.name)
+            try:
+                with open(sess / "config.json") as fh:
+                    cfg = json.load(fh)
+            except (OSError, json.JSONDecodeError):
+                continue
+            yield sess, cfg
+
+
+def read_events(sess: Path) -> list[dict]:
+    """The session's ``events.jsonl``; a line that is not JSON raises BadRecord naming it."""
+    out = []
+    with open(sess / "events.jsonl") as fh:
+        for n, line in enumerate(fh, 1):
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError as err:
+                raise BadRecord(f"{sess / 'events.jsonl'}:{n}: not an event ({err.msg})") from None
+    return out
