@@ -30,18 +30,24 @@ class StudySpec:
     tasks_dirs: tuple[str, ...] = ()
 
 
-def _one(args: tuple) -> dict:
-    config, sets, task, mode, seed, out, tasks_dirs = args
+def _resolve(config: str | None, sets: tuple[str, ...], task: str, mode: str, seed: int, out: Path,
+             tasks_dirs: tuple[str, ...]):
+    """The resolved config of one session of a study (as ``subta run`` would resolve it)."""
     from subta.config.loader import load_config
-    from subta.plugins.manager import get_manager
-    from subta.session.runner import run_session
 
     mode_cfg = Path(__file__).resolve().parents[1] / "configs" / f"{mode}.yaml"
     base = config or (str(mode_cfg) if mode_cfg.exists() else None)
     overrides = {"task": task, "mode": mode, "seed": seed, "output": str(out)}
     if tasks_dirs:
         overrides["tasks_dirs"] = list(tasks_dirs)
-    rc = load_config(base, list(sets), overrides)
+    return load_config(base, list(sets), overrides)
+
+
+def _one(args: tuple) -> dict:
+    from subta.plugins.manager import get_manager
+    from subta.session.runner import run_session
+
+    rc = _resolve(*args)
     t0 = time.perf_counter()
     res = run_session(rc, get_manager())
     m = dict(res.metrics)
@@ -50,13 +56,115 @@ def _one(args: tuple) -> dict:
     return m
 
 
-def run_study(spec: StudySpec, jobs: int = 1, progress: bool = True) -> list[dict]:
-    """Run every (task, mode, seed); results are also appended to ``results.jsonl`` as they finish."""
+def _first_difference(a, b, path: str = "") -> str | None:
+    """The first key path where two JSON values differ (None if equal)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            if k not in a or k not in b:
+                return f"{path}{k}"
+            d = _first_difference(a[k], b[k], f"{path}{k}.")
+            if d is not None:
+                return d
+        return None
+    return None if a == b else path.rstrip(".") or "(whole config)"
+
+
+def _finished(args: tuple, earlier: dict[str, dict]) -> dict | None:
+    """A session of the study that an earlier run of it finished: its result line (from
+    ``earlier``, keyed by output folder, else rebuilt from its ``metrics.json``), or None
+    when it has to run (no metrics, or interrupted). A finished session recorded under
+    another config raises UserError naming the folder and the first field that differs."""
+    from subta.errors import UserError
+
+    out = Path(args[5])
+    mfile = out / "metrics.json"
+    if not mfile.is_file():
+        return None
+    try:
+        metrics = json.loads(mfile.read_text(encoding="utf-8"))
+        saved = json.loads((out / "config.json").read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return None  # a session cut off while writing: run it again
+    if not isinstance(metrics, dict) or metrics.get("end_reason") in (None, "interrupted"):
+        return None
+    now = _resolve(*args).config.model_dump(mode="json")
+    diff = _first_difference(saved, now)
+    if diff is not None:
+        raise UserError("this session was recorded with another config than the study's", file=str(out / "config.json"),
+                        field=diff,
+                        hint="resume with the same CONFIG and --set options, or give the study another --output")
+    line = earlier.get(str(out))
+    if line is None:
+        line = {k: v for k, v in metrics.items() if k != "per_block"}
+        line["output"] = str(out)
+    return line
+
+
+def _earlier_lines(path: Path) -> tuple[list[dict], int]:
+    """The readable result lines of an earlier run's ``results.jsonl`` and how many lines were
+    not (a process killed while writing leaves a cut-off last line)."""
+    good, bad = [], 0
+    if not path.is_file():
+        return good, bad
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if not line.strip():
+            continue
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:
+            bad += 1
+            continue
+        if isinstance(r, dict) and r.get("output"):
+            good.append(r)
+        else:
+            bad += 1
+    return good, bad
+
+
+def run_study(spec: StudySpec, jobs: int = 1, progress: bool = True, resume: bool = False) -> list[dict]:
+    """Run every (task, mode, seed); results are also appended to ``results.jsonl`` as they finish.
+
+    An output folder that already holds a study's ``results.jsonl`` is not overwritten:
+    without ``resume`` that is a UserError. With ``resume`` the sessions an earlier run
+    finished (``metrics.json`` written, not interrupted, the same resolved config) are kept
+    and only the others run; lines of the earlier ``results.jsonl`` for sessions outside
+    this study are kept too. The earlier file is first copied to ``results.jsonl.bak``.
+    """
+    from subta.errors import UserError
+
     spec.output.mkdir(parents=True, exist_ok=True)
     todo = [(spec.config, spec.sets, t, m, s, spec.output / f"{t}-{m}-seed{s}", spec.tasks_dirs)
             for m in spec.modes for t in spec.tasks for s in spec.seeds]
+    path = spec.output / "results.jsonl"
+    earlier, n_bad = _earlier_lines(path)
+    if not resume and (earlier or n_bad):
+        raise UserError(f"{spec.output} already holds a study ({len(earlier)} sessions in results.jsonl)",
+                        file=str(path), field="--output",
+                        hint="add --resume to finish it (finished sessions are kept), or give another --output")
     results: list[dict] = []
-    log = (spec.output / "results.jsonl").open("w", encoding="utf-8")
+    kept: list[dict] = []
+    if resume:
+        by_out = {r["output"]: r for r in earlier}
+        left = []
+        for args in todo:
+            line = _finished(args, by_out)
+            if line is None:
+                left.append(args)
+            else:
+                kept.append(line)
+        ours = {str(a[5]) for a in todo}
+        kept += [r for r in earlier if r["output"] not in ours]
+        if path.is_file():
+            (spec.output / "results.jsonl.bak").write_bytes(path.read_bytes())
+        if progress:
+            sys.stderr.write(f"  resuming {spec.output}: {len(todo) - len(left)} of {len(todo)} sessions finished "
+                             f"already, {len(left)} to run" + (f" ({n_bad} unreadable line(s) dropped)" if n_bad else "")
+                             + "\n")
+        todo = left
+    log = path.open("w", encoding="utf-8")
+    for r in kept:
+        log.write(json.dumps({k: v for k, v in r.items() if k != "per_block"}) + "\n")
+    log.flush()
     t0 = time.perf_counter()
 
     def report(m: dict) -> None:
@@ -81,8 +189,10 @@ def run_study(spec: StudySpec, jobs: int = 1, progress: bool = True) -> list[dic
                     report(f.result())
     finally:
         log.close()
-        if progress:
+        if progress and todo:
             sys.stderr.write("\n")
+    if kept:
+        return load_results(spec.output)  # with each kept session's per-block metrics read back
     return results
 
 

@@ -272,7 +272,7 @@ def cmd_study(args) -> int:
     seeds = tuple(range(args.first_seed, args.first_seed + args.seeds))
     spec = StudySpec(tasks, modes, seeds, args.config, tuple(args.set or []), Path(args.output),
                      tuple(args.tasks_dir or []))
-    results = run_study(spec, jobs=args.jobs)
+    results = run_study(spec, jobs=args.jobs, resume=args.resume)
     rows = summarise(results)
     md = study_markdown(results)
     (Path(args.output) / "table.md").write_text(md + "\n")
@@ -372,6 +372,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--jobs", type=int, default=1, help="parallel processes")
     r.add_argument("--output", default="runs/study", metavar="DIR")
     r.add_argument("--set", action="append", metavar="KEY=VALUE")
+    r.add_argument("--resume", action="store_true",
+                   help="finish an earlier run of the same study in --output: keep its finished sessions, run the rest")
     r.add_argument("--summarise", metavar="DIR", nargs="+",
                    help="print the tables of earlier studies from DIR/results.jsonl, one or more DIRs pooled "
                    "(runs nothing)")

@@ -66,6 +66,9 @@ class Session:
     def run(self, progress: Callable[[float, float, dict], None] | None = None) -> SessionResult:
         cfg, ctx = self.cfg, self.ctx
         self.out.mkdir(parents=True, exist_ok=True)
+        # A folder shows the metrics of the run its log is from: an earlier run's go (a run cut
+        # off now leaves none, which is how `subta study --resume` knows to run it again).
+        (self.out / "metrics.json").unlink(missing_ok=True)
         (self.out / "config.json").write_text(json.dumps(self.cfg.model_dump(mode="json"), indent=2))
         robot = self.built["robot"]
         operator = self.built["operator"]

@@ -159,3 +159,21 @@ def test_operator_sees_last_ticks_support_state(tmp_path):
     run_session(rc, get_manager(), operator_override=Watching(1))
     assert seen[0][1] == {}  # nothing before the first tick
     assert all(set(b) == {"left", "right"} and "state" in b["left"] for _, b in seen[1:])
+
+
+def test_a_session_removes_an_earlier_runs_metrics_when_it_starts(tmp_path):
+    """A folder never shows an earlier run's metrics beside a later run's log (a run killed
+    before its end leaves no metrics.json, which `subta study --resume` relies on)."""
+    rc = _rc(tmp_path, timeout=30.0)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "metrics.json").write_text('{"end_reason": "operator_done", "stale": true}')
+    seen = []
+
+    class Looks(RandomOperator):
+        def reset(self, ctx, first):
+            seen.append((out / "metrics.json").exists())
+
+    run_session(rc, get_manager(), operator_override=Looks(0, stop_at=5))
+    assert seen == [False]
+    assert "stale" not in json.loads((out / "metrics.json").read_text())
