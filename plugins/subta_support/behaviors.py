@@ -152,6 +152,11 @@ class SnapParams(BaseModel):
                                   "back: the gripper is symmetric), s.")
     lift_m: float = Field(0.05, gt=0, description="Safe lift height of Unsnap Surface.")
     contact_press_m: float = Field(0.002, ge=0, description="Snap to Surface aims this far into the plane to keep contact.")
+    block_press_m: float | None = Field(
+        None, ge=0, description="... and this far when the plane is a block's top face (a target whose bottom is "
+        "over 5 mm above the table, or a plane snap onto a block): the arm pressing a held block into the structure "
+        "under it turns and shifts that structure, the anchor included (docs/support.md). None: contact_press_m "
+        "(sessions up to 14), m.")
     grasp_depth_m: float = Field(0.012, description="Grasp point below the block's top face (fingertip depth).")
     grasp_follow_tilt_deg: float = Field(
         45.0, ge=0, le=90, description="Snap to Object tilts the grasp with a block whose top face is tilted by more "
@@ -832,6 +837,12 @@ class SnapBehaviors:
                     pos = pos + r_n[:, k] * sgn * pv
         return Pose(tuple(float(v) for v in pos), target.quaternion)
 
+    def _press(self, on_block: bool) -> float:
+        """How far Snap to Surface aims into the plane: ``block_press_m`` on a block's top face
+        (when set), else ``contact_press_m``."""
+        p = self.params
+        return p.block_press_m if on_block and p.block_press_m is not None else p.contact_press_m
+
     def _surface_snap(self, world: WorldState, hand: str, hs: HandState, block_now: Pose,
                       plan: dict | None) -> tuple[Pose, str, dict] | None:
         p = self.params
@@ -859,7 +870,9 @@ class SnapBehaviors:
                 best = max((target.compose(Pose.from_matrix(s, np.zeros(3))) for s in BOX_SYMMETRIES),
                            key=lambda c: float(np.trace(c.rotation.T @ block_now.rotation)))
                 best = self._clear_of_neighbours(world, hs.block, best)
-                lowered = Pose(tuple(best.p - np.array([0, 0, p.contact_press_m])), best.quaternion)
+                bottom = float(best.p[2] - np.abs(best.rotation[2, :]) @ (np.asarray(self.size, dtype=float) / 2))
+                press = self._press(bottom > 0.005)
+                lowered = Pose(tuple(best.p - np.array([0, 0, press])), best.quaternion)
                 hs.snap_node = node
                 return lowered, f"held block {d * 100:.1f} cm (horizontally) from the planned target", \
                     {"highlight_target": v, "highlight_plane": True}
@@ -890,7 +903,7 @@ class SnapBehaviors:
                 q = round((yaw - ref) / (math.pi / 2)) * (math.pi / 2)
                 r = rotation_z(ref + q - yaw) @ r
             half = float(np.abs(r[2, :]) @ (self.size / 2))
-            pos = np.array([block_now.p[0], block_now.p[1], plane_z + half - p.contact_press_m])
+            pos = np.array([block_now.p[0], block_now.p[1], plane_z + half - self._press(support is not None)])
             return _pose(pos, r), f"held block {gap * 100:.1f} cm above {'block ' + support if support else 'the table'} " \
                 "< delta3", {"highlight_plane": {"z_m": plane_z, "block": support}}
         return None
