@@ -681,3 +681,57 @@ def test_plane_snap_min_overlap_ignores_a_neighbour_the_held_block_only_grazes()
             assert name == "b1" and abs(z - 0.15) < 1e-9
         else:  # the old rule: the leg's centre is 5 cm from the lintel's, more than 3.5 cm
             assert name is None
+
+
+def _target_snap_block_z(target, **params):
+    """Where an M3 target snap puts the held block (its centre's height), once over the target."""
+    rig = Rig(mode="m3", plan={"next_target_pose": target, "next_target_block": "b0", "anchor_block": "b1"},
+              **params)
+    b = rig.b.hands["right"]
+    b.state, b.block = "approach_surface", "b0"
+    b.grasp_offset = Pose((0.0, 0.0, 0.018))
+    rig.grasped["right"] = "b0"
+    rig.ee["right"] = Pose((target[0] - 0.01, target[1] + 0.01, 0.3), DOWN)
+    hand = Pose((target[0] + 0.02, target[1] + 0.01, target[2] + 0.018 + 0.01), DOWN)
+    out, st = rig.tick(hand, grip=True)
+    assert st["state"] == "snap_to_surface"
+    rig.ee["right"] = Pose(tuple(out.ee_target["right"].p), out.ee_target["right"].quaternion)
+    out, st = rig.tick(hand, grip=True)
+    return float(out.ee_target["right"].compose(b.grasp_offset).p[2])
+
+
+def test_block_press_sets_a_block_onto_a_block_without_pressing_it_into_the_structure():
+    yaw = quat_from_rpy(0, 0, math.radians(95))
+    on_table = [0.25, 0.55, 0.015, *yaw]
+    on_block = [0.25, 0.55, 0.045, *yaw]  # lying on a lying block (its bottom 3 cm up)
+    # As before (block_press_m unset): 2 mm into the plane, the table or a block's top.
+    assert abs(_target_snap_block_z(on_table) - 0.013) < 1e-6
+    assert abs(_target_snap_block_z(on_block) - 0.043) < 1e-6
+    # block_press_m = 0: onto a block exactly at the target; onto the table still pressed.
+    assert abs(_target_snap_block_z(on_table, block_press_m=0.0) - 0.013) < 1e-6
+    assert abs(_target_snap_block_z(on_block, block_press_m=0.0) - 0.045) < 1e-6
+
+
+def test_block_press_applies_to_a_plane_snap_onto_a_block_and_not_onto_the_table():
+    below = Pose((0.2, 0.5, 0.015))  # a lying block; its top face at 0.03 m
+    for press, on_block_z in ((None, 0.045 - 0.002), (0.0, 0.045)):
+        rig = Rig(extra={"b1": below}, block_press_m=press)
+        hand = Pose((0.0, 0.5, 0.05), DOWN)
+        rig.tick(Pose((0.0, 0.5, 0.2), DOWN))
+        rig.tick(hand)
+        rig.tick(hand)
+        rig.tick(hand, grip=True)
+        rig.grasped["right"] = "b0"
+        rig.tick(hand, grip=True)
+        rig.tick(Pose((0.0, 0.5, 0.05 + 0.06), DOWN), grip=True)
+        rig.ee["right"] = Pose((0.0, 0.5, 0.08), DOWN)
+        rig.tick(Pose((0.0, 0.5, 0.2), DOWN), grip=True)
+        rig.block = Pose((0.2, 0.5, 0.1))
+        rig.tick(Pose((0.2, 0.5, 0.3), DOWN), grip=True)
+        out, st = rig.tick(Pose((0.2, 0.5, 0.018 + 0.06), DOWN), grip=True)  # 2.5 cm above b1's top
+        assert st["state"] == "snap_to_surface" and "above block b1" in rig.events[-1]["cause"]
+        block_at = out.ee_target["right"].compose(rig.b.hands["right"].grasp_offset)
+        assert abs(block_at.p[2] - on_block_z) < 1e-6
+    rig = Rig(block_press_m=0.0)
+    out = _carry_to_snap(rig)  # onto the table: still pressed
+    assert abs(out.ee_target["right"].compose(rig.b.hands["right"].grasp_offset).p[2] - 0.013) < 1e-6
