@@ -78,6 +78,12 @@ class SnapParams(BaseModel):
         0.0, ge=0, le=1, description="M3 (opt-in, session 9): while a target snap holds the block down (the EE within "
         "snap_done_m of its hold pose), each tick the hold pose moves by this share of the tracked block's horizontal "
         "offset from its target, closing the loop on the block instead of trusting the grasp-time offset (0: off).")
+    target_seat_s: float = Field(
+        0.0, ge=0, description="M3 (opt-in, session 15): a target snap presses the block into its surface (contact_press_m, "
+        "block_press_m) only until the EE has been within snap_done_m of its hold pose this long; then it holds the block "
+        "at the target's own height, on contact instead of pushing (an arm pushing a held block into the structure "
+        "for the second or so until the person lets go turns the blocks under it, the anchor too). 0: presses until "
+        "let go, s.")
     target_servo_max_m: float = Field(
         0.01, gt=0, description="... only while that offset is below this, m.")
     neighbour_gap_m: float = Field(
@@ -211,6 +217,9 @@ class HandState:
     released: tuple[str, np.ndarray, float] | None = None  # (block, hand position, time) of the last release
     prev_held: str | None = None  # the block held on the previous tick
     since_s: float = 0.0
+    snap_press_m: float = 0.0  # how far the current Snap to Surface aims into its surface
+    seat_since: float | None = None  # a target snap's EE within snap_done_m of its hold pose since (target_seat_s)
+    seated: bool = False  # ... and the press has been let off
     stall_best_m: float | None = None  # Snap to Surface: the EE's closest approach to its hold pose so far ...
     stall_since_s: float = 0.0  # ... and when it got there
     feedback: dict = field(default_factory=dict)
@@ -686,6 +695,7 @@ class SnapBehaviors:
                         hs.snap_hand_z = float(user.p[2])
                         hs.feedback.update(feedback)
                         hs.stall_best_m = None
+                        hs.seat_since, hs.seated = None, False
                         self._go(hs, hand, "snap_to_surface", why, t)
             if hs.state == "snap_to_surface":
                 assert hs.hold_pose is not None
@@ -709,6 +719,14 @@ class SnapBehaviors:
                         off[2] = 0.0
                         if float(np.linalg.norm(off)) < p.target_servo_max_m:
                             hs.hold_pose = _pose(hs.hold_pose.p + p.target_servo_gain * off, hs.hold_pose.rotation)
+                    if hs.snap_to_target and p.target_seat_s > 0 and not hs.seated and err < p.snap_done_m:
+                        # Seated: hold the block at the target's height, on contact, not pressing.
+                        if hs.seat_since is None:
+                            hs.seat_since = t
+                        elif t - hs.seat_since >= p.target_seat_s - 1e-9:
+                            hs.hold_pose = _pose(hs.hold_pose.p + np.array([0.0, 0.0, hs.snap_press_m]),
+                                                 hs.hold_pose.rotation)
+                            hs.seated = True
                     ee_out[hand] = hs.hold_pose
                     if hs.snap_to_target and p.target_snap_over_m > 0:
                         # Over the target first, then straight down: driving the held block
@@ -871,7 +889,7 @@ class SnapBehaviors:
                            key=lambda c: float(np.trace(c.rotation.T @ block_now.rotation)))
                 best = self._clear_of_neighbours(world, hs.block, best)
                 bottom = float(best.p[2] - np.abs(best.rotation[2, :]) @ (np.asarray(self.size, dtype=float) / 2))
-                press = self._press(bottom > 0.005)
+                press = hs.snap_press_m = self._press(bottom > 0.005)
                 lowered = Pose(tuple(best.p - np.array([0, 0, press])), best.quaternion)
                 hs.snap_node = node
                 return lowered, f"held block {d * 100:.1f} cm (horizontally) from the planned target", \
