@@ -735,3 +735,27 @@ def test_block_press_applies_to_a_plane_snap_onto_a_block_and_not_onto_the_table
     rig = Rig(block_press_m=0.0)
     out = _carry_to_snap(rig)  # onto the table: still pressed
     assert abs(out.ee_target["right"].compose(rig.b.hands["right"].grasp_offset).p[2] - 0.013) < 1e-6
+
+
+def test_target_seat_lets_off_the_press_once_the_block_has_been_held_down():
+    target = [0.25, 0.55, 0.045, *quat_from_rpy(0, 0, math.radians(95))]  # on a lying block
+    for seat, final_z in ((0.0, 0.043), (0.25, 0.045)):
+        rig = Rig(mode="m3", plan={"next_target_pose": target, "next_target_block": "b0", "anchor_block": "b1"},
+                  target_seat_s=seat)
+        b = rig.b.hands["right"]
+        b.state, b.block = "approach_surface", "b0"
+        b.grasp_offset = Pose((0.0, 0.0, 0.018))
+        rig.grasped["right"] = "b0"
+        rig.ee["right"] = Pose((0.24, 0.56, 0.3), DOWN)
+        hand = Pose((0.27, 0.56, 0.045 + 0.018 + 0.01), DOWN)
+        heights = []
+        for _ in range(12):  # the perfect robot: the EE is where it was commanded
+            out, st = rig.tick(hand, grip=True)
+            assert st["state"] == "snap_to_surface"
+            heights.append(round(float(out.ee_target["right"].compose(b.grasp_offset).p[2]), 6))
+        assert heights[1] == 0.043  # pressed 2 mm into the block below at first
+        assert heights[-1] == final_z
+        if seat:
+            # the EE is at its hold pose from the third tick on (it was commanded there on the
+            # second); 0.25 s (5 ticks) after that, at the target's own height
+            assert heights.index(0.045) == 2 + 5
