@@ -79,7 +79,7 @@ class SnapParams(BaseModel):
         "snap_done_m of its hold pose), each tick the hold pose moves by this share of the tracked block's horizontal "
         "offset from its target, closing the loop on the block instead of trusting the grasp-time offset (0: off).")
     target_seat_s: float = Field(
-        0.0, ge=0, description="M3 (opt-in, session 15): a target snap presses the block into its surface (contact_press_m, "
+        0.25, ge=0, description="M3 (session 15): a target snap presses the block into its surface (contact_press_m, "
         "block_press_m) only until the EE has been within snap_done_m of its hold pose this long; then it holds the block "
         "at the target's own height, on contact instead of pushing (an arm pushing a held block into the structure "
         "for the second or so until the person lets go turns the blocks under it, the anchor too). 0: presses until "
