@@ -156,3 +156,52 @@ def test_compare_sessions_pairs_a_pilot_with_its_study_and_names_bad_input(tmp_p
     (study / "snake-m2-seed0" / "events.jsonl").write_text('{"event": "grasp_failed"}\n{broken\n')
     r = _run("compare_sessions.py", "--pilot", str(pilot), "--study", str(study))
     assert r.returncode == 2 and "events.jsonl:2: not an event" in r.stderr
+
+
+def test_scan_anchor_sums_a_hand_made_anchors_turns_by_what_the_hands_did(tmp_path):
+    import json
+    import math
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    r = _run("scan_anchor.py", str(tmp_path / "nowhere"))
+    assert r.returncode == 2 and "nowhere: no such study folder" in r.stderr
+    sess = tmp_path / "study" / "arch-m3-seed0"
+    (sess / "log").mkdir(parents=True)
+    (sess / "config.json").write_text(json.dumps({"mode": "m3", "task": "arch"}))
+    (sess / "metrics.json").write_text(json.dumps({"success": True, "per_block": [
+        {"block": "b0", "anchor": True}, {"block": "b1", "anchor": False}]}))
+    (sess / "events.jsonl").write_text(json.dumps({"tick": 0, "t_s": 0.0, "type": "release", "hand": "right",
+                                                   "block": "b0"}) + "\n")
+    yaw = {12: 1, 13: 2, 14: 3, 20: 5, 21: 7, 25: 12, 27: 22}  # deg, held from then on
+    n, cols = 30, _tick_columns(30)
+    deg = 0.0
+    for i in range(n):
+        deg = yaw.get(i, deg)
+        half = math.radians(deg) / 2
+        for k, v in zip(("x", "y", "z", "qx", "qy", "qz", "qw"), (0.0, 0.5, 0.015, 0.0, 0.0, math.sin(half),
+                                                                   math.cos(half)), strict=True):
+            cols[f"block.b0.{k}"].append(v)
+        cols["right.behavior"].append("snap_to_surface" if 12 <= i <= 14 else "free")
+        cols["left.behavior"].append("approach_surface" if 24 <= i <= 26 else "free")
+        cols["left.grasped"].append("b1" if 24 <= i <= 26 else "")
+        cols["right.grasped"].append("b0" if i >= 27 else "")
+    pq.write_table(pa.table(cols), sess / "log" / "part-00000.parquet")
+    r = _run("scan_anchor.py", str(tmp_path / "study"))
+    assert r.returncode == 0, r.stderr
+    [row] = [[c.strip() for c in line.split("|")[1:-1]] for line in r.stdout.splitlines() if line.startswith("| M3")]
+    # sessions | all / small | setting | carrying | going for | free | net
+    assert row[2:] == ["1", "12 / 7", "3 / 3", "5 / 0", "0 / 0", "4 / 4", "22.00"]
+    (sess / "events.jsonl").write_text("{broken\n")
+    r = _run("scan_anchor.py", str(tmp_path / "study"))
+    assert r.returncode == 2 and "events.jsonl:1: not an event" in r.stderr
+
+
+def _tick_columns(n):
+    from collections import defaultdict
+
+    cols = defaultdict(list)
+    cols["tick"] = list(range(n))
+    cols["t_s"] = [0.05 * i for i in range(n)]
+    return cols
