@@ -84,6 +84,9 @@ class SnapParams(BaseModel):
         "at the target's own height, on contact instead of pushing (an arm pushing a held block into the structure "
         "for the second or so until the person lets go turns the blocks under it, the anchor too). 0: presses until "
         "let go, s.")
+    seat_plane_snaps: bool = Field(
+        False, description="(opt-in, session 15) target_seat_s also for the plane snaps (M2, and M3 where there is "
+        "no target): the press is let off once the block is seated.")
     target_servo_max_m: float = Field(
         0.01, gt=0, description="... only while that offset is below this, m.")
     neighbour_gap_m: float = Field(
@@ -719,7 +722,8 @@ class SnapBehaviors:
                         off[2] = 0.0
                         if float(np.linalg.norm(off)) < p.target_servo_max_m:
                             hs.hold_pose = _pose(hs.hold_pose.p + p.target_servo_gain * off, hs.hold_pose.rotation)
-                    if hs.snap_to_target and p.target_seat_s > 0 and not hs.seated and err < p.snap_done_m:
+                    if (hs.snap_to_target or p.seat_plane_snaps) and p.target_seat_s > 0 and not hs.seated \
+                            and err < p.snap_done_m:
                         # Seated: hold the block at the target's height, on contact, not pressing.
                         if hs.seat_since is None:
                             hs.seat_since = t
@@ -921,7 +925,8 @@ class SnapBehaviors:
                 q = round((yaw - ref) / (math.pi / 2)) * (math.pi / 2)
                 r = rotation_z(ref + q - yaw) @ r
             half = float(np.abs(r[2, :]) @ (self.size / 2))
-            pos = np.array([block_now.p[0], block_now.p[1], plane_z + half - self._press(support is not None)])
+            hs.snap_press_m = self._press(support is not None)
+            pos = np.array([block_now.p[0], block_now.p[1], plane_z + half - hs.snap_press_m])
             return _pose(pos, r), f"held block {gap * 100:.1f} cm above {'block ' + support if support else 'the table'} " \
                 "< delta3", {"highlight_plane": {"z_m": plane_z, "block": support}}
         return None

@@ -759,3 +759,16 @@ def test_target_seat_lets_off_the_press_once_the_block_has_been_held_down():
             # the EE is at its hold pose from the third tick on (it was commanded there on the
             # second); 0.25 s (5 ticks) after that, at the target's own height
             assert heights.index(0.045) == 2 + 5
+
+
+def test_seat_plane_snaps_lets_off_a_plane_snaps_press_too():
+    for seat_plane, final_z in ((False, 0.013), (True, 0.015)):
+        rig = Rig(seat_plane_snaps=seat_plane)
+        out = _carry_to_snap(rig)  # onto the table
+        off = rig.b.hands["right"].grasp_offset
+        assert abs(out.ee_target["right"].compose(off).p[2] - 0.013) < 1e-6  # pressed 2 mm at first
+        for _ in range(10):  # the perfect robot: the EE is at its hold from the next tick on
+            rig.ee["right"] = out.ee_target["right"]
+            out, st = rig.tick(Pose((0.2, 0.5, 0.018 + 0.03), DOWN), grip=True)
+            assert st["state"] == "snap_to_surface"
+        assert abs(out.ee_target["right"].compose(off).p[2] - final_z) < 1e-6
