@@ -205,3 +205,39 @@ def _tick_columns(n):
     cols["tick"] = list(range(n))
     cols["t_s"] = [0.05 * i for i in range(n)]
     return cols
+
+
+def test_scan_snap_holds_counts_a_hand_made_held_block_turning_in_its_snap(tmp_path):
+    import json
+    import math
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    r = _run("scan_snap_holds.py", str(tmp_path / "nowhere"))
+    assert r.returncode == 2 and "nowhere: no such study folder" in r.stderr
+    sess = tmp_path / "study" / "horse-m3-seed0"
+    (sess / "log").mkdir(parents=True)
+    (sess / "config.json").write_text(json.dumps({"mode": "m3", "task": "horse"}))
+    (sess / "events.jsonl").write_text("")
+    n = 20
+    yaw = {8: 1.0, 9: 6.0, 10: 6.5, 15: 30.0}  # deg; 8-12 held in a snap, 15 after the snap
+    cols = _tick_columns(n)
+    deg = 0.0
+    for i in range(n):
+        deg = yaw.get(i, deg)
+        half = math.radians(deg) / 2
+        for k, v in zip(("x", "y", "z", "qx", "qy", "qz", "qw"), (0.0, 0.5, 0.1, 0.0, 0.0, math.sin(half),
+                                                                   math.cos(half)), strict=True):
+            cols[f"block.b3.{k}"].append(v)
+        in_snap = 6 <= i <= 12
+        cols["right.behavior"].append("snap_to_surface" if in_snap else "approach_surface")
+        cols["right.grasped"].append("b3" if i <= 16 else "")
+        cols["left.behavior"].append("free")
+        cols["left.grasped"].append("")
+    pq.write_table(pa.table(cols), sess / "log" / "part-00000.parquet")
+    r = _run("scan_snap_holds.py", str(tmp_path / "study"))
+    assert r.returncode == 0, r.stderr
+    [row] = [[c.strip() for c in line.split("|")[1:-1]] for line in r.stdout.splitlines() if line.startswith("| M3")]
+    # sessions | hold ticks (7-12) | turned > 3 deg (tick 9 only) | sessions with any | largest
+    assert row[2:] == ["1", "6", "1", "1", "5.0"]
