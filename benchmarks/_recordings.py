@@ -53,3 +53,28 @@ def read_events(sess: Path) -> list[dict]:
             except json.JSONDecodeError as err:
                 raise BadRecord(f"{sess / 'events.jsonl'}:{n}: not an event ({err.msg})") from None
     return out
+
+
+def read_log_rows(sess: Path, columns: list[str]) -> list[dict]:
+    """The session's tick log (`log/*.parquet`) as one dict per tick, with only those of
+    ``columns`` the log has (reading only what is needed keeps a study's scan quick);
+    [] without a log."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    parts = sorted((sess / "log").glob("*.parquet"))
+    if not parts:
+        return []
+    names = set(pq.read_schema(parts[0]).names)
+    cols = [c for c in columns if c in names]
+    return pa.concat_tables([pq.read_table(p, columns=cols) for p in parts], promote_options="default").to_pylist()
+
+
+POSE_FIELDS = ("x", "y", "z", "qx", "qy", "qz", "qw")
+
+
+def block_pose(row: dict, block: str):
+    """Block ``block``'s simulated pose on a tick row of the log (``block.<name>.x`` ... ``.qw``)."""
+    from subta.geometry import Pose
+
+    return Pose(tuple(row[f"block.{block}.{a}"] for a in "xyz"), tuple(row[f"block.{block}.q{a}"] for a in "xyzw"))

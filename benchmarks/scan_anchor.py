@@ -31,11 +31,10 @@ import statistics
 import sys
 from pathlib import Path
 
-from _recordings import BadRecord, missing_folder, read_events, study_sessions
+from _recordings import POSE_FIELDS, BadRecord, block_pose, missing_folder, read_events, read_log_rows, study_sessions
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from subta.geometry import Pose  # noqa: E402
 from subta.metrics import box_angle_deg  # noqa: E402
 
 KINDS = ("setting a block down", "carrying a block", "going for a block", "hands free")
@@ -55,15 +54,8 @@ def _kind(row: dict) -> str:
     return KINDS[3]
 
 
-def _pose(row: dict, b: str) -> Pose:
-    return Pose(tuple(row[f"block.{b}.{a}"] for a in "xyz"), tuple(row[f"block.{b}.q{a}"] for a in "xyzw"))
-
-
 def _scan_session(sess: Path) -> tuple[collections.Counter, collections.Counter, float] | None:
     """(turn per kind, small turns per kind, net turn) of the session's anchor; None without one."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
     mfile = sess / "metrics.json"
     try:
         metrics = json.loads(mfile.read_text(encoding="utf-8"))
@@ -75,23 +67,19 @@ def _scan_session(sess: Path) -> tuple[collections.Counter, collections.Counter,
     if anchor is None:
         return None
     rel = [int(e["tick"]) for e in read_events(sess) if e.get("type") == "release" and e.get("block") == anchor]
-    parts = sorted((sess / "log").glob("*.parquet"))
-    if not rel or not parts:
+    if not rel:
         return None
-    names = set(pq.read_schema(parts[0]).names)
-    want = ["tick", *(f"block.{anchor}.{a}" for a in ("x", "y", "z", "qx", "qy", "qz", "qw")),
-            *(f"{h}.{c}" for h in HANDS for c in ("behavior", "grasped"))]
-    if f"block.{anchor}.x" not in names:
+    d = read_log_rows(sess, ["tick", *(f"block.{anchor}.{a}" for a in POSE_FIELDS),
+                             *(f"{h}.{c}" for h in HANDS for c in ("behavior", "grasped"))])
+    if not d or f"block.{anchor}.x" not in d[0]:
         return None
-    cols = [c for c in want if c in names]
-    d = pa.concat_tables([pq.read_table(p, columns=cols) for p in parts], promote_options="default").to_pylist()
     turns: collections.Counter = collections.Counter()
     small: collections.Counter = collections.Counter()
     prev, first_pose, last_pose = None, None, None
     for row in d:
         if int(row["tick"]) < rel[0] + 10:
             continue
-        pose = _pose(row, anchor)
+        pose = block_pose(row, anchor)
         if first_pose is None and int(row["tick"]) >= rel[-1] + 10:
             first_pose = pose
         held = any(row.get(f"{h}.grasped") == anchor for h in HANDS)

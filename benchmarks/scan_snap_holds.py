@@ -18,11 +18,10 @@ import collections
 import sys
 from pathlib import Path
 
-from _recordings import missing_folder, study_sessions
+from _recordings import POSE_FIELDS, block_pose, missing_folder, read_log_rows, study_sessions
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from subta.geometry import Pose  # noqa: E402
 from subta.metrics import box_angle_deg  # noqa: E402
 
 HANDS = ("left", "right")
@@ -30,27 +29,24 @@ HANDS = ("left", "right")
 
 def _scan_session(sess: Path, deg: float) -> tuple[int, int, float]:
     """(hold ticks, ticks turned more than ``deg``, largest turn) of one session."""
-    import pyarrow as pa
     import pyarrow.parquet as pq
 
     parts = sorted((sess / "log").glob("*.parquet"))
     if not parts:
         return 0, 0, 0.0
-    names = pq.read_schema(parts[0]).names
-    blocks = sorted({c.split(".")[1] for c in names if c.startswith("block.") and c.endswith(".x")})
-    cols = ["tick", *(f"{h}.{c}" for h in HANDS for c in ("behavior", "grasped")),
-            *(f"block.{b}.{a}" for b in blocks for a in ("x", "y", "z", "qx", "qy", "qz", "qw"))]
-    cols = [c for c in cols if c in names]
-    rows = pa.concat_tables([pq.read_table(p, columns=cols) for p in parts], promote_options="default").to_pylist()
+    blocks = sorted({c.split(".")[1] for c in pq.read_schema(parts[0]).names
+                     if c.startswith("block.") and c.endswith(".x")})
+    rows = read_log_rows(sess, ["tick", *(f"{h}.{c}" for h in HANDS for c in ("behavior", "grasped")),
+                                *(f"block.{b}.{a}" for b in blocks for a in POSE_FIELDS)])
     holds, turned, most = 0, 0, 0.0
-    prev: dict[str, tuple[str, Pose]] = {}
+    prev: dict[str, tuple[str, object]] = {}
     for r in rows:
         for h in HANDS:
             b = r.get(f"{h}.grasped")
             if r.get(f"{h}.behavior") != "snap_to_surface" or not b or r.get(f"block.{b}.x") is None:
                 prev.pop(h, None)
                 continue
-            pose = Pose(tuple(r[f"block.{b}.{a}"] for a in "xyz"), tuple(r[f"block.{b}.q{a}"] for a in "xyzw"))
+            pose = block_pose(r, b)
             last = prev.get(h)
             if last is not None and last[0] == b:
                 a = box_angle_deg(last[1], pose)

@@ -892,8 +892,7 @@ class SnapBehaviors:
                 best = max((target.compose(Pose.from_matrix(s, np.zeros(3))) for s in BOX_SYMMETRIES),
                            key=lambda c: float(np.trace(c.rotation.T @ block_now.rotation)))
                 best = self._clear_of_neighbours(world, hs.block, best)
-                bottom = float(best.p[2] - np.abs(best.rotation[2, :]) @ (np.asarray(self.size, dtype=float) / 2))
-                press = hs.snap_press_m = self._press(bottom > 0.005)
+                press = hs.snap_press_m = self._press(BlockGeometry(best, tuple(self.size)).bottom > 0.005)
                 lowered = Pose(tuple(best.p - np.array([0, 0, press])), best.quaternion)
                 hs.snap_node = node
                 return lowered, f"held block {d * 100:.1f} cm (horizontally) from the planned target", \

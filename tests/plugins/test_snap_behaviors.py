@@ -273,8 +273,9 @@ def test_m3_approach_outlasts_a_flickering_pick_estimate():
     assert states == ["approach_object"] * 7
 
 
-def _carry_to_snap(rig):
-    """Grasp b0 with the right hand, lift it out and bring it 3 cm above the table: Snap to Surface."""
+def _carry_to_snap(rig, hand_z=0.018 + 0.03):
+    """Grasp b0 with the right hand, lift it out and bring it down to ``hand_z`` (by default its
+    bottom 3 cm above the table): Snap to Surface."""
     hand = Pose((0.0, 0.5, 0.05), DOWN)
     rig.tick(Pose((0.0, 0.5, 0.2), DOWN))
     rig.tick(hand)
@@ -287,7 +288,7 @@ def _carry_to_snap(rig):
     rig.tick(Pose((0.0, 0.5, 0.2), DOWN), grip=True)
     rig.block = Pose((0.2, 0.5, 0.1))
     rig.tick(Pose((0.2, 0.5, 0.3), DOWN), grip=True)
-    out, st = rig.tick(Pose((0.2, 0.5, 0.018 + 0.03), DOWN), grip=True)
+    out, st = rig.tick(Pose((0.2, 0.5, hand_z), DOWN), grip=True)
     assert st["state"] == "snap_to_surface"
     return out
 
@@ -716,20 +717,8 @@ def test_block_press_applies_to_a_plane_snap_onto_a_block_and_not_onto_the_table
     below = Pose((0.2, 0.5, 0.015))  # a lying block; its top face at 0.03 m
     for press, on_block_z in ((None, 0.045 - 0.002), (0.0, 0.045)):
         rig = Rig(extra={"b1": below}, block_press_m=press)
-        hand = Pose((0.0, 0.5, 0.05), DOWN)
-        rig.tick(Pose((0.0, 0.5, 0.2), DOWN))
-        rig.tick(hand)
-        rig.tick(hand)
-        rig.tick(hand, grip=True)
-        rig.grasped["right"] = "b0"
-        rig.tick(hand, grip=True)
-        rig.tick(Pose((0.0, 0.5, 0.05 + 0.06), DOWN), grip=True)
-        rig.ee["right"] = Pose((0.0, 0.5, 0.08), DOWN)
-        rig.tick(Pose((0.0, 0.5, 0.2), DOWN), grip=True)
-        rig.block = Pose((0.2, 0.5, 0.1))
-        rig.tick(Pose((0.2, 0.5, 0.3), DOWN), grip=True)
-        out, st = rig.tick(Pose((0.2, 0.5, 0.018 + 0.06), DOWN), grip=True)  # 2.5 cm above b1's top
-        assert st["state"] == "snap_to_surface" and "above block b1" in rig.events[-1]["cause"]
+        out = _carry_to_snap(rig, hand_z=0.018 + 0.06)  # 2.5 cm above b1's top
+        assert "above block b1" in rig.events[-1]["cause"]
         block_at = out.ee_target["right"].compose(rig.b.hands["right"].grasp_offset)
         assert abs(block_at.p[2] - on_block_z) < 1e-6
     rig = Rig(block_press_m=0.0)

@@ -160,16 +160,13 @@ def test_compare_sessions_pairs_a_pilot_with_its_study_and_names_bad_input(tmp_p
 
 def test_scan_anchor_sums_a_hand_made_anchors_turns_by_what_the_hands_did(tmp_path):
     import json
-    import math
 
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     r = _run("scan_anchor.py", str(tmp_path / "nowhere"))
     assert r.returncode == 2 and "nowhere: no such study folder" in r.stderr
-    sess = tmp_path / "study" / "arch-m3-seed0"
-    (sess / "log").mkdir(parents=True)
-    (sess / "config.json").write_text(json.dumps({"mode": "m3", "task": "arch"}))
+    sess = _session_folder(tmp_path, "arch", "m3")
     (sess / "metrics.json").write_text(json.dumps({"success": True, "per_block": [
         {"block": "b0", "anchor": True}, {"block": "b1", "anchor": False}]}))
     (sess / "events.jsonl").write_text(json.dumps({"tick": 0, "t_s": 0.0, "type": "release", "hand": "right",
@@ -179,10 +176,7 @@ def test_scan_anchor_sums_a_hand_made_anchors_turns_by_what_the_hands_did(tmp_pa
     deg = 0.0
     for i in range(n):
         deg = yaw.get(i, deg)
-        half = math.radians(deg) / 2
-        for k, v in zip(("x", "y", "z", "qx", "qy", "qz", "qw"), (0.0, 0.5, 0.015, 0.0, 0.0, math.sin(half),
-                                                                   math.cos(half)), strict=True):
-            cols[f"block.b0.{k}"].append(v)
+        _put_yawed_block(cols, "b0", 0.015, deg)
         cols["right.behavior"].append("snap_to_surface" if 12 <= i <= 14 else "free")
         cols["left.behavior"].append("approach_surface" if 24 <= i <= 26 else "free")
         cols["left.grasped"].append("b1" if 24 <= i <= 26 else "")
@@ -199,6 +193,7 @@ def test_scan_anchor_sums_a_hand_made_anchors_turns_by_what_the_hands_did(tmp_pa
 
 
 def _tick_columns(n):
+    """Columns of a hand-made tick log: tick and time filled in, the rest appended per tick."""
     from collections import defaultdict
 
     cols = defaultdict(list)
@@ -207,18 +202,34 @@ def _tick_columns(n):
     return cols
 
 
-def test_scan_snap_holds_counts_a_hand_made_held_block_turning_in_its_snap(tmp_path):
-    import json
+def _put_yawed_block(cols, block, z, yaw_deg):
+    """Append one tick of ``block`` at (0, 0.5, z), turned ``yaw_deg`` about z."""
     import math
+
+    half = math.radians(yaw_deg) / 2
+    for k, v in zip(("x", "y", "z", "qx", "qy", "qz", "qw"), (0.0, 0.5, z, 0.0, 0.0, math.sin(half), math.cos(half)),
+                    strict=True):
+        cols[f"block.{block}.{k}"].append(v)
+
+
+def _session_folder(tmp_path, task, mode):
+    """An empty session folder of a study in ``tmp_path / "study"``, with its config.json."""
+    import json
+
+    sess = tmp_path / "study" / f"{task}-{mode}-seed0"
+    (sess / "log").mkdir(parents=True)
+    (sess / "config.json").write_text(json.dumps({"mode": mode, "task": task}))
+    return sess
+
+
+def test_scan_snap_holds_counts_a_hand_made_held_block_turning_in_its_snap(tmp_path):
 
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     r = _run("scan_snap_holds.py", str(tmp_path / "nowhere"))
     assert r.returncode == 2 and "nowhere: no such study folder" in r.stderr
-    sess = tmp_path / "study" / "horse-m3-seed0"
-    (sess / "log").mkdir(parents=True)
-    (sess / "config.json").write_text(json.dumps({"mode": "m3", "task": "horse"}))
+    sess = _session_folder(tmp_path, "horse", "m3")
     (sess / "events.jsonl").write_text("")
     n = 20
     yaw = {8: 1.0, 9: 6.0, 10: 6.5, 15: 30.0}  # deg; 8-12 held in a snap, 15 after the snap
@@ -226,10 +237,7 @@ def test_scan_snap_holds_counts_a_hand_made_held_block_turning_in_its_snap(tmp_p
     deg = 0.0
     for i in range(n):
         deg = yaw.get(i, deg)
-        half = math.radians(deg) / 2
-        for k, v in zip(("x", "y", "z", "qx", "qy", "qz", "qw"), (0.0, 0.5, 0.1, 0.0, 0.0, math.sin(half),
-                                                                   math.cos(half)), strict=True):
-            cols[f"block.b3.{k}"].append(v)
+        _put_yawed_block(cols, "b3", 0.1, deg)
         in_snap = 6 <= i <= 12
         cols["right.behavior"].append("snap_to_surface" if in_snap else "approach_surface")
         cols["right.grasped"].append("b3" if i <= 16 else "")
