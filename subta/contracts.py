@@ -78,6 +78,10 @@ class RobotCommand:
 
     ee_target: dict[str, Pose]
     gripper_closed: dict[str, bool]
+    # hand -> EE poses that serve as well as ee_target[hand] (the block in the gripper looks the
+    # same there: a box is symmetric). A backend may drive to one of them instead when it
+    # reaches that one more easily, and says which in its next observation's ee_choice.
+    ee_equivalents: dict[str, list[Pose]] = field(default_factory=dict)
 
 
 @dataclass
@@ -89,6 +93,9 @@ class RobotObservation:
     joints: dict[str, list[float]]
     grasped: dict[str, str | None]  # hand -> block name held by real finger contact, if any
     blocks: dict[str, Pose] = field(default_factory=dict)  # simulator ground truth; {} on hardware
+    # hand -> which pose the last command that offered ee_equivalents was driven to: 0 its
+    # ee_target, k its k-th equivalent. {} where none was offered (or the backend ignores them).
+    ee_choice: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass

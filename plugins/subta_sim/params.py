@@ -112,6 +112,16 @@ class PybulletParams(BaseModel):
         "clearance guard shortened an arm's move (its elbow against the table or the other arm), the restarts' "
         "solves are tried, and the arm moves over to one if it reaches the target (within ik_restart_residual_m) and "
         "is clear (0: never). At most once per second per arm.")
+    ee_equivalents: bool = Field(
+        True, description="dls: where a command offers equivalent EE targets (a snap holding a symmetric block, "
+        "RobotCommand.ee_equivalents), the arm drives to the first one the joint-limited IK reaches from where it "
+        "is; off: always to the commanded one.")
+    ik_restart_unwinds_held: bool = Field(
+        True, description="dls: a restart may move the arm over to a branch with joint 7 (the wrist's roll) turned "
+        "more than half a turn from where it is while the gripper is closed. Off (session 16, opt-in): not while "
+        "closed, nor while the open fingers are still around the block just let go (flip_release_clearance_m); "
+        "the arm stays at the joint limit as a real arm's controller would, instead of unwinding the wrist "
+        "nearly a full turn with a block in hand (which swings the block through whatever is near).")
     ik_restart_wrist_turn: bool = Field(
         True, description="dls: the restarts also solve from the rest posture with joint 7 turned half a turn (the "
         "wrist the other way round); the residual restart takes the closer of the two, a posture clear of the table "

@@ -101,6 +101,7 @@ class PybulletRobot(Robot):
             params = PybulletParams.model_validate(params)
         self.params: PybulletParams = params
         self.safety_counts: dict[str, int] = {k: 0 for k in SAFETY_KEYS}
+        self._ee_choice: dict[str, int] = {}  # hand -> the equivalent the last command was driven to
         self._p: Any = None
         self._cid: int | None = None
         self._kin_cid: int | None = None
@@ -142,6 +143,7 @@ class PybulletRobot(Robot):
         self._arms_last_over = None
         self._period = 1.0 / float(ctx.rate_hz) if ctx.rate_hz else 0.05
         self.safety_counts = {k: 0 for k in SAFETY_KEYS}
+        self._ee_choice: dict[str, int] = {}
         self.sim_time_s = 0.0
         kw = {"physicsClientId": cid}
         p.resetSimulation(**kw)
@@ -333,7 +335,11 @@ class PybulletRobot(Robot):
             if arm.released is not None:
                 self._forget_released_when_clear(arm)
             pose = cmd.ee_target.get(hand) if cmd.ee_target else None
+            self._ee_choice.pop(hand, None)
             if pose is not None:
+                alts = cmd.ee_equivalents.get(hand) if cmd.ee_equivalents else None
+                if alts and prm.ee_equivalents and prm.ik_solver == "dls":
+                    pose, self._ee_choice[hand] = self._choose_equivalent(arm, [pose, *alts])
                 pose = self._choose_flip(arm, pose)
                 pos, q = self._limit_target(arm, pose)
                 arm.target_p, arm.target_q = pos, q
@@ -405,7 +411,7 @@ class PybulletRobot(Robot):
                 arm.ik_goal = q_sol
             return q_sol, at_limit
         if prm.ik_restart_residual_m > 0 and resid > prm.ik_restart_residual_m:
-            good = [c for c in self._restart_solves(arm, pos, q, rest) if c[1] < 0.5 * resid]
+            good = [c for c in self._restart_solves(arm, pos, q, rest) if c[1] < 0.5 * resid and self._may_move_to(arm, c[0])]
             if good:
                 # The closest of those, one that is clear of the table and the other arm first.
                 q_alt, r_alt, lim_alt = min(good, key=lambda c: (not self._clear_with(arm, c[0]), c[1]))
@@ -419,11 +425,43 @@ class PybulletRobot(Robot):
             arm.blocked_restart_at = self.sim_time_s
             for q_alt, r_alt, lim_alt in self._restart_solves(arm, pos, q, rest):
                 if (r_alt <= prm.ik_restart_residual_m and float(np.max(np.abs(q_alt - arm.q_cmd))) > 0.3
-                        and self._clear_with(arm, q_alt)):
+                        and self._may_move_to(arm, q_alt) and self._clear_with(arm, q_alt)):
                     self.safety_counts["ik_restart_blocked"] = self.safety_counts.get("ik_restart_blocked", 0) + 1
                     arm.ik_goal = q_alt
                     return q_alt, lim_alt
         return q_sol, at_limit
+
+    def _choose_equivalent(self, arm: _Arm, cands: list[Pose]) -> tuple[Pose, int]:
+        """The first of equivalent EE targets that the joint-limited IK reaches from where the arm
+        is (within ``ik_restart_residual_m``), and its index; the first one when none does. The
+        caller orders them (the commanded one first): an equivalent is taken only where the
+        commanded one would need the arm to move over to another branch (a wrist unwinding)."""
+        prm = self.params
+        for k, c in enumerate(cands):
+            q = np.asarray(c.quaternion, dtype=float)
+            if arm.flipped:
+                q = quat_multiply(q, _FLIP)
+            pos = np.asarray(c.position, dtype=float)
+            if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(q))):
+                continue
+            _, resid, _ = self._solve_ik(arm, pos, q, arm.q_cmd, rest=self._rest_for(arm, pos),
+                                         iterations=3 * prm.ik_iterations)
+            if resid <= prm.ik_restart_residual_m:
+                if k:
+                    self.safety_counts["ee_equivalent"] = self.safety_counts.get("ee_equivalent", 0) + 1
+                return c, k
+        return cands[0], 0
+
+    def _may_move_to(self, arm: _Arm, q_alt: np.ndarray) -> bool:
+        """Whether a restart may take the arm over to ``q_alt``: not, with ``ik_restart_unwinds_held`` off,
+        to one with the wrist turned more than half a turn while the gripper is closed or its open
+        fingers are still around the block just let go."""
+        if self.params.ik_restart_unwinds_held or not (arm.closed or arm.released is not None):
+            return True
+        if abs(float(q_alt[6]) - float(arm.q_cmd[6])) <= math.pi:
+            return True
+        self.safety_counts["ik_unwind_refused"] = self.safety_counts.get("ik_unwind_refused", 0) + 1
+        return False
 
     def _restart_solves(self, arm: _Arm, pos: np.ndarray, q: np.ndarray,
                         rest: np.ndarray) -> list[tuple[np.ndarray, float, bool]]:
@@ -1037,7 +1075,8 @@ class PybulletRobot(Robot):
         for name, bid in self._blocks.items():
             bp, bq = p.getBasePositionAndOrientation(bid, physicsClientId=cid)
             blocks[name] = Pose(bp, bq)  # pybullet gives tuples of Python floats
-        return RobotObservation(ee=ee, gripper_width_m=width, joints=joints, grasped=grasped, blocks=blocks)
+        return RobotObservation(ee=ee, gripper_width_m=width, joints=joints, grasped=grasped, blocks=blocks,
+                                ee_choice=dict(self._ee_choice))
 
     def joint_limits(self, hand: str) -> tuple[np.ndarray, np.ndarray]:
         """URDF position limits of the seven arm joints of ``hand``."""

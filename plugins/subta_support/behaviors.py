@@ -87,6 +87,16 @@ class SnapParams(BaseModel):
     seat_plane_snaps: bool = Field(
         False, description="(opt-in, session 15) target_seat_s also for the plane snaps (M2, and M3 where there is "
         "no target): the press is let off once the block is seated.")
+    snap_equivalents: bool = Field(
+        True, description="M2/M3 (session 16): a snap offers the robot the held block's symmetric equivalents at its "
+        "pose (a target: the box's four; a plane: a half turn about the vertical), nearest first, and holds the one "
+        "the robot drives to (RobotCommand.ee_equivalents, RobotObservation.ee_choice). Where the nearest is past "
+        "the wrist's joint limit, the arm would otherwise unwind its wrist nearly a full turn the other way with the "
+        "block in hand and swing it through the structure (docs/support.md). False: the nearest only (sessions up "
+        "to 15).")
+    snap_equivalent_swing_deg: float = Field(
+        60.0, gt=0, le=180, description="... an equivalent that would tilt the EE's approach axis by more than this "
+        "from the nearest one's (a grasp from the other side) is not offered, deg.")
     target_servo_max_m: float = Field(
         0.01, gt=0, description="... only while that offset is below this, m.")
     neighbour_gap_m: float = Field(
@@ -216,6 +226,8 @@ class HandState:
     snap_to_target: bool = False  # the current Snap to Surface drives to the planner's target (M3)
     snap_node: str | None = None  # the goal node (slot) of that target
     snap_block_target: Pose | None = None  # where the current Snap to Surface puts the block
+    snap_alts: list = field(default_factory=list)  # its symmetric equivalents, offered to the robot
+    alts_offered: bool = False  # ... in the last command (the robot's ee_choice says which it took)
     snap_block_pose: Pose | None = None  # the block's tracked pose when Snap to Object engaged
     released: tuple[str, np.ndarray, float] | None = None  # (block, hand position, time) of the last release
     prev_held: str | None = None  # the block held on the previous tick
@@ -482,6 +494,30 @@ class SnapBehaviors:
         assert hs.grasp_offset is not None
         return block_pose.compose(hs.grasp_offset.inverse())
 
+    def _equivalents(self, hs: HandState, cands: list[Pose], block_now: Pose) -> list[Pose]:
+        """Equivalent block poses, nearest ``block_now`` first; with ``snap_equivalents``, the
+        others are kept in ``hs.snap_alts`` (those whose EE pose keeps the approach axis within
+        ``snap_equivalent_swing_deg`` of the nearest one's), to be offered to the robot."""
+        cands = sorted(cands, key=lambda c: -float(np.trace(c.rotation.T @ block_now.rotation)))
+        hs.snap_alts, hs.alts_offered = [], False
+        if self.params.snap_equivalents and hs.grasp_offset is not None:
+            z0 = self._ee_for_block(hs, cands[0]).rotation[:, 2]
+            lim = math.cos(math.radians(self.params.snap_equivalent_swing_deg))
+            hs.snap_alts = [c for c in cands[1:] if float(z0 @ self._ee_for_block(hs, c).rotation[:, 2]) >= lim - 1e-12]
+        return cands
+
+    def _snap_out(self, hs: HandState, hold: Pose, ee_now: Pose) -> Pose:
+        """Where Snap to Surface drives the EE this tick for the hold pose ``hold``."""
+        p = self.params
+        if hs.snap_to_target and p.target_snap_over_m > 0:
+            # Over the target first, then straight down: driving the held block
+            # diagonally to a target beside built blocks would sweep it through them.
+            off = float(np.linalg.norm(ee_now.p[:2] - hold.p[:2]))
+            if off > p.target_snap_xy_tol_m:
+                z = max(float(hold.p[2]) + p.target_snap_over_m, float(ee_now.p[2]))
+                return Pose((hold.p[0], hold.p[1], z), hold.quaternion)
+        return hold
+
     # ------------------------------------------------------------------ the tick
     def adjust(self, world: WorldState, cmd: RobotCommand) -> RobotCommand:
         obs = world.robot
@@ -489,6 +525,7 @@ class SnapBehaviors:
             return cmd
         t = world.t_s
         ee_out = dict(cmd.ee_target)
+        eq_out: dict[str, list[Pose]] = {}
         grip_out = dict(cmd.gripper_closed)
         taken = {hs.block for hs in self.hands.values() if hs.block}
         plan = world.plan if (self.mode == "m3" and self.params.use_plan and isinstance(world.plan, dict)) else None
@@ -711,6 +748,16 @@ class SnapBehaviors:
                     hs.no_resnap = True
                     self._go(hs, hand, "approach_surface", "controller moved away sideways (override)", t)
                 else:
+                    if hs.alts_offered:
+                        # The robot drove to one of the equivalents offered last tick: hold that one.
+                        k = obs.ee_choice.get(hand, 0)
+                        if 0 < k <= len(hs.snap_alts):
+                            hs.snap_block_target = hs.snap_alts[k - 1]
+                            hs.hold_pose = self._ee_for_block(hs, hs.snap_block_target)
+                            self.events.append({"type": "snap_equivalent", "hand": hand, "block": hs.block,
+                                                "equivalent": k, "cause": "the nearest is not reachable from "
+                                                "where the arm is (its wrist at a joint limit)"})
+                        hs.snap_alts, hs.alts_offered = [], False
                     # The block is down once the EE got where the snap drives it (what the
                     # operator sees in the twin: the block resting on its surface or target).
                     err = float(np.linalg.norm(ee_now.p - hs.hold_pose.p))
@@ -731,14 +778,10 @@ class SnapBehaviors:
                             hs.hold_pose = _pose(hs.hold_pose.p + np.array([0.0, 0.0, hs.snap_press_m]),
                                                  hs.hold_pose.rotation)
                             hs.seated = True
-                    ee_out[hand] = hs.hold_pose
-                    if hs.snap_to_target and p.target_snap_over_m > 0:
-                        # Over the target first, then straight down: driving the held block
-                        # diagonally to a target beside built blocks would sweep it through them.
-                        off = float(np.linalg.norm(ee_now.p[:2] - hs.hold_pose.p[:2]))
-                        if off > p.target_snap_xy_tol_m:
-                            z = max(float(hs.hold_pose.p[2]) + p.target_snap_over_m, float(ee_now.p[2]))
-                            ee_out[hand] = Pose((hs.hold_pose.p[0], hs.hold_pose.p[1], z), hs.hold_pose.quaternion)
+                    ee_out[hand] = self._snap_out(hs, hs.hold_pose, ee_now)
+                    if hs.snap_alts and not hs.alts_offered:
+                        eq_out[hand] = [self._snap_out(hs, self._ee_for_block(hs, a), ee_now) for a in hs.snap_alts]
+                        hs.alts_offered = True
                     hs.feedback["highlight_plane"] = True
                     hs.feedback["snap_done"] = err < p.snap_done_m
                     if p.surface_stall_s > 0 and err >= p.snap_done_m:
@@ -794,7 +837,7 @@ class SnapBehaviors:
             world.behaviors[hand] = hs.public()
         events, self.events = self.events, []
         world.behaviors["events"] = events
-        return RobotCommand(ee_target=ee_out, gripper_closed=grip_out)
+        return RobotCommand(ee_target=ee_out, gripper_closed=grip_out, ee_equivalents=eq_out)
 
     def _withdraw_faded(self, hs: HandState, t: float) -> tuple[np.ndarray, np.ndarray]:
         """The offset kept after a release, faded by the time since its fade began: the world
@@ -888,12 +931,15 @@ class SnapBehaviors:
             rising = p.target_snap_not_rising and hs.hand_vel is not None and float(hs.hand_vel[2]) > _RISING_M_S
             if d < p.target_snap_m and -0.02 < dz < p.target_snap_height_m and not rising and \
                     box_angle_deg(block_now, target) < p.target_snap_deg:
-                # Of the box's symmetric equivalents, the one nearest the held block (least wrist turn).
-                best = max((target.compose(Pose.from_matrix(s, np.zeros(3))) for s in BOX_SYMMETRIES),
-                           key=lambda c: float(np.trace(c.rotation.T @ block_now.rotation)))
-                best = self._clear_of_neighbours(world, hs.block, best)
+                # Of the box's symmetric equivalents, the one nearest the held block (least wrist
+                # turn); the others are offered to the robot (snap_equivalents).
+                eqs = self._equivalents(
+                    hs, [target.compose(Pose.from_matrix(s, np.zeros(3))) for s in BOX_SYMMETRIES], block_now)
+                best = self._clear_of_neighbours(world, hs.block, eqs[0])
                 press = hs.snap_press_m = self._press(BlockGeometry(best, tuple(self.size)).bottom > 0.005)
                 lowered = Pose(tuple(best.p - np.array([0, 0, press])), best.quaternion)
+                hs.snap_alts = [Pose(tuple(c.p - np.array([0, 0, press])), c.quaternion)
+                                for c in (self._clear_of_neighbours(world, hs.block, a) for a in hs.snap_alts)]
                 hs.snap_node = node
                 return lowered, f"held block {d * 100:.1f} cm (horizontally) from the planned target", \
                     {"highlight_target": v, "highlight_plane": True}
@@ -926,6 +972,8 @@ class SnapBehaviors:
             half = float(np.abs(r[2, :]) @ (self.size / 2))
             hs.snap_press_m = self._press(support is not None)
             pos = np.array([block_now.p[0], block_now.p[1], plane_z + half - hs.snap_press_m])
-            return _pose(pos, r), f"held block {gap * 100:.1f} cm above {'block ' + support if support else 'the table'} " \
+            # A level box turned half a turn about the vertical is the same box (snap_equivalents).
+            held = self._equivalents(hs, [_pose(pos, r), _pose(pos, rotation_z(math.pi) @ r)], block_now)[0]
+            return held, f"held block {gap * 100:.1f} cm above {'block ' + support if support else 'the table'} " \
                 "< delta3", {"highlight_plane": {"z_m": plane_z, "block": support}}
         return None

@@ -353,9 +353,11 @@ def test_the_floor_collides_with_blocks_but_not_with_the_arms(robot):
         assert p.getClosestPoints(robot._floor, arm.body, 0.001, physicsClientId=cid)
 
 
-def _wound_wrist_error(params: PybulletParams, task) -> tuple[float, int]:
+def _wound_wrist_error(params: PybulletParams, task, counts: dict | None = None,
+                       q7: list | None = None) -> tuple[float, int]:
     """Turn a closed gripper's yaw half a turn one way, then back past the start: the
-    warm-started IK winds joint 7 into its limit. Returns the final orientation error."""
+    warm-started IK winds joint 7 into its limit. Returns the final orientation error; fills
+    ``counts`` with the safety counts and ``q7`` with joint 7 after each step, when given."""
     r = PybulletRobot(params)
     r.connect(_ctx(task))
     try:
@@ -366,8 +368,13 @@ def _wound_wrist_error(params: PybulletParams, task) -> tuple[float, int]:
             a = math.radians(yaw_deg)
             rz = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]])
             q = tuple(quat_from_matrix(rz @ top_down))
-            _hold(r, {"right": Pose(pos, q)}, {"right": True}, 0.5)
+            for _ in range(10):
+                _hold(r, {"right": Pose(pos, q)}, {"right": True}, DT)
+                if q7 is not None:
+                    q7.append(r.observe().joints["right"][6])
         obs = r.observe()
+        if counts is not None:
+            counts.update(r.safety_counts)
         return quat_angle_deg(obs.ee["right"].q, q), int(r.safety_counts.get("ik_restart", 0))
     finally:
         r.close()
@@ -379,6 +386,83 @@ def test_ik_restart_unwinds_a_wrist_stuck_at_its_limit(task):
     assert n0 == 0 and n1 >= 1
     assert stuck > 5.0, stuck  # the warm start alone stays at the limit
     assert freed < 2.0, freed
+
+
+def test_with_ik_restart_unwinds_held_off_a_closed_gripper_stays_at_the_wrist_limit(task):
+    counts: dict = {}
+    q7: list = []
+    stuck, _ = _wound_wrist_error(PybulletParams(ik_restart_unwinds_held=False), task, counts, q7)
+    assert counts.get("ik_unwind_refused", 0) >= 1
+    assert stuck > 5.0, stuck  # it stays at the limit, as the warm start alone does
+    # ... and from the limit joint 7 never swings back by over half a turn, as the default's
+    # restart does (the wrist unwinding with the block in hand).
+
+    def unwound(q7: list) -> float:
+        top = int(np.argmax(q7))
+        return q7[top] - min(q7[top:])
+
+    assert unwound(q7) < math.pi, q7
+    q7_default: list = []
+    _wound_wrist_error(PybulletParams(), task, None, q7_default)
+    assert unwound(q7_default) > math.pi, q7_default
+
+
+def _top_down_yaw(deg: float) -> tuple[float, float, float, float]:
+    a = math.radians(deg)
+    rz = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    return tuple(float(v) for v in quat_from_matrix(rz @ np.diag([1.0, -1.0, -1.0])))  # type: ignore[return-value]
+
+
+@pytest.mark.parametrize("offer", [True, False])
+def test_the_robot_drives_to_an_offered_equivalent_where_the_commanded_pose_needs_a_wrist_unwinding(task, offer):
+    """A closed gripper turned (top down) until joint 7 is 0.04 rad from its lower limit, then
+    asked for 30 deg more: the commanded pose is past the limit; the same pose half a turn round
+    (a symmetric block looks the same there) is within reach the short way."""
+    r = PybulletRobot(PybulletParams())
+    r.connect(_ctx(task))
+    try:
+        pos = (0.25, 0.45, 0.15)
+        for yaw in range(0, 321, 10):
+            obs = _hold(r, {"right": Pose(pos, _top_down_yaw(yaw))}, {"right": True}, 0.5)
+        lo, _ = r.joint_limits("right")
+        assert obs.joints["right"][6] < lo[6] + 0.1
+        want, alt = Pose(pos, _top_down_yaw(350)), Pose(pos, _top_down_yaw(170))
+        cmd = RobotCommand(ee_target={"right": want}, gripper_closed={"right": True},
+                           ee_equivalents={"right": [alt]} if offer else {})
+        r.command(cmd)
+        r.step(DT)
+        obs = r.observe()
+        q7 = [obs.joints["right"][6]]
+        for _ in range(60):  # 3 s, holding what it chose
+            obs = _hold(r, {"right": alt if offer else want}, {"right": True}, DT)
+            q7.append(obs.joints["right"][6])
+        if offer:
+            assert r.observe().ee_choice == {}  # the last command offered nothing
+            assert r.safety_counts.get("ee_equivalent") == 1 and r.safety_counts.get("ik_restart", 0) == 0
+            assert quat_angle_deg(obs.ee["right"].q, alt.q) < 2.0
+            assert max(q7) < 0.5  # the short way: about half a turn less than the unwinding
+        else:
+            assert r.safety_counts.get("ik_restart", 0) >= 1
+            assert max(q7) > 1.5  # the wrist unwound the other way round, nearly a full turn
+    finally:
+        r.close()
+
+
+def test_the_robot_says_which_equivalent_it_took(robot):
+    pos = (0.25, 0.45, 0.15)
+    _hold(robot, {"right": Pose(pos, TOP_DOWN)}, {"right": True}, 1.0)
+    here = Pose(pos, TOP_DOWN)
+    robot.command(RobotCommand(ee_target={"right": here}, gripper_closed={"right": True},
+                               ee_equivalents={"right": [Pose(pos, _top_down_yaw(90))]}))
+    assert robot.observe().ee_choice == {"right": 0}  # the commanded pose is within reach
+    off = PybulletRobot(PybulletParams(ee_equivalents=False))
+    off.connect(_ctx(TaskLibrary().get("arch")))
+    try:
+        off.command(RobotCommand(ee_target={"right": here}, gripper_closed={"right": True},
+                                 ee_equivalents={"right": [Pose(pos, _top_down_yaw(90))]}))
+        assert off.observe().ee_choice == {}
+    finally:
+        off.close()
 
 
 # The right arm standing horse's back leg up in the main job (M3 horse seed 0, tick 569 of

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from subta.contracts import HANDS, RobotCommand, RobotObservation, SessionContext, TrackedBlock, WorldState
-from subta.geometry import Pose, quat_from_matrix, quat_from_rpy
+from subta.geometry import Pose, quat_from_matrix, quat_from_rpy, rotation_z
 from subta.tasks.library import TaskLibrary
 from subta_support.behaviors import SnapBehaviors, SnapParams
 
@@ -28,12 +28,13 @@ class Rig:
         self.extra = dict(extra or {})  # more blocks, by name
         self.t = 0.0
         self.events = []
+        self.choice: dict = {}  # the robot's ee_choice (which offered equivalent it drove to)
 
     def tick(self, right_pose, grip=False):
         self.t += 0.05
         blocks = {"b0": self.block, **self.extra}
         obs = RobotObservation(ee=dict(self.ee), gripper_width_m={h: 0.0 if self.grasped[h] else 0.08 for h in HANDS},
-                               joints={}, grasped=dict(self.grasped), blocks=blocks)
+                               joints={}, grasped=dict(self.grasped), blocks=blocks, ee_choice=dict(self.choice))
         world = WorldState(tick=int(self.t * 20), t_s=self.t, robot=obs,
                            blocks={n: TrackedBlock(p) for n, p in blocks.items()}, plan=self.plan)
         cmd = RobotCommand(ee_target={"left": self.ee["left"], "right": right_pose},
@@ -761,3 +762,70 @@ def test_seat_plane_snaps_lets_off_a_plane_snaps_press_too():
             out, st = rig.tick(Pose((0.2, 0.5, 0.018 + 0.03), DOWN), grip=True)
             assert st["state"] == "snap_to_surface"
         assert abs(out.ee_target["right"].compose(off).p[2] - final_z) < 1e-6
+
+
+def _m3_target_snap(**params):
+    """test_m3_snaps_to_the_planned_target_pose's snap (the target turned 5 deg about the vertical
+    from the held block, which is held 1 cm off-centre): the rig, the hand and the first tick's
+    command."""
+    target = [0.25, 0.55, 0.015, *quat_from_rpy(0, 0, math.radians(95))]
+    rig = Rig(mode="m3", plan={"next_target_pose": target, "next_target_block": "b0", "anchor_block": "b1"},
+              **params)
+    b = rig.b.hands["right"]
+    b.state, b.block = "approach_surface", "b0"
+    b.grasp_offset = Pose((0.01, 0.0, 0.018))
+    rig.grasped["right"] = "b0"
+    rig.ee["right"] = Pose((0.24, 0.56, 0.2), DOWN)
+    hand = Pose((0.27, 0.56, 0.015 + 0.018 + 0.01), DOWN)
+    out, st = rig.tick(hand, grip=True)
+    assert st["state"] == "snap_to_surface"
+    return rig, hand, out
+
+
+def test_a_snap_offers_the_robot_the_blocks_equivalents_and_holds_the_one_it_drove_to():
+    from subta.metrics import box_angle_deg
+
+    target = Pose((0.25, 0.55, 0.015), tuple(quat_from_rpy(0, 0, math.radians(95))))
+    rig, hand, out = _m3_target_snap()
+    b = rig.b.hands["right"]
+    near = b.hold_pose
+    offered = out.ee_equivalents["right"]
+    # The EE's z points down: of the box's three other equivalents only the half turn about
+    # the vertical keeps it pointing down (the other two would grasp from below).
+    assert len(offered) == 1
+    alt_block = offered[0].compose(b.grasp_offset)
+    alt_block = Pose((alt_block.p[0], alt_block.p[1], 0.015), alt_block.quaternion)
+    assert box_angle_deg(alt_block, target) < 1e-6  # the same box on the same target ...
+    assert np.allclose(offered[0].rotation, rotation_z(math.pi) @ near.rotation, atol=1e-9)  # ... half a turn
+    assert not np.allclose(offered[0].p, near.p, atol=1e-3)  # held off-centre: another EE position
+    # Over the target first for the equivalent too (the EE is 20 cm up).
+    assert abs(offered[0].p[2] - out.ee_target["right"].p[2]) < 1e-12
+    # The robot drove to the equivalent: from the next tick the snap holds it.
+    rig.choice = {"right": 1}
+    rig.ee["right"] = offered[0]
+    out2, st = rig.tick(hand, grip=True)
+    assert st["state"] == "snap_to_surface" and "right" not in out2.ee_equivalents
+    assert np.allclose(b.hold_pose.rotation, offered[0].rotation, atol=1e-9)
+    assert np.allclose(out2.ee_target["right"].p[:2], offered[0].p[:2], atol=1e-9)
+    ev = [e for e in rig.events if e["type"] == "snap_equivalent"]
+    assert len(ev) == 1 and ev[0]["equivalent"] == 1 and ev[0]["block"] == "b0"
+    # A robot that took the commanded pose (0) or ignores the offer ({}): the nearest stays.
+    for choice in ({"right": 0}, {}):
+        rig, hand, out = _m3_target_snap()
+        rig.choice = choice
+        kept = rig.b.hands["right"].hold_pose
+        rig.tick(hand, grip=True)
+        assert rig.b.hands["right"].hold_pose is kept
+        assert not [e for e in rig.events if e["type"] == "snap_equivalent"]
+    # Off: nothing offered.
+    _, _, out = _m3_target_snap(snap_equivalents=False)
+    assert out.ee_equivalents == {}
+
+
+def test_a_plane_snap_offers_the_block_half_a_turn_round():
+    rig = Rig()
+    out = _carry_to_snap(rig)
+    hold = out.ee_target["right"]
+    (alt,) = out.ee_equivalents["right"]
+    assert np.allclose(alt.p, hold.p, atol=1e-9)  # the grasp is centred: the same EE position
+    assert np.allclose(alt.rotation, rotation_z(math.pi) @ hold.rotation, atol=1e-9)
