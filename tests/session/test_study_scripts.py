@@ -249,3 +249,38 @@ def test_scan_snap_holds_counts_a_hand_made_held_block_turning_in_its_snap(tmp_p
     [row] = [[c.strip() for c in line.split("|")[1:-1]] for line in r.stdout.splitlines() if line.startswith("| M3")]
     # sessions | hold ticks (7-12) | turned > 3 deg (tick 9 only) | sessions with any | largest
     assert row[2:] == ["1", "6", "1", "1", "5.0"]
+
+
+def test_scan_unwinds_counts_a_hand_made_turn_round_with_a_block_in_hand(tmp_path):
+    import math
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    r = _run("scan_unwinds.py", str(tmp_path / "nowhere"))
+    assert r.returncode == 2 and "nowhere: no such study folder" in r.stderr
+    sess = _session_folder(tmp_path, "horse", "m1")
+    (sess / "events.jsonl").write_text("")
+    n = 80
+    cols = _tick_columns(n)
+    yaw = 0.0
+    for i in range(n):
+        # Ticks 5-29: 25 ticks turning 6 deg each with a block held (a turn-round); 40-49: 10
+        # ticks turning with it held (too short); 60-79: turning without a block.
+        if 5 <= i <= 29 or 40 <= i <= 49 or i >= 60:
+            yaw += 6.0
+        half = math.radians(yaw) / 2
+        for h in ("left", "right"):
+            for k, v in zip(("qx", "qy", "qz", "qw"), (0.0, 0.0, math.sin(half), math.cos(half)), strict=True):
+                cols[f"{h}.ee.{k}"].append(v if h == "right" else (1.0 if k == "qw" else 0.0))
+            cols[f"{h}.grasped"].append("b1" if h == "right" and i < 55 else "")
+            cols[f"{h}.behavior"].append(None)
+    pq.write_table(pa.table(cols), sess / "log" / "part-00000.parquet")
+    r = _run("scan_unwinds.py", str(tmp_path / "study"))
+    assert r.returncode == 0, r.stderr
+    [row] = [[c.strip() for c in line.split("|")[1:-1]] for line in r.stdout.splitlines() if line.startswith("| M1")]
+    # sessions | turn-rounds | sessions with any | summed turn (the 25 ticks: 150 deg) | began in
+    assert row[2:] == ["1", "1", "1", "150", "none 1"], row
+    r = _run("scan_unwinds.py", str(tmp_path / "study"), "--ticks", "10")
+    [row] = [[c.strip() for c in line.split("|")[1:-1]] for line in r.stdout.splitlines() if line.startswith("| M1")]
+    assert row[3] == "2" and row[5] == "210", row
