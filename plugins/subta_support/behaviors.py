@@ -97,6 +97,11 @@ class SnapParams(BaseModel):
     snap_equivalent_swing_deg: float = Field(
         60.0, gt=0, le=180, description="... an equivalent that would tilt the EE's approach axis by more than this "
         "from the nearest one's (a grasp from the other side) is not offered, deg.")
+    carry_equivalents: bool = Field(
+        False, description="(opt-in, session 16) while the person carries a block (Approach Surface, re-indexed), "
+        "the EE target's symmetric equivalents are offered to the robot on every tick too; when the robot takes one "
+        "(its wrist cannot follow the hand the short way), the hand-to-EE re-index follows it, so the block goes on "
+        "where the hand puts it without the wrist unwinding (docs/support.md).")
     target_servo_max_m: float = Field(
         0.01, gt=0, description="... only while that offset is below this, m.")
     neighbour_gap_m: float = Field(
@@ -228,6 +233,7 @@ class HandState:
     snap_block_target: Pose | None = None  # where the current Snap to Surface puts the block
     snap_alts: list = field(default_factory=list)  # its symmetric equivalents, offered to the robot
     alts_offered: bool = False  # ... in the last command (the robot's ee_choice says which it took)
+    carry_alts: list = field(default_factory=list)  # carry_equivalents: the EE-frame turns offered last tick
     snap_block_pose: Pose | None = None  # the block's tracked pose when Snap to Object engaged
     released: tuple[str, np.ndarray, float] | None = None  # (block, hand position, time) of the last release
     prev_held: str | None = None  # the block held on the previous tick
@@ -719,8 +725,28 @@ class SnapBehaviors:
                 elif ee_now.p[2] > lift_z - 0.01:
                     self._go(hs, hand, "approach_surface", "safe lift done", t)
             if hs.state == "approach_surface":
+                if hs.carry_alts and hs.reindex is not None:
+                    # carry_equivalents: the robot drove to an equivalent offered last tick;
+                    # the re-index follows it (the block goes where the hand puts it).
+                    k = obs.ee_choice.get(hand, 0)
+                    if 0 < k <= len(hs.carry_alts):
+                        hs.reindex = hs.reindex.compose(hs.carry_alts[k - 1])
+                        mapped = user.compose(hs.reindex)
+                        self.events.append({"type": "carry_equivalent", "hand": hand, "block": hs.block,
+                                            "equivalent": k, "cause": "the wrist cannot follow the hand the "
+                                            "short way"})
+                hs.carry_alts = []
                 if hs.reindex is not None:
                     ee_out[hand] = mapped  # 6-DoF free, through the grasp-time offset
+                    if p.carry_equivalents and grip and hs.grasp_offset is not None:
+                        g = hs.grasp_offset
+                        lim = math.cos(math.radians(p.snap_equivalent_swing_deg))
+                        for sym in BOX_SYMMETRIES[1:]:
+                            turn = g.compose(Pose.from_matrix(sym, np.zeros(3))).compose(g.inverse())
+                            if float(turn.rotation[2, 2]) >= lim - 1e-12:  # keeps the approach axis
+                                hs.carry_alts.append(turn)
+                        if hs.carry_alts:
+                            eq_out[hand] = [mapped.compose(a) for a in hs.carry_alts]
                 if not grip:
                     hs.hold_pose = mapped  # let go where the hand is, not at an earlier hold
                     self._go(hs, hand, "release_object", "grip opened", t)
@@ -736,6 +762,8 @@ class SnapBehaviors:
                         hs.feedback.update(feedback)
                         hs.stall_best_m = None
                         hs.seat_since, hs.seated = None, False
+                        hs.carry_alts = []
+                        eq_out.pop(hand, None)  # the carry's equivalents, not the snap's
                         self._go(hs, hand, "snap_to_surface", why, t)
             if hs.state == "snap_to_surface":
                 assert hs.hold_pose is not None
