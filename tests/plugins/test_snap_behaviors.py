@@ -829,3 +829,30 @@ def test_a_plane_snap_offers_the_block_half_a_turn_round():
     (alt,) = out.ee_equivalents["right"]
     assert np.allclose(alt.p, hold.p, atol=1e-9)  # the grasp is centred: the same EE position
     assert np.allclose(alt.rotation, rotation_z(math.pi) @ hold.rotation, atol=1e-9)
+
+
+def test_carry_equivalents_offers_the_carried_blocks_equivalents_and_the_re_index_follows_the_robots_choice():
+    from subta.metrics import box_angle_deg
+
+    rig = Rig(carry_equivalents=True)
+    hand = _snapped_grasp_then_carry(rig)
+    b = rig.b.hands["right"]
+    out, st = rig.tick(hand, grip=True)
+    assert st["state"] == "approach_surface"
+    (alt,) = out.ee_equivalents["right"]  # only the half turn about the approach axis keeps it
+    target = out.ee_target["right"]
+    # The block would be the same box, in the same place, at either EE pose.
+    at_target, at_alt = target.compose(b.grasp_offset), alt.compose(b.grasp_offset)
+    assert np.allclose(at_alt.p, at_target.p, atol=1e-9) and box_angle_deg(at_alt, at_target) < 1e-6
+    assert abs(float(target.rotation[:, 2] @ alt.rotation[:, 2]) - 1) < 1e-9  # the same approach axis
+    # The robot took it: from the next tick the EE follows the hand through it.
+    rig.choice = {"right": 1}
+    out2, _ = rig.tick(hand, grip=True)
+    assert np.allclose(out2.ee_target["right"].p, alt.p, atol=1e-9)
+    assert np.allclose(out2.ee_target["right"].rotation, alt.rotation, atol=1e-9)
+    assert [e["equivalent"] for e in rig.events if e["type"] == "carry_equivalent"] == [1]
+    # Off (the default): nothing offered while carrying.
+    rig = Rig()
+    hand = _snapped_grasp_then_carry(rig)
+    out, _ = rig.tick(hand, grip=True)
+    assert out.ee_equivalents == {}
