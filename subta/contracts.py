@@ -93,8 +93,8 @@ class RobotObservation:
     joints: dict[str, list[float]]
     grasped: dict[str, str | None]  # hand -> block name held by real finger contact, if any
     blocks: dict[str, Pose] = field(default_factory=dict)  # simulator ground truth; {} on hardware
-    # hand -> which pose the last command that offered ee_equivalents was driven to: 0 its
-    # ee_target, k its k-th equivalent. {} where none was offered (or the backend ignores them).
+    # hand -> which pose the last command was driven to, where it offered ee_equivalents: 0 its
+    # ee_target, k its k-th equivalent. No entry where it offered none (or the backend ignores them).
     ee_choice: dict[str, int] = field(default_factory=dict)
 
 

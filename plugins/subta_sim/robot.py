@@ -143,7 +143,7 @@ class PybulletRobot(Robot):
         self._arms_last_over = None
         self._period = 1.0 / float(ctx.rate_hz) if ctx.rate_hz else 0.05
         self.safety_counts = {k: 0 for k in SAFETY_KEYS}
-        self._ee_choice: dict[str, int] = {}
+        self._ee_choice = {}
         self.sim_time_s = 0.0
         kw = {"physicsClientId": cid}
         p.resetSimulation(**kw)

@@ -252,6 +252,7 @@ class HandState:
         return self.state
 
 
+_Z = np.array([0.0, 0.0, 1.0])
 _RISING_M_S = 0.02  # a hand rising faster than this is lifting, not setting a block down (no snap)
 _IDENTITY_Q = np.array([0.0, 0.0, 0.0, 1.0])
 _HALF_TURN_Q = np.array([0.0, 0.0, 1.0, 0.0])  # 180 degrees about the EE's approach (z) axis
@@ -508,9 +509,12 @@ class SnapBehaviors:
         hs.snap_alts, hs.alts_offered = [], False
         if self.params.snap_equivalents and hs.grasp_offset is not None:
             z0 = self._ee_for_block(hs, cands[0]).rotation[:, 2]
-            lim = math.cos(math.radians(self.params.snap_equivalent_swing_deg))
-            hs.snap_alts = [c for c in cands[1:] if float(z0 @ self._ee_for_block(hs, c).rotation[:, 2]) >= lim - 1e-12]
+            hs.snap_alts = [c for c in cands[1:] if self._keeps_approach(z0, self._ee_for_block(hs, c).rotation[:, 2])]
         return cands
+
+    def _keeps_approach(self, z_a: np.ndarray, z_b: np.ndarray) -> bool:
+        """Whether two EE approach axes are within ``snap_equivalent_swing_deg`` of each other."""
+        return float(z_a @ z_b) >= math.cos(math.radians(self.params.snap_equivalent_swing_deg)) - 1e-12
 
     def _snap_out(self, hs: HandState, hold: Pose, ee_now: Pose) -> Pose:
         """Where Snap to Surface drives the EE this tick for the hold pose ``hold``."""
@@ -740,11 +744,9 @@ class SnapBehaviors:
                     ee_out[hand] = mapped  # 6-DoF free, through the grasp-time offset
                     if p.carry_equivalents and grip and hs.grasp_offset is not None:
                         g = hs.grasp_offset
-                        lim = math.cos(math.radians(p.snap_equivalent_swing_deg))
-                        for sym in BOX_SYMMETRIES[1:]:
-                            turn = g.compose(Pose.from_matrix(sym, np.zeros(3))).compose(g.inverse())
-                            if float(turn.rotation[2, 2]) >= lim - 1e-12:  # keeps the approach axis
-                                hs.carry_alts.append(turn)
+                        turns = (g.compose(Pose.from_matrix(sym, np.zeros(3))).compose(g.inverse())
+                                 for sym in BOX_SYMMETRIES[1:])  # the EE moves that turn the block into itself
+                        hs.carry_alts = [a for a in turns if self._keeps_approach(_Z, a.rotation[:, 2])]
                         if hs.carry_alts:
                             eq_out[hand] = [mapped.compose(a) for a in hs.carry_alts]
                 if not grip:

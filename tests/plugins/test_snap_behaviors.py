@@ -122,16 +122,25 @@ def test_grasp_align_surface_unsnap_approach_snap_release():
                             "release_object", "free"]
 
 
-def test_m3_snaps_to_the_planned_target_pose():
-    target = [0.25, 0.55, 0.015, *quat_from_rpy(0, 0, math.radians(95))]  # held block's yaw is 90
-    rig = Rig(mode="m3", plan={"next_target_pose": target, "next_target_block": "b0", "anchor_block": "b1"})
+def _m3_carrying(target, ee_z=0.2, offset=(0.0, 0.0, 0.018), **params):
+    """An M3 rig whose right hand carries b0 (held ``offset`` along the EE, in Approach Surface)
+    toward the planned ``target`` (x, y, z, quaternion), the EE ``ee_z`` up beside it, and the
+    hand pose that brings the block within target_snap_m of it: (rig, hand state, hand)."""
+    rig = Rig(mode="m3", plan={"next_target_pose": target, "next_target_block": "b0", "anchor_block": "b1"},
+              **params)
     b = rig.b.hands["right"]
     b.state, b.block = "approach_surface", "b0"
-    b.grasp_offset = Pose((0.0, 0.0, 0.018))  # block 1.8 cm along the EE approach axis
+    b.grasp_offset = Pose(offset)
     rig.grasped["right"] = "b0"
-    rig.ee["right"] = Pose((0.24, 0.56, 0.2), DOWN)
-    # Hand so that the held block would be 3 cm from the target: within target_snap_m.
-    hand = Pose((0.27, 0.56, 0.015 + 0.018 + 0.01), DOWN)
+    rig.ee["right"] = Pose((target[0] - 0.01, target[1] + 0.01, ee_z), DOWN)
+    return rig, b, Pose((target[0] + 0.02, target[1] + 0.01, target[2] + 0.018 + 0.01), DOWN)
+
+
+def test_m3_snaps_to_the_planned_target_pose():
+    target = [0.25, 0.55, 0.015, *quat_from_rpy(0, 0, math.radians(95))]  # held block's yaw is 90
+    # The block 1.8 cm along the EE approach axis; the hand so that it would be 3 cm from the
+    # target: within target_snap_m.
+    rig, b, hand = _m3_carrying(target)
     out, st = rig.tick(hand, grip=True)
     assert st["state"] == "snap_to_surface" and st["highlight_target"] == target
     # First over the target at the EE's current (higher) height, not diagonally down to it.
@@ -466,14 +475,7 @@ def test_with_release_hold_off_the_ee_jumps_back_to_the_hand_at_the_release():
 def test_m3_target_snap_waits_while_the_hand_rises():
     target = [0.25, 0.55, 0.015, *quat_from_rpy(0, 0, math.radians(95))]
     for not_rising, expect in ((True, "approach_surface"), (False, "snap_to_surface")):
-        rig = Rig(mode="m3", plan={"next_target_pose": target, "next_target_block": "b0", "anchor_block": "b1"},
-                  target_snap_not_rising=not_rising)
-        b = rig.b.hands["right"]
-        b.state, b.block = "approach_surface", "b0"
-        b.grasp_offset = Pose((0.0, 0.0, 0.018))
-        rig.grasped["right"] = "b0"
-        rig.ee["right"] = Pose((0.24, 0.56, 0.2), DOWN)
-        hand = Pose((0.27, 0.56, 0.015 + 0.018 + 0.01), DOWN)
+        rig, b, hand = _m3_carrying(target, target_snap_not_rising=not_rising)
         b.last_user = Pose((0.27, 0.56, hand.p[2] - 0.01), DOWN)  # 1 cm lower a tick ago: rising 0.2 m/s
         _, st = rig.tick(hand, grip=True)
         assert st["state"] == expect
@@ -687,14 +689,7 @@ def test_plane_snap_min_overlap_ignores_a_neighbour_the_held_block_only_grazes()
 
 def _target_snap_block_z(target, **params):
     """Where an M3 target snap puts the held block (its centre's height), once over the target."""
-    rig = Rig(mode="m3", plan={"next_target_pose": target, "next_target_block": "b0", "anchor_block": "b1"},
-              **params)
-    b = rig.b.hands["right"]
-    b.state, b.block = "approach_surface", "b0"
-    b.grasp_offset = Pose((0.0, 0.0, 0.018))
-    rig.grasped["right"] = "b0"
-    rig.ee["right"] = Pose((target[0] - 0.01, target[1] + 0.01, 0.3), DOWN)
-    hand = Pose((target[0] + 0.02, target[1] + 0.01, target[2] + 0.018 + 0.01), DOWN)
+    rig, b, hand = _m3_carrying(target, ee_z=0.3, **params)
     out, st = rig.tick(hand, grip=True)
     assert st["state"] == "snap_to_surface"
     rig.ee["right"] = Pose(tuple(out.ee_target["right"].p), out.ee_target["right"].quaternion)
@@ -730,14 +725,7 @@ def test_block_press_applies_to_a_plane_snap_onto_a_block_and_not_onto_the_table
 def test_target_seat_lets_off_the_press_once_the_block_has_been_held_down():
     target = [0.25, 0.55, 0.045, *quat_from_rpy(0, 0, math.radians(95))]  # on a lying block
     for seat, final_z in ((0.0, 0.043), (0.25, 0.045)):
-        rig = Rig(mode="m3", plan={"next_target_pose": target, "next_target_block": "b0", "anchor_block": "b1"},
-                  target_seat_s=seat)
-        b = rig.b.hands["right"]
-        b.state, b.block = "approach_surface", "b0"
-        b.grasp_offset = Pose((0.0, 0.0, 0.018))
-        rig.grasped["right"] = "b0"
-        rig.ee["right"] = Pose((0.24, 0.56, 0.3), DOWN)
-        hand = Pose((0.27, 0.56, 0.045 + 0.018 + 0.01), DOWN)
+        rig, b, hand = _m3_carrying(target, ee_z=0.3, target_seat_s=seat)
         heights = []
         for _ in range(12):  # the perfect robot: the EE is where it was commanded
             out, st = rig.tick(hand, grip=True)
@@ -769,14 +757,7 @@ def _m3_target_snap(**params):
     from the held block, which is held 1 cm off-centre): the rig, the hand and the first tick's
     command."""
     target = [0.25, 0.55, 0.015, *quat_from_rpy(0, 0, math.radians(95))]
-    rig = Rig(mode="m3", plan={"next_target_pose": target, "next_target_block": "b0", "anchor_block": "b1"},
-              **params)
-    b = rig.b.hands["right"]
-    b.state, b.block = "approach_surface", "b0"
-    b.grasp_offset = Pose((0.01, 0.0, 0.018))
-    rig.grasped["right"] = "b0"
-    rig.ee["right"] = Pose((0.24, 0.56, 0.2), DOWN)
-    hand = Pose((0.27, 0.56, 0.015 + 0.018 + 0.01), DOWN)
+    rig, _, hand = _m3_carrying(target, offset=(0.01, 0.0, 0.018), **params)
     out, st = rig.tick(hand, grip=True)
     assert st["state"] == "snap_to_surface"
     return rig, hand, out

@@ -184,7 +184,7 @@ def test_scan_anchor_sums_a_hand_made_anchors_turns_by_what_the_hands_did(tmp_pa
     pq.write_table(pa.table(cols), sess / "log" / "part-00000.parquet")
     r = _run("scan_anchor.py", str(tmp_path / "study"))
     assert r.returncode == 0, r.stderr
-    [row] = [[c.strip() for c in line.split("|")[1:-1]] for line in r.stdout.splitlines() if line.startswith("| M3")]
+    row = _table_row(r.stdout, "M3")
     # sessions | all / small | setting | carrying | going for | free | net
     assert row[2:] == ["1", "12 / 7", "3 / 3", "5 / 0", "0 / 0", "4 / 4", "22.00"]
     (sess / "events.jsonl").write_text("{broken\n")
@@ -210,6 +210,12 @@ def _put_yawed_block(cols, block, z, yaw_deg):
     for k, v in zip(("x", "y", "z", "qx", "qy", "qz", "qw"), (0.0, 0.5, z, 0.0, 0.0, math.sin(half), math.cos(half)),
                     strict=True):
         cols[f"block.{block}.{k}"].append(v)
+
+
+def _table_row(stdout, mode):
+    """The cells of a scan's only table row for ``mode`` (e.g. "M3")."""
+    [row] = [[c.strip() for c in line.split("|")[1:-1]] for line in stdout.splitlines() if line.startswith(f"| {mode}")]
+    return row
 
 
 def _session_folder(tmp_path, task, mode):
@@ -246,7 +252,7 @@ def test_scan_snap_holds_counts_a_hand_made_held_block_turning_in_its_snap(tmp_p
     pq.write_table(pa.table(cols), sess / "log" / "part-00000.parquet")
     r = _run("scan_snap_holds.py", str(tmp_path / "study"))
     assert r.returncode == 0, r.stderr
-    [row] = [[c.strip() for c in line.split("|")[1:-1]] for line in r.stdout.splitlines() if line.startswith("| M3")]
+    row = _table_row(r.stdout, "M3")
     # sessions | hold ticks (7-12) | turned > 3 deg (tick 9 only) | sessions with any | largest
     assert row[2:] == ["1", "6", "1", "1", "5.0"]
 
@@ -278,9 +284,9 @@ def test_scan_unwinds_counts_a_hand_made_turn_round_with_a_block_in_hand(tmp_pat
     pq.write_table(pa.table(cols), sess / "log" / "part-00000.parquet")
     r = _run("scan_unwinds.py", str(tmp_path / "study"))
     assert r.returncode == 0, r.stderr
-    [row] = [[c.strip() for c in line.split("|")[1:-1]] for line in r.stdout.splitlines() if line.startswith("| M1")]
+    row = _table_row(r.stdout, "M1")
     # sessions | turn-rounds | sessions with any | summed turn (the 25 ticks: 150 deg) | began in
     assert row[2:] == ["1", "1", "1", "150", "none 1"], row
     r = _run("scan_unwinds.py", str(tmp_path / "study"), "--ticks", "10")
-    [row] = [[c.strip() for c in line.split("|")[1:-1]] for line in r.stdout.splitlines() if line.startswith("| M1")]
+    row = _table_row(r.stdout, "M1")
     assert row[3] == "2" and row[5] == "210", row
