@@ -37,6 +37,14 @@ class GedPlannerParams(BaseModel):
     disambiguate_anchor: bool = Field(
         True, description="With one block placed (it could be any goal node of its kind), read it as the node "
         "whose next slots lie nearest a block a hand is carrying.")
+    anchor_first_set_down: bool = Field(
+        True, description="With no correct relation in the scene yet, the first block a hand set down (the planner's "
+        "memory of blocks carried and set down) anchors the frame wherever it lies, as the first placed block does in "
+        "the metrics; a block already lying within anchor_spot_radius_m of the assembly spot is the fallback (off: "
+        "only that one, so a first block set down farther off gives no frame and no targets).")
+    anchor_spot_radius_m: float = Field(
+        0.12, gt=0, description="With no correct relation yet, a lone block this close (horizontally) to the assembly "
+        "spot counts as the placed anchor.")
     intention_weight: float = Field(
         2.0, ge=0, description="Score = distance + intention_weight * (1 - p), p the estimated probability of "
         "the variant's task in world.intention['task'] (p = 1 when there is no estimate).")
@@ -357,9 +365,14 @@ def _next_step(g, cur_poses, all_poses, variant, res: GedResult, params: GedPlan
 
         structure = set(nx.node_connected_component(und, anchor))
     else:
-        # a single correct block near the assembly spot counts as the placed anchor
+        # a single correct block near the assembly spot counts as the placed anchor; with
+        # anchor_first_set_down, the first block set down does first, wherever it lies
         spot = {c: float(np.linalg.norm(cur_poses[c].p[:2] - origin.p[:2])) for c in g.nodes if g.degree(c) == 0}
-        loose_near = sorted((c for c, d in spot.items() if d < 0.12), key=lambda c: (spot[c], c))
+        first_down = None
+        if params.anchor_first_set_down:
+            first_down = next((c for c in placed_order or [] if c in spot), None)
+        loose_near = sorted((c for c, d in spot.items() if d < params.anchor_spot_radius_m or c == first_down),
+                            key=lambda c: (c != first_down, spot[c], c))
         near = [c for c in loose_near if c in mapping and c not in bad]
         if not near:
             swapped = _loose_tie_to_spot(g, gg, mapping, order, loose_near)
@@ -371,7 +384,7 @@ def _next_step(g, cur_poses, all_poses, variant, res: GedResult, params: GedPlan
             mapping = swapped
             near = [c for c in loose_near if c in mapping and c not in bad]
         if near:
-            anchor = min(near, key=lambda c: (rank[mapping[c]], spot[c]))
+            anchor = min(near, key=lambda c: (c != first_down, rank[mapping[c]], spot[c]))
             structure = {anchor}
     placed = [c for c in structure if c in mapping and c not in bad]
     misplaced = sorted((c for c in structure if c in bad and c in mapping), key=lambda c: rank[mapping[c]])

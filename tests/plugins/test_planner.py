@@ -233,6 +233,33 @@ def test_the_first_block_set_down_anchors_the_frame():
     assert np.linalg.norm(np.asarray(single["next_target_pose"][:3]) - exact["head"].p) > 0.03
 
 
+def test_a_first_block_set_down_away_from_the_spot_anchors_with_anchor_first_set_down():
+    """snake M3 seed 2: the person set the tail down 23 cm from the assembly spot (the snake is
+    60 cm long). Only a lone block within 12 cm of the spot anchored the frame, so the plan had
+    no frame and no targets, and body_2 went down with a plane snap, 16 mm off. With
+    ``anchor_first_set_down`` the first block set down anchors it wherever it lies."""
+    goal = LIB.get("snake").goals[0]
+    exact = transform(goal.poses, YAW, (0.25, 0.55, 0.0))
+    assert np.linalg.norm(exact["tail"].p[:2] - np.array([0.0, 0.58])) > 0.15
+    loose = dict(loose_band(["b0", "b1", "b2", "b3"], random.Random(4)))
+    plans = {}
+    for on in (False, True):
+        p = GedPlanner(GedPlannerParams(anchor_first_set_down=on))
+        p.reset(SessionContext(task=LIB.get("snake"), mode="m3", seed=0, rate_hz=20.0, retarget=None))
+        scene = dict(loose)
+        scene["b0"] = Pose((0.3, 0.3, 0.2))  # carried
+        p.plan(world(scene))
+        scene["b0"] = exact["tail"]
+        scene["b1"] = Pose(tuple(exact["body_1"].p + np.array([0.0, 0.0, 0.1])), exact["body_1"].quaternion)  # brought
+        plans[on] = p.plan(world(scene))
+        assert p.placed_order == ["b0"]
+    assert plans[False]["anchor_block"] is None and plans[False]["frontier"] == []
+    plan = plans[True]
+    assert plan["anchor_block"] == "b0" and plan["reading"] == {"b0": "tail"}
+    assert plan["frontier"][0]["node"] == "body_1"  # the next target first (then the other free slots)
+    close(plan["frontier"][0]["pose"], exact["body_1"], tol_m=2e-3, tol_deg=1.0)
+
+
 def test_two_blocks_that_read_two_ways_are_read_by_the_block_a_hand_brings():
     """snake M3 seed 1: the person laid the head and then body_2. Two blocks side by side with
     the 3 cm shift are as well the tail and body_1 (same edit cost, same fit), and the planner
