@@ -25,6 +25,9 @@ class PybulletParams(BaseModel):
     gravity_m_s2: float = Field(-9.81, description="Gravity along world z.")
     solver_iterations: int = Field(
         20, ge=1, le=500, description="Bullet constraint-solver iterations per sub-step (speed vs. contact stiffness).")
+    block_sleeping: bool = Field(
+        False, description="Let Bullet put a block to sleep once it (and all it touches) has been nearly still "
+        "for 2 s; anything moving that touches it wakes it. A resting block then costs no solver time.")
 
     # --- cell layout ---------------------------------------------------------------------
     left_base_m: Vec3 = Field((-0.40, 0.0, 0.0), description="World position of the left Panda's base.")

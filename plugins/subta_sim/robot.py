@@ -246,6 +246,8 @@ class PybulletRobot(Robot):
             bid = p.createMultiBody(float(prof.mass_kg), bcol, bvis, list(pose.position), list(pose.quaternion), **kw)
             p.changeDynamics(bid, -1, lateralFriction=float(prof.friction), spinningFriction=0.001,
                              rollingFriction=0.0, **kw)
+            if prm.block_sleeping:
+                p.changeDynamics(bid, -1, activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING, **kw)
             self._blocks[name] = bid
             self._block_names[bid] = name
         self._kin_blocks = {}

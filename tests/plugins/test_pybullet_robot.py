@@ -161,8 +161,11 @@ def test_safety_limits_hold_under_wild_targets(task):
         robot.close()
 
 
-def test_grasp_lift_and_release(task):
-    robot = PybulletRobot(PybulletParams())
+@pytest.mark.parametrize("sleeping", [False, True])
+def test_grasp_lift_and_release(task, sleeping):
+    """With ``block_sleeping`` the resting blocks fall asleep (their velocity is exactly zero)
+    and the fingers' touch wakes the one they grasp."""
+    robot = PybulletRobot(PybulletParams(block_sleeping=sleeping))
     obs = robot.connect(_ctx(task, seed=0))
     try:
         # The block nearest the right arm's base.
@@ -181,6 +184,9 @@ def test_grasp_lift_and_release(task):
         assert float(np.linalg.norm(obs.ee["right"].p - np.array([bx, by, 0.12]))) < 0.01
         obs = _hold(robot, tgt(bz + 0.002), open_, 1.5)
         assert obs.grasped["right"] is None
+        still = [robot._p.getBaseVelocity(bid, physicsClientId=robot._cid) == ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+                 for n, bid in robot._blocks.items() if n != name]
+        assert all(still) if sleeping else not any(still)
         obs = _hold(robot, tgt(bz + 0.002), shut, 1.0)
         assert obs.grasped["right"] == name
         assert 0.04 < obs.gripper_width_m["right"] < 0.06  # fingers stopped on the 5 cm width
