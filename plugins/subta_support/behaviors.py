@@ -84,6 +84,10 @@ class SnapParams(BaseModel):
         "at the target's own height, on contact instead of pushing (an arm pushing a held block into the structure "
         "for the second or so until the person lets go turns the blocks under it, the anchor too). 0: presses until "
         "let go, s.")
+    seat_clearance_m: float = Field(
+        0.0, ge=0, le=0.01, description="(opt-in, session 17) once seated (target_seat_s), the hold rises this much more "
+        "than the press: the held block waits just clear of what it will rest on instead of on contact, and drops "
+        "that far when let go (0: on contact).")
     seat_plane_snaps: bool = Field(
         False, description="(opt-in, session 15) target_seat_s also for the plane snaps (M2, and M3 where there is "
         "no target): the press is let off once the block is seated.")
@@ -805,7 +809,7 @@ class SnapBehaviors:
                         if hs.seat_since is None:
                             hs.seat_since = t
                         elif t - hs.seat_since >= p.target_seat_s - 1e-9:
-                            hs.hold_pose = _pose(hs.hold_pose.p + np.array([0.0, 0.0, hs.snap_press_m]),
+                            hs.hold_pose = _pose(hs.hold_pose.p + np.array([0.0, 0.0, hs.snap_press_m + p.seat_clearance_m]),
                                                  hs.hold_pose.rotation)
                             hs.seated = True
                     ee_out[hand] = self._snap_out(hs, hs.hold_pose, ee_now)
