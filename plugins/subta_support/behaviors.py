@@ -88,6 +88,9 @@ class SnapParams(BaseModel):
         0.0, ge=0, le=0.01, description="(opt-in, session 17) once seated (target_seat_s), the hold rises this much more "
         "than the press: the held block waits just clear of what it will rest on instead of on contact, and drops "
         "that far when let go (0: on contact).")
+    seat_clearance_table: bool = Field(
+        True, description="(opt-in, session 17) seat_clearance_m also where the block is set onto the table (off: only "
+        "onto other blocks, which the held block turns; the table does not turn).")
     seat_plane_snaps: bool = Field(
         False, description="(opt-in, session 15) target_seat_s also for the plane snaps (M2, and M3 where there is "
         "no target): the press is let off once the block is seated.")
@@ -243,6 +246,7 @@ class HandState:
     prev_held: str | None = None  # the block held on the previous tick
     since_s: float = 0.0
     snap_press_m: float = 0.0  # how far the current Snap to Surface aims into its surface
+    snap_on_block: bool = False  # ... and whether that surface is a block's top face (not the table)
     seat_since: float | None = None  # a target snap's EE within snap_done_m of its hold pose since (target_seat_s)
     seated: bool = False  # ... and the press has been let off
     stall_best_m: float | None = None  # Snap to Surface: the EE's closest approach to its hold pose so far ...
@@ -809,7 +813,8 @@ class SnapBehaviors:
                         if hs.seat_since is None:
                             hs.seat_since = t
                         elif t - hs.seat_since >= p.target_seat_s - 1e-9:
-                            hs.hold_pose = _pose(hs.hold_pose.p + np.array([0.0, 0.0, hs.snap_press_m + p.seat_clearance_m]),
+                            clear = p.seat_clearance_m if (hs.snap_on_block or p.seat_clearance_table) else 0.0
+                            hs.hold_pose = _pose(hs.hold_pose.p + np.array([0.0, 0.0, hs.snap_press_m + clear]),
                                                  hs.hold_pose.rotation)
                             hs.seated = True
                     ee_out[hand] = self._snap_out(hs, hs.hold_pose, ee_now)
@@ -970,7 +975,8 @@ class SnapBehaviors:
                 eqs = self._equivalents(
                     hs, [target.compose(Pose.from_matrix(s, np.zeros(3))) for s in BOX_SYMMETRIES], block_now)
                 best = self._clear_of_neighbours(world, hs.block, eqs[0])
-                press = hs.snap_press_m = self._press(BlockGeometry(best, tuple(self.size)).bottom > 0.005)
+                hs.snap_on_block = BlockGeometry(best, tuple(self.size)).bottom > 0.005
+                press = hs.snap_press_m = self._press(hs.snap_on_block)
                 lowered = Pose(tuple(best.p - np.array([0, 0, press])), best.quaternion)
                 hs.snap_alts = [Pose(tuple(c.p - np.array([0, 0, press])), c.quaternion)
                                 for c in (self._clear_of_neighbours(world, hs.block, a) for a in hs.snap_alts)]
@@ -1004,7 +1010,8 @@ class SnapBehaviors:
                 q = round((yaw - ref) / (math.pi / 2)) * (math.pi / 2)
                 r = rotation_z(ref + q - yaw) @ r
             half = float(np.abs(r[2, :]) @ (self.size / 2))
-            hs.snap_press_m = self._press(support is not None)
+            hs.snap_on_block = support is not None
+            hs.snap_press_m = self._press(hs.snap_on_block)
             pos = np.array([block_now.p[0], block_now.p[1], plane_z + half - hs.snap_press_m])
             # A level box turned half a turn about the vertical is the same box (snap_equivalents).
             held = self._equivalents(hs, [_pose(pos, r), _pose(pos, rotation_z(math.pi) @ r)], block_now)[0]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from subta.contracts import HANDS, RobotCommand, RobotObservation, SessionContext, TrackedBlock, WorldState
 from subta.geometry import Pose, quat_from_matrix, quat_from_rpy, rotation_z
@@ -739,6 +740,18 @@ def test_target_seat_lets_off_the_press_once_the_block_has_been_held_down():
             # seat_clearance_m, that much above it: clear of the block it will rest on)
             assert heights.index(final_z) == 2 + 5
             assert heights[2:7] == [0.043] * 5
+
+
+@pytest.mark.parametrize("on_table", [True, False])
+def test_seat_clearance_table_off_keeps_a_block_set_on_the_table_on_contact(on_table):
+    target = [0.25, 0.55, 0.015, *quat_from_rpy(0, 0, math.radians(95))]  # on the table
+    rig, b, hand = _m3_carrying(target, ee_z=0.3, target_seat_s=0.25, seat_clearance_m=0.003,
+                                seat_clearance_table=on_table)
+    for _ in range(12):
+        out, st = rig.tick(hand, grip=True)
+        assert st["state"] == "snap_to_surface"
+    z = round(float(out.ee_target["right"].compose(b.grasp_offset).p[2]), 6)
+    assert z == (0.018 if on_table else 0.015)
 
 
 def test_seat_plane_snaps_lets_off_a_plane_snaps_press_too():
