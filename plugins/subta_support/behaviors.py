@@ -245,8 +245,7 @@ class HandState:
     released: tuple[str, np.ndarray, float] | None = None  # (block, hand position, time) of the last release
     prev_held: str | None = None  # the block held on the previous tick
     since_s: float = 0.0
-    snap_press_m: float = 0.0  # how far the current Snap to Surface aims into its surface
-    snap_on_block: bool = False  # ... and whether that surface is a block's top face (not the table)
+    snap_on_block: bool = False  # whether the current Snap to Surface's surface is a block's top face (not the table)
     seat_since: float | None = None  # a target snap's EE within snap_done_m of its hold pose since (target_seat_s)
     seated: bool = False  # ... and the press has been let off
     stall_best_m: float | None = None  # Snap to Surface: the EE's closest approach to its hold pose so far ...
@@ -814,7 +813,7 @@ class SnapBehaviors:
                             hs.seat_since = t
                         elif t - hs.seat_since >= p.target_seat_s - 1e-9:
                             clear = p.seat_clearance_m if (hs.snap_on_block or p.seat_clearance_table) else 0.0
-                            hs.hold_pose = _pose(hs.hold_pose.p + np.array([0.0, 0.0, hs.snap_press_m + clear]),
+                            hs.hold_pose = _pose(hs.hold_pose.p + np.array([0.0, 0.0, self._press(hs.snap_on_block) + clear]),
                                                  hs.hold_pose.rotation)
                             hs.seated = True
                     ee_out[hand] = self._snap_out(hs, hs.hold_pose, ee_now)
@@ -976,7 +975,7 @@ class SnapBehaviors:
                     hs, [target.compose(Pose.from_matrix(s, np.zeros(3))) for s in BOX_SYMMETRIES], block_now)
                 best = self._clear_of_neighbours(world, hs.block, eqs[0])
                 hs.snap_on_block = BlockGeometry(best, tuple(self.size)).bottom > 0.005
-                press = hs.snap_press_m = self._press(hs.snap_on_block)
+                press = self._press(hs.snap_on_block)
                 lowered = Pose(tuple(best.p - np.array([0, 0, press])), best.quaternion)
                 hs.snap_alts = [Pose(tuple(c.p - np.array([0, 0, press])), c.quaternion)
                                 for c in (self._clear_of_neighbours(world, hs.block, a) for a in hs.snap_alts)]
@@ -1011,8 +1010,7 @@ class SnapBehaviors:
                 r = rotation_z(ref + q - yaw) @ r
             half = float(np.abs(r[2, :]) @ (self.size / 2))
             hs.snap_on_block = support is not None
-            hs.snap_press_m = self._press(hs.snap_on_block)
-            pos = np.array([block_now.p[0], block_now.p[1], plane_z + half - hs.snap_press_m])
+            pos = np.array([block_now.p[0], block_now.p[1], plane_z + half - self._press(hs.snap_on_block)])
             # A level box turned half a turn about the vertical is the same box (snap_equivalents).
             held = self._equivalents(hs, [_pose(pos, r), _pose(pos, rotation_z(math.pi) @ r)], block_now)[0]
             return held, f"held block {gap * 100:.1f} cm above {'block ' + support if support else 'the table'} " \
