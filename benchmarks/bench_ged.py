@@ -9,6 +9,8 @@ and max time per call (result cache off, the goal graph prepared once as the pla
 does, the current graph converted on every call), networkx's median on the first
 ``--nx-reps`` cases with a timeout (cases it does not finish are counted, not timed),
 and the speedup on the cases both finished. Same costs (GedCosts defaults) for both.
+scipy's assignment solver is imported before the first case (``subta.scene.ged.warm_up``, as
+the planner does for tasks whose scenes can reach the search), so no case pays the import.
 
 Each case runs the kernel ``--repeat`` times back to back; its time is the median of
 those calls (``ged_*`` columns, ``speedup_med``). The first of them comes right after the
@@ -32,7 +34,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "plugins"))
 
-from subta.scene.ged import GedCosts, ged, networkx_costs, prepare  # noqa: E402
+from subta.scene.ged import GedCosts, ged, networkx_costs, prepare, warm_up  # noqa: E402
 from subta.scene.graph import scene_graph  # noqa: E402
 from subta.tasks.library import GOAL_GRAPH_PARAMS, TaskLibrary  # noqa: E402
 from subta_planning.states import CASE_TYPES, make_case  # noqa: E402
@@ -56,6 +58,9 @@ def main() -> int:
     args = ap.parse_args()
     if args.repeat < 1:
         ap.error("--repeat must be at least 1")
+    # the first search of a process imports scipy's assignment solver (0.5-0.8 s); the planner
+    # does that when it is given a task of SEARCH_MIN_NODES or more blocks, so it is not timed here
+    warm_up()
     lib = TaskLibrary()
     costs = GedCosts()
     nxc = networkx_costs(costs)

@@ -18,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from subta.contracts import SessionContext, WorldState
 from subta.geometry import Pose, rotation_z, yaw_of
-from subta.scene.ged import GedCosts, GedResult, edge_subst_cost, ged, node_subst_cost, prepare
+from subta.scene.ged import SEARCH_MIN_NODES, GedCosts, GedResult, edge_subst_cost, ged, node_subst_cost, prepare, warm_up
 from subta.scene.graph import BlockGeometry, SceneGraphParams, scene_graph
 
 __all__ = ["GedPlannerParams", "GedPlanner", "plan_scene", "current_graph", "graph_to_json"]
@@ -494,6 +494,10 @@ class GedPlanner:
     def set_task(self, task) -> None:
         self.task = task
         self.goals = [(task.name, v, prepare(v.graph)) for v in task.goals]
+        if int(task.n_blocks) >= SEARCH_MIN_NODES:
+            # its scenes can reach the kernel's search: import its assignment solver now, not in
+            # the first planning call of the session (docs/benchmarks.md, Task planner)
+            warm_up()
         self._key = None
         self._plan = None
         self.hints = {}

@@ -82,7 +82,7 @@ def _scipy_lsa():
 
 
 __all__ = ["GedCosts", "GedResult", "PreparedGraph", "prepare", "ged", "networkx_costs", "mapping_cost",
-           "edge_subst_cost", "node_subst_cost", "clear_cache"]
+           "edge_subst_cost", "node_subst_cost", "clear_cache", "warm_up", "SEARCH_MIN_NODES"]
 
 _EPS = 1e-9
 _FREE = -1  # not assigned yet
@@ -158,6 +158,7 @@ _EPS = 1e-9
 _FREE = -1  # not assigned yet
 _DEL = -2  # assigned to "deleted"
 _SMALL_NODES = 7  # non-isolated current nodes up to this: plain enumeration first (see _small_search)
+SEARCH_MIN_NODES = _SMALL_NODES + 1  # current graphs with fewer nodes never reach the assignment-bound search
 _SMALL_VISITS = 3000  # its budget in visited nodes
 _PROOF_ODD = 8  # a proof search (see _Solver._search_or_prove) where at most this many blocks are foreign
 _PROOF_FIRST = 24  # the search's own nodes before it
@@ -653,6 +654,15 @@ def _hungarian_max(w: list[list[float]]) -> tuple[float, list[int]]:
         if p[j]:
             col[p[j] - 1] = j - 1
     return sum(w[i][col[i]] for i in range(n)), col
+
+
+def warm_up() -> bool:
+    """Import what the assignment-bound search uses (scipy's ``linear_sum_assignment``) now
+    rather than in the first search of the process, which would otherwise pay the import
+    (0.5-0.8 s here) inside one planning call. Only graphs of ``SEARCH_MIN_NODES`` or more
+    nodes reach that search. Returns whether scipy is there (without it a pure-Python
+    Hungarian does the job and there is nothing to import)."""
+    return _scipy_lsa() is not None
 
 
 def _lsa_max(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -300,3 +300,26 @@ def test_two_blocks_that_read_two_ways_are_read_by_the_block_a_hand_brings():
     off = [run(False, at) for at in (exact["body_1"], beyond)]
     assert off[0]["reading"] == off[1]["reading"]
     assert max(nearest_slot(pl, at) for pl, at in zip(off, (exact["body_1"], beyond), strict=True)) > 0.2
+
+
+def test_a_task_whose_scenes_reach_the_search_imports_the_assignment_solver_at_reset():
+    """The kernel's search imports scipy's assignment solver on first use (0.5-0.8 s); the planner
+    does that at reset for tasks of SEARCH_MIN_NODES or more blocks, so no planning call pays it,
+    and not for smaller tasks, whose scenes never reach the search."""
+    import subprocess
+
+    pytest.importorskip("scipy")
+    code = (
+        "import sys; sys.path.insert(0, {plugins!r})\n"
+        "from subta.contracts import SessionContext\n"
+        "from subta.tasks.library import TaskLibrary\n"
+        "from subta_planning.planner import GedPlanner\n"
+        "lib = TaskLibrary()\n"
+        "p = GedPlanner()\n"
+        "p.reset(SessionContext(task=lib.get('horse'), mode='m3', seed=0, rate_hz=20.0, retarget=None))\n"
+        "print('scipy.optimize' in sys.modules)\n"
+        "p.reset(SessionContext(task=lib.get('wall-12'), mode='m3', seed=0, rate_hz=20.0, retarget=None))\n"
+        "print('scipy.optimize' in sys.modules)\n"
+    ).format(plugins=str(ROOT / "plugins"))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert r.stdout.split() == ["False", "True"], r.stdout + r.stderr
