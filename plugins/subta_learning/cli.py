@@ -1,4 +1,5 @@
-"""CLI verbs of the learning plugin: ``dataset generate``, ``intention train``, ``intention evaluate``.
+"""CLI verbs of the learning plugin: ``dataset generate``, ``intention train``, ``intention evaluate``,
+``intention score``.
 
 ``add_parsers(subparsers)`` adds them to the ``subta`` parser; each verb's function takes
 the parsed args and returns an exit code. torch is imported only inside the train and
@@ -15,7 +16,8 @@ from pathlib import Path
 
 from subta.errors import UserError
 
-__all__ = ["add_parsers", "cmd_dataset_generate", "cmd_intention_train", "cmd_intention_evaluate"]
+__all__ = ["add_parsers", "cmd_dataset_generate", "cmd_intention_train", "cmd_intention_evaluate",
+           "cmd_intention_score"]
 
 
 def _command_line() -> str:
@@ -98,6 +100,35 @@ def cmd_intention_evaluate(args) -> int:
     return 0
 
 
+def cmd_intention_score(args) -> int:
+    """Macro F1 of a trained checkpoint on a dataset (e.g. one generated with another seed)."""
+    from subta_learning.dataset import windows
+    from subta_learning.train import load_checkpoint, predict, scores
+
+    model, card = load_checkpoint(args.checkpoint)
+    win = card.get("window") or {}
+    length = int(args.window or win.get("length") or 60)
+    stride = int(args.stride or win.get("stride") or 20)
+    w = windows(args.data, length, stride)
+    if not len(w):
+        raise UserError(f"no window of {length} ticks in the dataset", file=str(args.data), field="--window")
+    for key, have in (("task_names", w.task_names), ("action_names", w.action_names)):
+        want = card.get(key)
+        if want is not None and list(want) != list(have):
+            raise UserError(f"the dataset's {key} differ from the checkpoint's ({', '.join(have)} against "
+                            f"{', '.join(want)})", file=str(args.data), field=key)
+    got = scores(w, predict(model, w))
+    res = {"command": _command_line(), "checkpoint": str(args.checkpoint), "data": str(args.data),
+           "windows": len(w), "window": {"length": length, "stride": stride}, "macro_f1": got,
+           "trained_on": (card.get("data") or {}).get("path")}
+    print(f"{args.checkpoint} on {args.data} ({len(w)} windows of {length} ticks, stride {stride}): macro F1 "
+          + ", ".join(f"{k} {v:.3f}" for k, v in got.items()))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")
+    return 0
+
+
 def _train_args(p) -> None:
     p.add_argument("--data", "--dataset", dest="data", required=True, metavar="DIR",
                    help="dataset folder from `subta dataset generate`")
@@ -143,3 +174,11 @@ def add_parsers(subparsers) -> None:
     e.add_argument("--jobs", type=int, default=1, help="(fold, model) runs trained at once, one process each")
     e.add_argument("--json", metavar="FILE", help="also write all fold results as JSON")
     e.set_defaults(fn=cmd_intention_evaluate)
+    sc = its.add_parser("score", help="macro F1 of a trained checkpoint on a dataset (held-out data)")
+    sc.add_argument("--checkpoint", required=True, metavar="FILE.pt", help="weights with their FILE.json card")
+    sc.add_argument("--data", "--dataset", dest="data", required=True, metavar="DIR",
+                    help="dataset folder from `subta dataset generate`")
+    sc.add_argument("--window", type=int, help="window length in ticks (default: the checkpoint's)")
+    sc.add_argument("--stride", type=int, help="window stride in ticks (default: the checkpoint's)")
+    sc.add_argument("--json", metavar="FILE", help="also write the scores as JSON")
+    sc.set_defaults(fn=cmd_intention_score)

@@ -391,6 +391,35 @@ def test_cli_parsers():
     assert a.fn.__name__ == "cmd_intention_evaluate" and a.models == "cnn,hier,har,gnn"
     a = p.parse_args(["intention", "train", "--data", "d", "-o", "m.pt"])
     assert a.fn.__name__ == "cmd_intention_train"
+    a = p.parse_args(["intention", "score", "--checkpoint", "m.pt", "--data", "d"])
+    assert a.fn.__name__ == "cmd_intention_score" and a.window is None
+
+
+def test_intention_score_gives_the_checkpoints_f1_on_a_dataset(fake_data, tmp_path, capsys):
+    """`subta intention score` scores a saved checkpoint on a dataset with the training code's own
+    macro F1; a dataset of other tasks is a user error naming it."""
+    from dataclasses import replace
+
+    from subta.cli.main import main
+    from subta_learning.train import PRESETS, fit, predict, save_checkpoint, scores
+
+    w = ds.windows(fake_data)
+    model, _ = fit("gnn", w.subset(np.flatnonzero(w.subject != 2)), replace(PRESETS["ci"], epochs=2))
+    pt, _card = save_checkpoint(model, tmp_path / "m.pt", {"task_names": TASKS, "action_names": list(ACTIONS),
+                                                            "window": {"length": 60, "stride": 20}})
+    out = tmp_path / "score.json"
+    assert main(["intention", "score", "--checkpoint", str(pt), "--data", str(fake_data), "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    want = scores(w, predict(model, w))
+    assert res["windows"] == len(w) and res["window"] == {"length": 60, "stride": 20}
+    assert res["macro_f1"] == pytest.approx(want)
+    assert f"left {want['left']:.3f}" in capsys.readouterr().out
+    other = _fake_dataset(tmp_path / "other", subjects=1, episodes=2)
+    info = json.loads((other / "meta" / "info.json").read_text())
+    info["task_names"] = list(reversed(info["task_names"]))
+    (other / "meta" / "info.json").write_text(json.dumps(info))
+    assert main(["intention", "score", "--checkpoint", str(pt), "--data", str(other)]) == 2
+    assert "task_names" in capsys.readouterr().err
 
 
 def test_generate_runs_real_sessions(tmp_path):
