@@ -290,3 +290,51 @@ def test_scan_unwinds_counts_a_hand_made_turn_round_with_a_block_in_hand(tmp_pat
     r = _run("scan_unwinds.py", str(tmp_path / "study"), "--ticks", "10")
     row = _table_row(r.stdout, "M1")
     assert row[3] == "2" and row[5] == "210", row
+
+
+def test_scan_settling_splits_a_hand_made_error_into_the_blocks_and_the_anchors_share(tmp_path):
+    """An arch whose anchor leg turns 2 deg about the vertical after the other leg was let go on
+    its spot: settled and block-only errors are zero, the final error is all the anchor's turn.
+    A recorded error the scan cannot reproduce, and a missing folder, exit with code 2."""
+    import json
+    import math
+
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from subta.geometry import Pose, quat_from_rpy, quat_multiply
+    from subta.tasks.library import TaskLibrary
+
+    r = _run("scan_settling.py", str(tmp_path / "nowhere"))
+    assert r.returncode == 2 and "nowhere: no such study folder" in r.stderr
+    goal = next(g for g in TaskLibrary().get("arch").goals if g.name == "default").poses
+    left, right = goal["leg_left"], goal["leg_right"]
+    turned = Pose(left.p, quat_multiply(quat_from_rpy(0.0, 0.0, math.radians(2.0)), left.q))
+    rel = right.p - left.p
+    c, s = math.cos(math.radians(2.0)), math.sin(math.radians(2.0))
+    want_mm = 1000 * float(np.linalg.norm(np.array([c * rel[0] - s * rel[1], s * rel[0] + c * rel[1], rel[2]]) - rel))
+    sess = _session_folder(tmp_path, "arch", "m3")
+    metrics = {"task": "arch", "goal": "default", "success": False, "per_block": [
+        {"block": "b0", "goal_node": "leg_left", "anchor": True, "correct": True, "pos_err_m": 0.0, "ori_err_deg": 0.0},
+        {"block": "b1", "goal_node": "leg_right", "anchor": False, "correct": True, "pos_err_m": want_mm / 1000,
+         "ori_err_deg": 2.0}]}
+    (sess / "metrics.json").write_text(json.dumps(metrics))
+    (sess / "events.jsonl").write_text(json.dumps({"tick": 0, "t_s": 0.0, "type": "release", "hand": "left",
+                                                   "block": "b1"}) + "\n")
+    n = 40
+    cols = _tick_columns(n)
+    for i in range(n):
+        for name, pose in (("b0", turned if i >= 20 else left), ("b1", right)):
+            for k, v in zip(("x", "y", "z", "qx", "qy", "qz", "qw"), (*pose.p, *pose.q), strict=True):
+                cols[f"block.{name}.{k}"].append(float(v))
+    pq.write_table(pa.table(cols), sess / "log" / "part-00000.parquet")
+    r = _run("scan_settling.py", str(tmp_path / "study"))
+    assert r.returncode == 0, r.stderr
+    [row] = [[c.strip() for c in line.split("|")[1:-1]] for line in r.stdout.splitlines() if line.startswith("| arch")]
+    # blocks | settled mm, deg | block only mm, deg | final mm, deg | anchor moved mm, turned deg
+    assert row[1:] == ["1", "0.0", "0.00", "0.0", "0.00", f"{want_mm:.1f}", "2.00", "0.0", "2.00"]
+    metrics["per_block"][1]["ori_err_deg"] = 1.0
+    (sess / "metrics.json").write_text(json.dumps(metrics))
+    r = _run("scan_settling.py", str(tmp_path / "study"))
+    assert r.returncode == 2 and "recomputed error" in r.stderr and "metrics.json" in r.stderr
