@@ -10,7 +10,7 @@ does, the current graph converted on every call), networkx's median on the first
 ``--nx-reps`` cases with a timeout (cases it does not finish are counted, not timed),
 and the speedup on the cases both finished. Same costs (GedCosts defaults) for both.
 scipy's assignment solver is imported before the first case (``subta.scene.ged.warm_up``, as
-the planner does for tasks whose scenes can reach the search), so no case pays the import.
+the planner does for tasks of ``SEARCH_MIN_NODES`` or more blocks), so no case pays the import.
 
 Each case runs the kernel ``--repeat`` times back to back; its time is the median of
 those calls (``ged_*`` columns, ``speedup_med``). The first of them comes right after the

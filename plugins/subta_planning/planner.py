@@ -495,8 +495,8 @@ class GedPlanner:
         self.task = task
         self.goals = [(task.name, v, prepare(v.graph)) for v in task.goals]
         if int(task.n_blocks) >= SEARCH_MIN_NODES:
-            # its scenes can reach the kernel's search: import its assignment solver now, not in
-            # the first planning call of the session (docs/benchmarks.md, Task planner)
+            # its scenes go to the kernel's search: import its assignment solver now, not in the
+            # first planning call of the session (docs/benchmarks.md, Task planner)
             warm_up()
         self._key = None
         self._plan = None

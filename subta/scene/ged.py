@@ -158,7 +158,8 @@ _EPS = 1e-9
 _FREE = -1  # not assigned yet
 _DEL = -2  # assigned to "deleted"
 _SMALL_NODES = 7  # non-isolated current nodes up to this: plain enumeration first (see _small_search)
-SEARCH_MIN_NODES = _SMALL_NODES + 1  # current graphs with fewer nodes never reach the assignment-bound search
+SEARCH_MIN_NODES = _SMALL_NODES + 1  # from this many non-isolated current nodes the assignment-bound search is
+# the normal path (smaller graphs reach it only past the plain enumeration's visit budget)
 _SMALL_VISITS = 3000  # its budget in visited nodes
 _PROOF_ODD = 8  # a proof search (see _Solver._search_or_prove) where at most this many blocks are foreign
 _PROOF_FIRST = 24  # the search's own nodes before it
@@ -659,8 +660,9 @@ def _hungarian_max(w: list[list[float]]) -> tuple[float, list[int]]:
 def warm_up() -> bool:
     """Import what the assignment-bound search uses (scipy's ``linear_sum_assignment``) now
     rather than in the first search of the process, which would otherwise pay the import
-    (0.5-0.8 s here) inside one planning call. Only graphs of ``SEARCH_MIN_NODES`` or more
-    nodes reach that search. Returns whether scipy is there (without it a pure-Python
+    (0.5-0.8 s here) inside one planning call. Graphs of ``SEARCH_MIN_NODES`` or more
+    non-isolated nodes go to that search; smaller ones only past the plain enumeration's visit
+    budget. Returns whether scipy is there (without it a pure-Python
     Hungarian does the job and there is nothing to import)."""
     return _scipy_lsa() is not None
 
