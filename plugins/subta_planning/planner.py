@@ -67,10 +67,10 @@ class GedPlannerParams(BaseModel):
         0.01, ge=0, description="... a reading replaces the search's only if it fits the placed blocks this much "
         "better (summed centre distances, m).")
     disambiguate_reading: bool = Field(
-        True, description="(on since session 18) With two or more blocks placed and several readings that cost no more and fit them "
-        "equally well (within reread_gain_m; e.g. snake's tail and body_1 look like its body_2 and head), take the "
-        "one whose next slots lie nearest a block a hand is carrying, as disambiguate_anchor does for one block "
-        "(off: the best fit, the search's reading on a tie; sessions up to 17).")
+        True, description="(on since session 18) With two or more blocks placed and several readings that cost no "
+        "more and fit them equally well (within reread_gain_m; e.g. snake's tail and body_1 look like its body_2 "
+        "and head), take the one whose next slots lie nearest a block a hand is carrying, as disambiguate_anchor "
+        "does for one block (off: the best fit, the search's reading on a tie; sessions up to 17).")
 
 
 _COS_1DEG = math.cos(math.radians(1.0))  # quaternion dot of two poses 2 degrees apart (half-angle)
