@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import json
 import math
 import statistics
 import sys
@@ -55,8 +56,6 @@ def _err(block: Pose, target: Pose) -> tuple[float, float]:
 def scan_session(sess: Path, lib: TaskLibrary, after_ticks: int) -> tuple[str, list[dict]] | None:
     """Per correct non-anchor block of one session: its errors settled / block only / final, and
     the anchor's motion after its settling tick. None for a session with no such block."""
-    import json
-
     try:
         m = json.loads((sess / "metrics.json").read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError) as err:

@@ -101,7 +101,8 @@ def cmd_intention_evaluate(args) -> int:
 
 
 def cmd_intention_score(args) -> int:
-    """Macro F1 of a trained checkpoint on a dataset (e.g. one generated with another seed)."""
+    """Macro F1, top-1 accuracy and per-action recall of a trained checkpoint on a dataset
+    (e.g. one generated with another seed)."""
     from subta_learning.dataset import windows
     from subta_learning.train import load_checkpoint, predict, scores
 
@@ -117,12 +118,22 @@ def cmd_intention_score(args) -> int:
         if want is not None and list(want) != list(have):
             raise UserError(f"the dataset's {key} differ from the checkpoint's ({', '.join(have)} against "
                             f"{', '.join(want)})", file=str(args.data), field=key)
-    got = scores(w, predict(model, w))
+    probs = predict(model, w)
+    got = scores(w, probs)
+    per_hand = {}
+    for hand in ("left", "right"):
+        truth, pred = getattr(w, hand), probs[hand].argmax(1)
+        # recall of every action that occurs in the held-out truth (argmax prediction)
+        recall = {a: float((pred[truth == i] == i).mean()) for i, a in enumerate(w.action_names) if (truth == i).any()}
+        per_hand[hand] = {"top1": float((pred == truth).mean()), "recall": recall}
     res = {"command": _command_line(), "checkpoint": str(args.checkpoint), "data": str(args.data),
            "windows": len(w), "window": {"length": length, "stride": stride}, "macro_f1": got,
-           "trained_on": (card.get("data") or {}).get("path")}
+           "actions": per_hand, "trained_on": (card.get("data") or {}).get("path")}
     print(f"{args.checkpoint} on {args.data} ({len(w)} windows of {length} ticks, stride {stride}): macro F1 "
-          + ", ".join(f"{k} {v:.3f}" for k, v in got.items()))
+          + ", ".join(f"{k} {v:.3f}" for k, v in got.items()) + "; top-1 "
+          + ", ".join(f"{h} {v['top1']:.3f}" for h, v in per_hand.items()))
+    for hand, v in per_hand.items():
+        print(f"  {hand} recall: " + ", ".join(f"{a} {r:.2f}" for a, r in v["recall"].items()))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")
@@ -174,7 +185,8 @@ def add_parsers(subparsers) -> None:
     e.add_argument("--jobs", type=int, default=1, help="(fold, model) runs trained at once, one process each")
     e.add_argument("--json", metavar="FILE", help="also write all fold results as JSON")
     e.set_defaults(fn=cmd_intention_evaluate)
-    sc = its.add_parser("score", help="macro F1 of a trained checkpoint on a dataset (held-out data)")
+    sc = its.add_parser("score", help="macro F1, top-1 accuracy and per-action recall of a trained "
+                         "checkpoint on a dataset (held-out data)")
     sc.add_argument("--checkpoint", required=True, metavar="FILE.pt", help="weights with their FILE.json card")
     sc.add_argument("--data", "--dataset", dest="data", required=True, metavar="DIR",
                     help="dataset folder from `subta dataset generate`")

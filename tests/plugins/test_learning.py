@@ -413,6 +413,14 @@ def test_intention_score_gives_the_checkpoints_f1_on_a_dataset(fake_data, tmp_pa
     want = scores(w, predict(model, w))
     assert res["windows"] == len(w) and res["window"] == {"length": 60, "stride": 20}
     assert res["macro_f1"] == pytest.approx(want)
+    p = predict(model, w)
+    for hand in ("left", "right"):
+        truth, pred = getattr(w, hand), p[hand].argmax(1)
+        assert res["actions"][hand]["top1"] == pytest.approx(float((pred == truth).mean()))
+        # every action in the truth has a recall; one never in the truth has none
+        assert set(res["actions"][hand]["recall"]) == {ACTIONS[i] for i in set(truth.tolist())}
+        i = int(truth[0])
+        assert res["actions"][hand]["recall"][ACTIONS[i]] == pytest.approx(float((pred[truth == i] == i).mean()))
     assert f"left {want['left']:.3f}" in capsys.readouterr().out
     other = _fake_dataset(tmp_path / "other", subjects=1, episodes=2)
     info = json.loads((other / "meta" / "info.json").read_text())
