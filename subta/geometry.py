@@ -25,7 +25,18 @@ __all__ = [
     "quat_slerp",
     "rotation_z",
     "yaw_of",
+    "vnorm",
 ]
+
+
+def vnorm(x) -> float:
+    """``np.linalg.norm`` of a vector, bit for bit (for float64 it is ``sqrt(x . x)``), at a
+    fraction of its cost: the session loop takes some 20 norms of 3- and 4-vectors a tick."""
+    a = np.asarray(x)
+    if a.dtype != np.float64 or a.ndim != 1:
+        return float(np.linalg.norm(a))
+    a = a.ravel(order="K")  # as norm does: a strided view is copied first (dot's summation may differ on it)
+    return math.sqrt(a.dot(a))
 
 
 def quat_to_matrix(q: np.ndarray | tuple[float, ...]) -> np.ndarray:
@@ -63,7 +74,7 @@ def quat_from_matrix(m: np.ndarray) -> np.ndarray:
         w, x = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s
         y, z = (m[1, 2] + m[2, 1]) / s, 0.25 * s
     q = np.array([x, y, z, w])
-    q /= np.linalg.norm(q)
+    q /= vnorm(q)
     return q if q[3] >= 0 else -q
 
 
@@ -83,8 +94,9 @@ def quat_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
+    # in Python floats (the same IEEE arithmetic as numpy's scalars, at a fraction of the cost)
+    ax, ay, az, aw = a.tolist() if isinstance(a, np.ndarray) else a
+    bx, by, bz, bw = b.tolist() if isinstance(b, np.ndarray) else b
     return np.array(
         [
             aw * bx + ax * bw + ay * bz - az * by,
@@ -101,23 +113,23 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
 
 def quat_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     """Angle of the rotation that takes orientation ``a`` to ``b``."""
-    d = abs(float(np.dot(np.asarray(a) / np.linalg.norm(a), np.asarray(b) / np.linalg.norm(b))))
+    d = abs(float(np.dot(np.asarray(a) / vnorm(a), np.asarray(b) / vnorm(b))))
     return math.degrees(2 * math.acos(min(1.0, d)))
 
 
 def quat_slerp(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
     """Spherical interpolation from orientation ``a`` (t = 0) to ``b`` (t = 1), shortest way."""
-    a = np.asarray(a, dtype=float) / np.linalg.norm(a)
-    b = np.asarray(b, dtype=float) / np.linalg.norm(b)
+    a = np.asarray(a, dtype=float) / vnorm(a)
+    b = np.asarray(b, dtype=float) / vnorm(b)
     d = float(np.dot(a, b))
     if d < 0:
         b, d = -b, -d
     if d > 0.9995:  # nearly equal: linear interpolation is exact enough and stable
         q = a + t * (b - a)
-        return q / np.linalg.norm(q)
+        return q / vnorm(q)
     th = math.acos(min(1.0, d))
     q = (math.sin((1 - t) * th) * a + math.sin(t * th) * b) / math.sin(th)
-    return q / np.linalg.norm(q)
+    return q / vnorm(q)
 
 
 def rotation_z(theta: float) -> np.ndarray:

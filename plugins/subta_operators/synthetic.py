@@ -19,7 +19,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from subta.contracts import ACTIONS, HANDS, HandInput, Operator, OperatorOutput, SessionContext, WorldState
-from subta.geometry import Pose, quat_slerp, rotation_z
+from subta.geometry import Pose, quat_slerp, rotation_z, vnorm
 
 from .population import PopulationParams, Subject, sample_subject
 
@@ -237,7 +237,7 @@ def _sym_angle(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _rodrigues(axis: np.ndarray, angle: float) -> np.ndarray:
-    n = np.linalg.norm(axis)
+    n = vnorm(axis)
     if n < 1e-12 or abs(angle) < 1e-12:
         return np.eye(3)
     k = axis / n
@@ -549,9 +549,9 @@ class SyntheticOperator(Operator):
     def _move(self, hs: _Hand, t: float, p1: np.ndarray, q1: np.ndarray, fine: bool = False) -> None:
         v = self.subject.peak_speed_mps * (self.params.fine_speed_factor if fine else 1.0)
         w = math.radians(self.subject.peak_ang_speed_dps)
-        dist = float(np.linalg.norm(p1 - hs.p))
-        q0 = hs.q / np.linalg.norm(hs.q)
-        ang = 2 * math.acos(min(1.0, abs(float(np.dot(q0, q1 / np.linalg.norm(q1))))))
+        dist = float(vnorm(p1 - hs.p))
+        q0 = hs.q / vnorm(hs.q)
+        ang = 2 * math.acos(min(1.0, abs(float(np.dot(q0, q1 / vnorm(q1))))))
         dur = max(self.params.min_move_s, 1.875 * dist / v, 1.875 * ang / w)
         dur *= math.exp(float(self._rng_move.normal(0.0, self.params.movement_time_cv)))
         hs.seg = _Segment(hs.p.copy(), q0.copy(), np.asarray(p1, float).copy(), np.asarray(q1, float).copy(), t, dur)
@@ -571,7 +571,7 @@ class SyntheticOperator(Operator):
 
     def _gripper_gap(self, hs: _Hand) -> float:
         """How far the robot's gripper is from where the person's hand puts it, m."""
-        return float(np.linalg.norm(self._actual_ee(hs).p - hs.p))
+        return float(vnorm(self._actual_ee(hs).p - hs.p))
 
     def _other(self, hs: _Hand) -> _Hand:
         return self._hands["right" if hs.name == "left" else "left"]
@@ -589,7 +589,7 @@ class SyntheticOperator(Operator):
         if hs.seg is None or t - (hs.seg.t0 + hs.seg.dur) >= self.params.settle_timeout_s:
             return True
         ee = self._ee.get(hs.name)
-        return ee is None or float(np.linalg.norm(ee.p - hs.p)) <= self.params.settle_tol_m
+        return ee is None or float(vnorm(ee.p - hs.p)) <= self.params.settle_tol_m
 
     def _earlier_steps_finished(self, step: _Step) -> bool:
         return all(s.status in ("done", "given_up") for s in self._steps[: step.index])
@@ -622,9 +622,9 @@ class SyntheticOperator(Operator):
         # does not put the block into a slot meant for another part of the structure).
         shown = None
         cands = [v for v in self._shown_targets
-                 if float(np.linalg.norm(np.asarray(v[:2]) - g.p[:2])) < p.follow_max_dist_m]
+                 if float(vnorm(np.asarray(v[:2]) - g.p[:2])) < p.follow_max_dist_m]
         if cands:
-            shown = min(cands, key=lambda v: float(np.linalg.norm(np.asarray(v[:2]) - g.p[:2])))
+            shown = min(cands, key=lambda v: float(vnorm(np.asarray(v[:2]) - g.p[:2])))
         step_follow = shown is not None and float(self._rng_move.random()) < p.follow_target_p
         self._hands_following[step.goal_id] = step_follow
         depth = 1.0
@@ -649,7 +649,7 @@ class SyntheticOperator(Operator):
 
     def _pref_approach(self, hand: str) -> np.ndarray:
         v = np.array([0.3 if hand == "left" else -0.3, 0.45, -1.0])
-        return v / np.linalg.norm(v)
+        return v / vnorm(v)
 
     def _plan_grasp(self, hand: str, block: Pose, k_place: int, goal: Pose | None,
                     moving: str | None = None) -> tuple[_Grasp, Pose] | None:
@@ -670,7 +670,7 @@ class SyntheticOperator(Operator):
         pref = self._pref_approach(hand)
         # Blocks near the place pose: a person keeps the fingers and the hand clear of them.
         near = [] if goal is None else [
-            b for n, b in self._blocks.items() if n != moving and float(np.linalg.norm(b.p - goal.p)) < 0.3]
+            b for n, b in self._blocks.items() if n != moving and float(vnorm(b.p - goal.p)) < 0.3]
         best: tuple[float, _Grasp, Pose] | None = None
         # Approaches: from above (the axis vertical now); only when no grasp from above can put
         # the block down (the hand would be in the table at the place: a standing block to be laid
@@ -752,7 +752,7 @@ class SyntheticOperator(Operator):
             rb = b.rotation
             for pt in pts:
                 local = np.abs(rb.T @ (pt - b.p)) - self._half
-                d = float(np.linalg.norm(np.clip(local, 0.0, None)))
+                d = float(vnorm(np.clip(local, 0.0, None)))
                 total += max(0.0, 1.0 - d / 0.03)
         return total
 
@@ -771,7 +771,7 @@ class SyntheticOperator(Operator):
             if not np.all(np.isfinite(bp)) or bp[2] < -0.02:
                 continue
             # Reaching across to the other arm's side is avoided (the arms would meet).
-            cost = float(np.linalg.norm(bp[:2] - hs.home[:2])) + \
+            cost = float(vnorm(bp[:2] - hs.home[:2])) + \
                 self.params.cross_reach_cost * max(0.0, -sign * float(bp[0]))
             cost += float(self._rng_plan.normal(0.0, 0.03))
             if cost < best_cost:
@@ -927,7 +927,7 @@ class SyntheticOperator(Operator):
         for name, bp in self._blocks.items():
             if name == step.block:
                 continue
-            if np.linalg.norm(bp.p[:2] - place.p[:2]) < 0.25:
+            if vnorm(bp.p[:2] - place.p[:2]) < 0.25:
                 tops.append(float(bp.p[2] + (np.abs(bp.rotation) @ self._half)[2]))
         z_tr = max(hs.p[2], max(tops) + hang + self.params.travel_clearance_m,
                    place.p[2] + self.params.preplace_height_m)
@@ -953,7 +953,7 @@ class SyntheticOperator(Operator):
         bad = True
         err_m = err_deg = float("nan")
         if bp is not None:
-            err_m = float(np.linalg.norm(bp.p - gp))
+            err_m = float(vnorm(bp.p - gp))
             err_deg = math.degrees(_sym_angle(bp.rotation, g.rotation))
             bad = err_m > p.tolerance_m or err_deg > p.tolerance_deg
         self._event(t, "placed", hand=hs.name, block=step.block, goal=step.goal_id,
@@ -1065,13 +1065,13 @@ class SyntheticOperator(Operator):
         prev = self._prev_blocks.get(step.block)
         still = prev is not None and abs(float(bp.p[2]) - float(prev.p[2])) <= 0.002
         low = p.release_gap_m <= 0 or gap <= p.release_gap_m or not still
-        if ang <= p.release_check_deg and float(np.linalg.norm(dp)) <= p.release_check_m and low:
+        if ang <= p.release_check_deg and float(vnorm(dp)) <= p.release_check_m and low:
             return False
         if not low:
             dp[2] = -gap  # a visible gap under the block: move the hand down by it
         hs.adjustments += 1
         self._event(t, "adjust", hand=hs.name, block=step.block, goal=step.goal_id,
-                    off_deg=round(ang, 2), off_m=round(float(np.linalg.norm(dp[:2])), 4), gap_m=round(gap, 4))
+                    off_deg=round(ang, 2), off_m=round(float(vnorm(dp[:2])), 4), gap_m=round(gap, 4))
         # Turn the hand about the block by the error seen, and shift it by the offset seen.
         r_hand = Pose((0.0, 0.0, 0.0), tuple(hs.q)).rotation
         p_new = bp.p + r_err @ (hs.p - bp.p) + dp
@@ -1083,12 +1083,12 @@ class SyntheticOperator(Operator):
         reaches across the midline into the other arm's half of the table."""
         centre = self._frame.p[:2] + self._frame.rotation[:2, :2] @ np.mean(
             [self._goal.poses[s.goal_id].p[:2] for s in self._steps], axis=0)
-        if float(np.linalg.norm(hs.p[:2] - centre)) < self.params.aside_radius_m:
+        if float(vnorm(hs.p[:2] - centre)) < self.params.aside_radius_m:
             return True
         # Near where the other hand is reaching for a block or putting one down: its arm has
         # to come past this one there.
         work = self._work_point(self._other(hs))
-        if work is not None and float(np.linalg.norm(hs.p[:2] - work[:2])) < self.params.aside_radius_m:
+        if work is not None and float(vnorm(hs.p[:2] - work[:2])) < self.params.aside_radius_m:
             return True
         sign = -1.0 if hs.name == "left" else 1.0
         return self.params.aside_radius_m > 0 and sign * float(hs.p[0]) < -self.params.middle_band_m
@@ -1120,7 +1120,7 @@ class SyntheticOperator(Operator):
             return False
         dp = hs.target.p - bp.p
         gap = -float(dp[2])
-        off = float(np.linalg.norm(dp[:2]))
+        off = float(vnorm(dp[:2]))
         if not ((p.release_max_gap_m > 0 and gap > p.release_max_gap_m)
                 or (p.release_max_off_m > 0 and off > p.release_max_off_m)):
             return False
@@ -1149,7 +1149,7 @@ class SyntheticOperator(Operator):
             bp = self._blocks.get(step.block)
             if bp is None or step.block in held:
                 continue
-            moved = float(np.linalg.norm(bp.p - step.done_pose.p))
+            moved = float(vnorm(bp.p - step.done_pose.p))
             turned = math.degrees(_sym_angle(bp.rotation, step.done_pose.rotation))
             if moved <= p.tolerance_m and turned <= p.tolerance_deg:
                 step.disturbed_seen_t = None
@@ -1182,7 +1182,7 @@ class SyntheticOperator(Operator):
         dyaw = math.atan2(r_err[1, 0], r_err[0, 0])
         dp = actual.p - planned.p
         dp[2] = 0.0
-        if np.linalg.norm(dp) > 0.06 or abs(math.degrees(dyaw)) > 25:
+        if vnorm(dp) > 0.06 or abs(math.degrees(dyaw)) > 25:
             return
         rz = rotation_z(dyaw)
         c = planned.p.copy()
@@ -1200,7 +1200,7 @@ class SyntheticOperator(Operator):
             ee = self._ee.get(hs.name)
             if ee is not None and not hs.seg.finished(t) and hs.lag_wait_s < p.max_lag_wait_s and \
                     not self._system_drives(hs) and self._support_state(hs) not in _HELD_BY_SUPPORT and \
-                    float(np.linalg.norm(ee.p - hs.p)) > p.lag_tol_m:
+                    float(vnorm(ee.p - hs.p)) > p.lag_tol_m:
                 # The robot trails the hand: hold the movement until it catches up.
                 hs.seg.t0 += self._dt
                 hs.lag_wait_s += self._dt
@@ -1292,7 +1292,7 @@ class SyntheticOperator(Operator):
                     self._abandon_block(hs, t)
                     return
                 if hs.grasp_block_pose is not None and \
-                        np.linalg.norm(bp.p - hs.grasp_block_pose.p) > p.moved_block_m:
+                        vnorm(bp.p - hs.grasp_block_pose.p) > p.moved_block_m:
                     self._start_reach(hs, t)  # it moved; aim again
                     return
                 hs.grasp_pose = bp.compose(hs.grasp.offset)
@@ -1433,12 +1433,12 @@ class SyntheticOperator(Operator):
 
     def _emit_pose(self, hs: _Hand, t: float) -> Pose:
         amp = self.subject.tremor_mm * 1e-3 * self.params.tremor_scale
-        p, q = hs.p, hs.q / np.linalg.norm(hs.q)
+        p, q = hs.p, hs.q / vnorm(hs.q)
         if amp > 0:
             s = (hs.tremor_a * np.sin(2 * math.pi * hs.tremor_f * (t - self._t0) + hs.tremor_ph)).sum(axis=2)
             p = p + amp * s[0]
             rot = s[1] * amp * 1e3 * math.radians(self.params.tremor_rot_deg_per_mm)
-            r = _rodrigues(rot, float(np.linalg.norm(rot))) @ Pose((0.0, 0.0, 0.0), tuple(q)).rotation
+            r = _rodrigues(rot, float(vnorm(rot))) @ Pose((0.0, 0.0, 0.0), tuple(q)).rotation
             q = _pose(r, p).q
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
             p, q = hs.home, _pose(_NEUTRAL_EE, hs.home).q

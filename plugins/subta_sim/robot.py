@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from subta.contracts import HANDS, DeviceNotConnectedError, Robot, RobotCommand, RobotObservation, SessionContext
-from subta.geometry import Pose, quat_angle_deg, quat_from_rpy, quat_multiply, quat_slerp
+from subta.geometry import Pose, quat_angle_deg, quat_from_rpy, quat_multiply, quat_slerp, vnorm
 from subta_sim.layout import place_blocks
 from subta_sim.params import PybulletParams
 
@@ -42,6 +42,22 @@ _slerp = quat_slerp  # shared implementation in subta.geometry
 _EYE = [np.eye(k) for k in range(8)]
 _ZERO3 = [0.0, 0.0, 0.0]
 _ZEROS9 = [0.0] * 9
+# The gufunc behind np.linalg.solve, called directly: the same LAPACK solve (so the same
+# result, bit for bit), without the wrapper's checks and error-state context, which cost
+# twice the solve itself at the DLS IK's 6x6 size. Its matrices (J J^T + l^2 I) are never
+# singular.
+try:
+    from numpy.linalg import _umath_linalg
+
+    def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return _umath_linalg.solve(a, b, signature="dd->d")
+except ImportError:  # pragma: no cover - numpy moved it
+    _solve = np.linalg.solve
+
+
+def _finite(a: np.ndarray) -> bool:
+    """``np.all(np.isfinite(a))`` for a small float vector, in plain floats."""
+    return all(map(math.isfinite, a.tolist()))
 
 
 def _box_gaps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -297,10 +313,10 @@ class PybulletRobot(Robot):
         prm, c = self.params, self.safety_counts
         pos = np.asarray(pose.position, dtype=float)
         q = np.asarray(pose.quaternion, dtype=float)
-        if pos.shape != (3,) or not np.all(np.isfinite(pos)):
+        if pos.shape != (3,) or not _finite(pos):
             c["invalid_target"] += 1
             pos = arm.target_p.copy()
-        qn = float(np.linalg.norm(q)) if q.shape == (4,) and np.all(np.isfinite(q)) else 0.0
+        qn = vnorm(q) if q.shape == (4,) and _finite(q) else 0.0
         if qn < 1e-9:
             c["invalid_target"] += 1
             q = arm.target_q.copy()
@@ -309,13 +325,13 @@ class PybulletRobot(Robot):
         # Workspace box.
         lo, hi = np.asarray(prm.workspace_min_m), np.asarray(prm.workspace_max_m)
         clamped = np.clip(pos, lo, hi)
-        if np.any(clamped != pos):
+        if clamped.tolist() != pos.tolist():
             c["workspace"] += 1
         pos = clamped
         # Linear speed: the target moves at most v * period from the last commanded target.
         step = pos - arm.target_p
         dmax = prm.max_ee_speed_m_s * self._period
-        n = float(np.linalg.norm(step))
+        n = float(vnorm(step))
         if n > dmax:
             c["ee_speed"] += 1
             pos = arm.target_p + step * (dmax / n)
@@ -531,7 +547,7 @@ class PybulletRobot(Robot):
     def _residual(self, arm: _Arm, qj: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> float:
         """Pose error (m + 0.1 m/rad) of arm joints ``qj`` from the target, on the kinematics twin."""
         p_ee, q_ee = self._twin_pose(arm, qj)
-        return float(np.linalg.norm(p_ee - pos)) + 0.1 * math.radians(
+        return float(vnorm(p_ee - pos)) + 0.1 * math.radians(
             quat_angle_deg(q_ee, np.asarray(quat, dtype=float)))
 
     def _solve_ik(self, arm: _Arm, pos: Any, quat: Any, seed: np.ndarray,
@@ -610,7 +626,7 @@ class PybulletRobot(Robot):
                 rhs = np.empty((6, 2))
                 rhs[:, 0] = err
                 rhs[:, 1] = jf @ nf
-                y = np.linalg.solve(jf @ jf.T + damp, rhs)
+                y = _solve(jf @ jf.T + damp, rhs)
                 d = jf.T @ (y[:, 0] - y[:, 1]) + nf
                 if free is None:
                     dq = d
@@ -628,7 +644,7 @@ class PybulletRobot(Robot):
                 if not free.any():
                     dq = np.zeros(7)
                     break
-            big = float(np.abs(dq).max())
+            big = max(map(abs, dq.tolist()))  # = float(np.abs(dq).max()), in plain floats (7 values)
             if big > 0.3:
                 dq = dq * (0.3 / big)
             raw = qj + dq
@@ -655,7 +671,7 @@ class PybulletRobot(Robot):
         while the gripper is closed.
         """
         q = np.asarray(pose.quaternion, dtype=float)
-        if q.shape != (4,) or not np.all(np.isfinite(q)) or not np.all(np.isfinite(pose.position)):
+        if q.shape != (4,) or not _finite(q) or not _finite(np.asarray(pose.position, dtype=float)):
             return pose
         turned = quat_multiply(q, _FLIP)
         cands = {arm.flipped: turned if arm.flipped else q, not arm.flipped: q if arm.flipped else turned}
@@ -917,7 +933,7 @@ class PybulletRobot(Robot):
         other = self._arms["right" if hand == "left" else "left"]
         away = pos - other.base_pos
         away[2] = 0.0
-        n = float(np.linalg.norm(away))
+        n = float(vnorm(away))
         step = np.array([0.0, 0.0, 0.015]) + (0.01 * away / n if n > 1e-6 else 0.0)
         sol, _r, _lim = self._solve_ik(arm, pos + step, quat, q, rest=self._rest_for(arm, pos))
         return sol

@@ -8,7 +8,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from subta.contracts import SessionContext, TrackedBlock, Tracker, WorldState
-from subta.geometry import Pose, quat_from_rpy, quat_multiply
+from subta.geometry import Pose, quat_from_rpy, quat_multiply, vnorm
 
 
 class GroundTruthParams(BaseModel):
@@ -44,6 +44,6 @@ class GroundTruthTracker(Tracker):
             pos = pose.p + self.rng.normal(0.0, p.pos_noise_m, 3)
             rpy = np.radians(self.rng.normal(0.0, p.ori_noise_deg, 3))
             q = quat_multiply(quat_from_rpy(*rpy), pose.q)
-            out[name] = TrackedBlock(Pose(tuple(pos), tuple(q / np.linalg.norm(q))), 1.0)
+            out[name] = TrackedBlock(Pose(tuple(pos), tuple(q / vnorm(q))), 1.0)
         self.last = out
         return out
