@@ -1,44 +1,71 @@
 """Real-time factor of full headless sessions (simulated seconds per wall second).
 
-    python benchmarks/bench_session.py [--seeds 3] [--mode m1] [--tasks arch,horse]
+    python benchmarks/bench_session.py [--seeds 3] [--mode m1] [--tasks arch,horse] [--set k=v]
+    python benchmarks/bench_session.py --seeds 2 --against REF       # beside a reference commit
 
 Pins itself to one CPU core, runs one full session per task and seed (until the
 operator is done or the timeout), and prints the median real-time factor per task
 beside the 10x target. Sessions write to a temporary folder.
+
+``--against REF`` also runs the same sessions on the code of git commit ``REF`` (``git
+archive`` of it in a temporary folder, imported through ``PYTHONPATH``), side by side in
+the same run: with two cores or more, this checkout on one core and the reference on
+another at the same time, then the cores swapped; with one core, one after the other in
+the order this, reference, reference, this. Each task's figure is then the median over both
+passes. The machine's speed drifts by 10-20 % within an hour here, so only figures from
+the same run compare.
 """
 
 from __future__ import annotations
 
 import argparse
+import io
+import json
 import os
 import statistics
+import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from subta.config.loader import load_config  # noqa: E402
-from subta.plugins.manager import get_manager  # noqa: E402
-from subta.session.runner import run_session  # noqa: E402
-from subta.tasks.library import TaskLibrary  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
-def main() -> int:
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--mode", default="m1")
-    ap.add_argument("--tasks", default=None)
-    ap.add_argument("--set", action="append", default=[])
-    args = ap.parse_args()
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    ap.add_argument("--tasks", default=None, help="comma-separated (default: every task of at most 5 blocks)")
+    ap.add_argument("--set", action="append", default=[], help="config override key=value (repeatable)")
+    ap.add_argument("--against", metavar="REF", default=None,
+                    help="also run the code of this git commit, side by side in the same run")
+    ap.add_argument("--code", type=Path, default=None, help=argparse.SUPPRESS)  # worker: the tree to import
+    ap.add_argument("--core", type=int, default=None, help=argparse.SUPPRESS)  # worker: the core to pin to
+    ap.add_argument("--json", type=Path, default=None, help="also write the per-session figures to this file")
+    return ap
+
+
+def _run(args: argparse.Namespace) -> dict[str, list[tuple[float, float]]]:
+    """Run the sessions on this process's code; prints a table, returns task -> [(rtf, sim s)]."""
+    code = args.code.resolve() if args.code is not None else ROOT
+    if args.code is None:
+        sys.path.insert(0, str(ROOT))
+    from subta.config.loader import load_config
+    from subta.plugins.manager import get_manager
+    from subta.session.runner import run_session
+    from subta.tasks.library import TaskLibrary
+
+    cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    if hasattr(os, "sched_setaffinity") and cores:
+        os.sched_setaffinity(0, {args.core if args.core is not None else cores[0]})
     lib = TaskLibrary()
     tasks = args.tasks.split(",") if args.tasks else [n for n in lib.names() if lib.get(n).n_blocks <= 5]
-    cfg = Path(__file__).resolve().parents[1] / "configs" / f"{args.mode}.yaml"
-    print(f"one core, mode {args.mode}, {args.seeds} seeds per task; target >= 10x real time")
-    print(f"{'task':14s} {'median RTF':>10s} {'min':>6s} {'max':>6s} {'sim s (median)':>15s}")
+    cfg = code / "configs" / f"{args.mode}.yaml"
+    print(f"one core, mode {args.mode}, {args.seeds} seeds per task, code {code}; target >= 10x real time", flush=True)
+    print(f"{'task':14s} {'median RTF':>10s} {'min':>6s} {'max':>6s} {'sim s (median)':>15s}", flush=True)
+    out: dict[str, list[tuple[float, float]]] = {}
     all_rtf = []
     with tempfile.TemporaryDirectory() as tmp:
         for task in tasks:
@@ -51,9 +78,112 @@ def main() -> int:
                 rtfs.append(res.metrics["time_s"] / wall)
                 sims.append(res.metrics["time_s"])
             all_rtf += rtfs
+            out[task] = list(zip(rtfs, sims, strict=True))
             print(f"{task:14s} {statistics.median(rtfs):10.1f} {min(rtfs):6.1f} {max(rtfs):6.1f} "
-                  f"{statistics.median(sims):15.1f}")
-    print(f"{'all':14s} {statistics.median(all_rtf):10.1f} {min(all_rtf):6.1f} {max(all_rtf):6.1f}")
+                  f"{statistics.median(sims):15.1f}", flush=True)
+    print(f"{'all':14s} {statistics.median(all_rtf):10.1f} {min(all_rtf):6.1f} {max(all_rtf):6.1f}", flush=True)
+    return out
+
+
+def _export(ref: str, dest: Path) -> str:
+    """Extract commit ``ref`` of this repository into ``dest``; returns its full hash."""
+    try:
+        sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", f"{ref}^{{commit}}"], check=True,
+                             capture_output=True, text=True).stdout.strip()
+        data = subprocess.run(["git", "-C", str(ROOT), "archive", "--format=tar", sha], check=True,
+                              capture_output=True).stdout
+    except (OSError, subprocess.CalledProcessError) as exc:
+        err = getattr(exc, "stderr", b"") or b""
+        msg = err.decode(errors="replace").strip() if isinstance(err, bytes) else str(err).strip()
+        print(f"error: --against {ref}: not a commit of {ROOT} ({msg or exc})", file=sys.stderr)
+        raise SystemExit(2) from None
+    with tarfile.open(fileobj=io.BytesIO(data)) as tar:
+        try:
+            tar.extractall(dest, filter="data")
+        except TypeError:  # pragma: no cover - Python without extraction filters
+            tar.extractall(dest)  # noqa: S202 - our own repository's archive
+    return sha
+
+
+def _compare(args: argparse.Namespace) -> int:
+    cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else [0]
+    with tempfile.TemporaryDirectory() as tmp:
+        ref_dir = Path(tmp) / "ref"
+        sha = _export(args.against, ref_dir)
+        trees = {"this": ROOT, "ref": ref_dir}
+        common = ["--seeds", str(args.seeds), "--mode", args.mode]
+        if args.tasks:
+            common += ["--tasks", args.tasks]
+        for s in args.set:
+            common += ["--set", s]
+        if len(cores) >= 2:
+            passes = [[("this", cores[0]), ("ref", cores[1])], [("this", cores[1]), ("ref", cores[0])]]
+        else:
+            passes = [[("this", cores[0])], [("ref", cores[0])], [("ref", cores[0])], [("this", cores[0])]]
+        results: dict[str, dict[str, list]] = {"this": {}, "ref": {}}
+        per_pass: list[tuple[str, int, float]] = []
+        print(f"this checkout ({ROOT}) against {args.against} ({sha[:12]}), {len(passes)} passes", flush=True)
+        for k, group in enumerate(passes, 1):
+            t0 = time.time()
+            procs = []
+            for name, core in group:
+                jf = Path(tmp) / f"pass{k}-{name}.json"
+                log = (Path(tmp) / f"pass{k}-{name}.log").open("w")
+                env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(trees[name]), str(trees[name] / "plugins")]))
+                cmd = [sys.executable, str(Path(__file__).resolve()), *common, "--code", str(trees[name]),
+                       "--core", str(core), "--json", str(jf)]
+                procs.append((name, core, jf, log, subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)))
+            for name, core, jf, log, proc in procs:
+                rc = proc.wait()
+                log.close()
+                if rc != 0:
+                    print(Path(log.name).read_text()[-3000:], file=sys.stderr)
+                    print(f"error: the {name} run of pass {k} failed (exit {rc})", file=sys.stderr)
+                    return 1
+                got = json.loads(jf.read_text())
+                for task, rows in got.items():
+                    results[name].setdefault(task, []).extend(rows)
+                allr = [r for rows in got.values() for r, _s in rows]
+                per_pass.append((name, core, statistics.median(allr)))
+            print(f"pass {k}/{len(passes)} done in {time.time() - t0:.0f} s: "
+                  + ", ".join(f"{n} on core {c}" for n, c in group), flush=True)
+    print()
+    print(f"| task | this: median RTF (min-max) | {args.against}: median RTF (min-max) | sim s this / ref |")
+    print("|---|---|---|---|")
+    every: dict[str, list[float]] = {"this": [], "ref": []}
+    for task in results["this"]:
+        cells = []
+        for name in ("this", "ref"):
+            rows = results[name].get(task, [])
+            r = [x for x, _ in rows]
+            every[name] += r
+            cells.append(f"{statistics.median(r):.1f} ({min(r):.1f}-{max(r):.1f})" if r else "-")
+        sims = [statistics.median([s for _, s in results[n].get(task, [(0, 0)])]) for n in ("this", "ref")]
+        cells.append(f"{sims[0]:.1f} / {sims[1]:.1f}")
+        print(f"| {task} | " + " | ".join(cells) + " |")
+    print("| all | " + " | ".join(f"**{statistics.median(every[n]):.1f}** ({min(every[n]):.1f}-{max(every[n]):.1f})"
+                                 for n in ("this", "ref")) + " | |")
+    print()
+    for name, core, med in per_pass:
+        print(f"  {name} on core {core}: median {med:.1f}x")
+    print("target: >= 10x real time per task")
+    if args.json:
+        args.json.write_text(json.dumps({"ref": sha, "this": results["this"], "against": results["ref"]}, indent=1))
+    return 0
+
+
+def main() -> int:
+    ap = _parser()
+    args = ap.parse_args()
+    if args.seeds < 1:
+        ap.error("--seeds must be at least 1")
+    if args.against is not None and args.code is not None:
+        ap.error("--against runs its own workers; give it without --code")
+    if args.against is not None:
+        return _compare(args)
+    out = _run(args)
+    if args.json:
+        args.json.write_text(json.dumps(out))
     return 0
 
 

@@ -338,3 +338,21 @@ def test_scan_settling_splits_a_hand_made_error_into_the_blocks_and_the_anchors_
     (sess / "metrics.json").write_text(json.dumps(metrics))
     r = _run("scan_settling.py", str(tmp_path / "study"))
     assert r.returncode == 2 and "recomputed error" in r.stderr and "metrics.json" in r.stderr
+
+
+def test_bench_session_runs_a_reference_commit_beside_this_checkout_and_names_a_bad_one(tmp_path):
+    import json
+
+    r = _run("bench_session.py", "--seeds", "1", "--against", "no-such-commit")
+    assert r.returncode == 2 and "--against no-such-commit: not a commit" in r.stderr
+    out = tmp_path / "rtf.json"
+    r = _run("bench_session.py", "--tasks", "snake", "--seeds", "1", "--set", "timeout_s=0.5",
+             "--against", "HEAD", "--json", str(out))
+    assert r.returncode == 0, r.stderr[-2000:]
+    row = next(line for line in r.stdout.splitlines() if line.startswith("| snake |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert len(cells) == 4 and cells[3] == "0.5 / 0.5"  # both codes ran the same 0.5 s session
+    got = json.loads(out.read_text())
+    # two passes (cores swapped, or this-ref-ref-this on one core): every session twice per code
+    assert len(got["this"]["snake"]) == 2 and len(got["against"]["snake"]) == 2
+    assert all(rtf > 0 and sim == 0.5 for rtf, sim in got["this"]["snake"] + got["against"]["snake"])
