@@ -105,6 +105,10 @@ class SyntheticParams(BaseModel):
     finger_clearance_cost: float = Field(
         1.0, ge=0, description="Weight of keeping the open fingers and the hand clear of blocks near the place pose "
         "when choosing a grasp (0: ignore them).")
+    pick_clearance_cost: float = Field(
+        0.0, ge=0, description="Opt-in, off: the same weight for the blocks near the block where it is picked up "
+        "(a block taken back from the structure for a repair lies beside others, and the hand coming down on it "
+        "can knock them; docs/operator.md). 0: the pick pose is not checked.")
     end_inset_m: float = Field(
         0.03, gt=0, description="Distance of an end grasp (for standing a block up) from the block's end, m.")
     side_grasp_rise: float = Field(
@@ -671,6 +675,9 @@ class SyntheticOperator(Operator):
         # Blocks near the place pose: a person keeps the fingers and the hand clear of them.
         near = [] if goal is None else [
             b for n, b in self._blocks.items() if n != moving and float(vnorm(b.p - goal.p)) < 0.3]
+        w_pick = self.params.pick_clearance_cost
+        near_pick = [] if w_pick <= 0 else [
+            b for n, b in self._blocks.items() if n != moving and float(vnorm(b.p - block.p)) < 0.3]
         best: tuple[float, _Grasp, Pose] | None = None
         # Approaches: from above (the axis vertical now); only when no grasp from above can put
         # the block down (the hand would be in the table at the place: a standing block to be laid
@@ -727,6 +734,8 @@ class SyntheticOperator(Operator):
                                     + (1.0 - float(r_place[:, 2] @ pref))
                                     + (1.0 - float(r_pick[:, 2] @ pref))
                                     + self.params.finger_clearance_cost * self._crowding(r_place, p_place, near))
+                            if near_pick:
+                                cost += w_pick * self._crowding(r_pick, p_pick, near_pick)
                             if best is None or cost < best[0] - 1e-9:
                                 best = (cost, _Grasp(_pose(r_g, pos), s, staging, r_place), tgt)
         if best is None:

@@ -620,6 +620,38 @@ def test_grasps_keep_the_hand_out_of_the_table(now, goal):
         assert ee_pick.rotation[2, 2] < -0.9, "a block that keeps its orientation is taken from above"
 
 
+def test_pick_clearance_cost_takes_a_block_at_the_end_away_from_its_neighbour():
+    """horse M3 seed 0 (the main job): the right hand came down on the tail, knocked a little
+    out of place beside the standing neck, to put it back; its hand struck the neck (26 N) and
+    threw it 24 cm. With ``pick_clearance_cost`` (opt-in) the grasp is chosen with the blocks
+    beside the pick in view too, as ``finger_clearance_cost`` does at the place: of the two
+    end grasps of a block to be stood up, the one away from the neighbour."""
+    ctx = _ctx("frame")
+    world = FakeWorld(ctx.task.n_blocks)
+    r_lie, z_lie = _CLASS_POSES["lie"]
+    r_stand, z_stand = _CLASS_POSES["stand"]
+    block = Pose.from_matrix(r_lie, np.array([0.10, 0.45, z_lie]))
+    target = Pose.from_matrix(r_stand, np.array([-0.30, 0.90, z_stand]))  # far: nothing crowds the place
+
+    def plan(weight: float, neighbours: dict) -> tuple[float, float]:
+        op = SyntheticOperator(SyntheticParams(noise_scale=0.0, tremor_scale=0.0, pick_clearance_cost=weight))
+        op.reset(ctx, world.state())
+        op._blocks = {"moving": block, **neighbours}
+        grasp, _tgt = op._plan_grasp("right", block, _K_PLACE["stand"], target, moving="moving")
+        ee = block.compose(grasp.offset)
+        return float(grasp.offset.p[0]), op._crowding(ee.rotation, ee.p, list(neighbours.values()))
+
+    end0, _ = plan(0.0, {})
+    assert abs(end0) > 0.02, "an end grasp (to stand the block up)"
+    # a block lying alongside, 1 cm off, beside the end the grasp takes (where a finger comes down)
+    side = math.copysign(1.0, end0)
+    beside = {"n": Pose.from_matrix(r_lie, np.array([0.10 + side * (HALF[0] + 0.02), 0.45 + 2 * HALF[1] + 0.01, z_lie]))}
+    end_off, crowd_off = plan(0.0, beside)
+    end_on, crowd_on = plan(1.0, beside)
+    assert end_off == end0 and crowd_off > 0.3, "off (the default): the same end, crowded"
+    assert math.copysign(1.0, end_on) == -side and crowd_on < crowd_off, "on: the other end, clear of it"
+
+
 def test_a_waiting_hand_near_where_the_other_hand_reaches_is_in_the_way():
     """pyramid M1 seed 10: the right hand waited holding the cross at the front of the table,
     on the midline, while the left reached for a base block just behind it; the arms met, the
