@@ -176,6 +176,52 @@ def _progress_bar():
     return show if sys.stderr.isatty() else None
 
 
+def session_breakdown(m: dict, events: list[dict]) -> list[str]:
+    """What a session's summary shows under its row: each placed block against its goal node
+    (the anchor, or its error and whether it counts as correctly placed), the goal nodes left
+    without a block, how often blocks were knocked or lost, and the simulated person's repairs,
+    failed placements and blocks given up (from ``events.jsonl``)."""
+    out: list[str] = []
+    per = m.get("per_block") or []
+    n_goal = m.get("n_goal")
+    if per or n_goal:
+        head = f"blocks: {m.get('n_correct', 0)} of {n_goal} correctly placed"
+        if m.get("goal"):
+            head += f" (goal variant {m['goal']})"
+        out.append(head)
+        for b in per:
+            if b.get("anchor"):
+                how = "anchor (defines the frame)"
+            else:
+                how = f"{b.get('pos_err_m', float('nan')):.3f} m  {b.get('ori_err_deg', float('nan')):5.1f} deg  " + \
+                    ("correct" if b.get("correct") else "not correct")
+            out.append(f"  {b.get('block', '?'):>6} -> {str(b.get('goal_node', '?')):12s} {how}")
+        missing = (n_goal or 0) - len(per)
+        if missing > 0:
+            out.append(f"  {missing} goal block{'s' if missing != 1 else ''} not placed")
+    knocked = m.get("knocked") or []
+    lost = m.get("lost_blocks") or []
+    if knocked or lost:
+        by: dict[str, int] = {}
+        for k in knocked:
+            by[str(k.get("block"))] = by.get(str(k.get("block")), 0) + 1
+        most = ", ".join(f"{b} {n}" for b, n in sorted(by.items(), key=lambda kv: (-kv[1], kv[0])))
+        out.append(f"knocked {len(knocked)} time{'s' if len(knocked) != 1 else ''}" + (f" ({most})" if most else "")
+                   + f"; lost off the table: {len(lost)}")
+    ops: dict[str, int] = {}
+    for e in events:
+        if e.get("type") == "operator" and e.get("event") in ("repair", "placement_failed", "abandon_block",
+                                                              "give_up_step", "give_up_session"):
+            ops[e["event"]] = ops.get(e["event"], 0) + 1
+    if ops:
+        names = {"repair": ("repair", "repairs"), "placement_failed": ("failed placement", "failed placements"),
+                 "abandon_block": ("block abandoned", "blocks abandoned"),
+                 "give_up_step": ("step given up", "steps given up"),
+                 "give_up_session": ("gave up the session", "gave up the session")}
+        out.append("operator: " + ", ".join(f"{n} {names[k][n != 1]}" for k, n in ops.items()))
+    return out
+
+
 def _summary(result) -> None:
     m = result.metrics
 
@@ -187,6 +233,17 @@ def _summary(result) -> None:
                  f(m["time_s"], ".1f"), f(m["pos_err_m"], ".4f"), f(m["ori_err_deg"], ".2f"), m["end_reason"]))
     print()
     _table(rows)
+    events: list[dict] = []
+    try:
+        from subta.session.recorder import read_events
+
+        events = read_events(result.output_dir)
+    except Exception:  # noqa: BLE001 - the breakdown is a courtesy; the session's files are written
+        events = []
+    lines = session_breakdown(m, events)
+    if lines:
+        print()
+        print("\n".join(lines))
     rtf = m["time_s"] / result.wall_s if result.wall_s > 0 else float("inf")
     print(f"\n{result.ticks} ticks in {result.wall_s:.1f} s wall ({rtf:.1f}x real time); output: {result.output_dir}")
 

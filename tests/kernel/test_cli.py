@@ -66,3 +66,28 @@ def test_config_reference_is_up_to_date(cli):
     assert code == 0
     assert out == (ROOT / "docs" / "configs.md").read_text(), \
         "docs/configs.md is stale: run `subta config reference -o docs/configs.md`"
+
+
+def test_the_run_summary_breaks_a_session_down_by_block_and_names_what_went_wrong():
+    from subta.cli.main import session_breakdown
+
+    m = {"n_goal": 3, "n_correct": 1, "goal": "main",
+         "per_block": [{"block": "b1", "goal_node": "leg", "pos_err_m": 0.0, "ori_err_deg": 0.0, "anchor": True,
+                        "correct": True},
+                       {"block": "b0", "goal_node": "top", "pos_err_m": 0.0512, "ori_err_deg": 20.04, "anchor": False,
+                        "correct": False}],
+         "knocked": [{"block": "b1", "t_s": 3.0}, {"block": "b0", "t_s": 4.0}, {"block": "b1", "t_s": 5.0}],
+         "lost_blocks": []}
+    events = [{"type": "operator", "event": "repair"}, {"type": "operator", "event": "repair"},
+              {"type": "operator", "event": "placement_failed"}, {"type": "operator", "event": "grasp"},
+              {"type": "behavior", "event": "repair"}]
+    lines = session_breakdown(m, events)
+    assert lines[0] == "blocks: 1 of 3 correctly placed (goal variant main)"
+    assert "b1 -> leg" in lines[1] and "anchor" in lines[1]
+    assert "b0 -> top" in lines[2] and "0.051 m" in lines[2] and "20.0 deg" in lines[2] and "not correct" in lines[2]
+    assert lines[3] == "  1 goal block not placed"
+    assert lines[4] == "knocked 3 times (b1 2, b0 1); lost off the table: 0"
+    assert lines[5] == "operator: 2 repairs, 1 failed placement"  # only the operator's own events count
+    # a clean session: the blocks, nothing else
+    clean = session_breakdown({"n_goal": 1, "n_correct": 1, "per_block": [m["per_block"][0]]}, [])
+    assert clean == ["blocks: 1 of 1 correctly placed", "      b1 -> leg          anchor (defines the frame)"]
