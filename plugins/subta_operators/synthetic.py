@@ -105,6 +105,10 @@ class SyntheticParams(BaseModel):
     finger_clearance_cost: float = Field(
         1.0, ge=0, description="Weight of keeping the open fingers and the hand clear of blocks near the place pose "
         "when choosing a grasp (0: ignore them).")
+    reach_clearance_m: float = Field(
+        0.0, ge=0, description="Opt-in, off: an empty hand reaching for a block goes up and over the other blocks "
+        "on its way when the straight path would pass lower than this above their tops (a person lifts the hand "
+        "over the structure rather than sweeping the arm through it; docs/operator.md), m. 0: straight.")
     pick_clearance_cost: float = Field(
         0.0, ge=0, description="Opt-in, off: the same weight for the blocks near the block where it is picked up "
         "(a block taken back from the structure for a repair lies beside others, and the hand coming down on it "
@@ -366,6 +370,7 @@ class _Hand:
     place_ee: Pose | None = None
     target: Pose | None = None
     staging_target: Pose | None = None
+    reach_via: list | None = None  # the rest of a reach that goes over blocks: [(point, quaternion), ...]
     retries: int = 0
     phase_t0: float = 0.0
     hesitate_at: float | None = None
@@ -824,7 +829,46 @@ class SyntheticOperator(Operator):
         hs.label = "pick-up"
         hs.grip = 0.0
         hs.phase = "reach"
-        self._move(hs, t, self._pre_grasp(hs.grasp_pose), hs.grasp_pose.q)
+        pre = self._pre_grasp(hs.grasp_pose)
+        hs.reach_via = None
+        clear = self._reach_over(hs, pre, step.block)
+        if clear is not None:
+            # up, over at that height, then down to the pre-grasp as usual
+            up = hs.p.copy()
+            up[2] = clear
+            over = pre.copy()
+            over[2] = clear
+            hs.reach_via = [(over, hs.grasp_pose.q), (pre, hs.grasp_pose.q)]
+            self._event(t, "reach_over", hand=hs.name, block=step.block, height_m=round(float(clear), 4))
+            self._move(hs, t, up, hs.q)
+            return
+        self._move(hs, t, pre, hs.grasp_pose.q)
+
+    def _reach_over(self, hs: _Hand, pre: np.ndarray, target: str | None) -> float | None:
+        """With ``reach_clearance_m``: the height (of the fingertip centre) to carry the empty hand
+        over the blocks between it and ``pre``, or None when the straight path keeps that clearance
+        above them (or the option is off). A block counts when the path comes within the gripper's
+        reach of it sideways: its half length plus the hand's half width (10 cm)."""
+        c = self.params.reach_clearance_m
+        if c <= 0:
+            return None
+        p0 = np.asarray(hs.p, dtype=float)
+        p1 = np.asarray(pre, dtype=float)
+        need = -math.inf
+        for name, b in self._blocks.items():
+            if name == target:
+                continue
+            bp = b.p
+            top = float(bp[2]) + float(np.abs(b.rotation[2, :]) @ self._half)  # the box's highest point
+            reach = float(np.max(self._half)) + 0.10
+            for k in range(11):
+                pt = p0 + (p1 - p0) * (k / 10.0)
+                if math.hypot(float(pt[0] - bp[0]), float(pt[1] - bp[1])) < reach and float(pt[2]) < top + c:
+                    need = max(need, top + c)
+                    break
+        if need == -math.inf:
+            return None
+        return max(need, float(p0[2]), float(p1[2]))
 
     def _pre_grasp(self, grasp: Pose) -> np.ndarray:
         """Where the reach ends before the slow final approach: above the grasp for a hand that
@@ -1295,6 +1339,10 @@ class SyntheticOperator(Operator):
             return
         hs.snap_seen_t = None
         if hs.phase == "reach":
+            if moving_done and hs.reach_via:
+                p1, q1 = hs.reach_via.pop(0)
+                self._move(hs, t, p1, q1)
+                return
             if moving_done:
                 bp = self._blocks.get(step.block) if step.block else None
                 if bp is None:
