@@ -105,10 +105,6 @@ class SyntheticParams(BaseModel):
     finger_clearance_cost: float = Field(
         1.0, ge=0, description="Weight of keeping the open fingers and the hand clear of blocks near the place pose "
         "when choosing a grasp (0: ignore them).")
-    reach_clearance_m: float = Field(
-        0.0, ge=0, description="Opt-in, off: an empty hand reaching for a block goes up and over the other blocks "
-        "on its way when the straight path would pass lower than this above their tops (a person lifts the hand "
-        "over the structure rather than sweeping the arm through it; docs/operator.md), m. 0: straight.")
     pick_clearance_cost: float = Field(
         0.0, ge=0, description="Opt-in, off: the same weight for the blocks near the block where it is picked up "
         "(a block taken back from the structure for a repair lies beside others, and the hand coming down on it "
@@ -370,7 +366,6 @@ class _Hand:
     place_ee: Pose | None = None
     target: Pose | None = None
     staging_target: Pose | None = None
-    reach_via: list | None = None  # the rest of a reach that goes over blocks: [(point, quaternion), ...]
     retries: int = 0
     phase_t0: float = 0.0
     hesitate_at: float | None = None
@@ -558,7 +553,7 @@ class SyntheticOperator(Operator):
     def _move(self, hs: _Hand, t: float, p1: np.ndarray, q1: np.ndarray, fine: bool = False) -> None:
         v = self.subject.peak_speed_mps * (self.params.fine_speed_factor if fine else 1.0)
         w = math.radians(self.subject.peak_ang_speed_dps)
-        dist = float(vnorm(p1 - hs.p))
+        dist = vnorm(p1 - hs.p)
         q0 = hs.q / vnorm(hs.q)
         ang = 2 * math.acos(min(1.0, abs(float(np.dot(q0, q1 / vnorm(q1))))))
         dur = max(self.params.min_move_s, 1.875 * dist / v, 1.875 * ang / w)
@@ -580,7 +575,7 @@ class SyntheticOperator(Operator):
 
     def _gripper_gap(self, hs: _Hand) -> float:
         """How far the robot's gripper is from where the person's hand puts it, m."""
-        return float(vnorm(self._actual_ee(hs).p - hs.p))
+        return vnorm(self._actual_ee(hs).p - hs.p)
 
     def _other(self, hs: _Hand) -> _Hand:
         return self._hands["right" if hs.name == "left" else "left"]
@@ -598,7 +593,7 @@ class SyntheticOperator(Operator):
         if hs.seg is None or t - (hs.seg.t0 + hs.seg.dur) >= self.params.settle_timeout_s:
             return True
         ee = self._ee.get(hs.name)
-        return ee is None or float(vnorm(ee.p - hs.p)) <= self.params.settle_tol_m
+        return ee is None or vnorm(ee.p - hs.p) <= self.params.settle_tol_m
 
     def _earlier_steps_finished(self, step: _Step) -> bool:
         return all(s.status in ("done", "given_up") for s in self._steps[: step.index])
@@ -631,9 +626,9 @@ class SyntheticOperator(Operator):
         # does not put the block into a slot meant for another part of the structure).
         shown = None
         cands = [v for v in self._shown_targets
-                 if float(vnorm(np.asarray(v[:2]) - g.p[:2])) < p.follow_max_dist_m]
+                 if vnorm(np.asarray(v[:2]) - g.p[:2]) < p.follow_max_dist_m]
         if cands:
-            shown = min(cands, key=lambda v: float(vnorm(np.asarray(v[:2]) - g.p[:2])))
+            shown = min(cands, key=lambda v: vnorm(np.asarray(v[:2]) - g.p[:2]))
         step_follow = shown is not None and float(self._rng_move.random()) < p.follow_target_p
         self._hands_following[step.goal_id] = step_follow
         depth = 1.0
@@ -679,10 +674,10 @@ class SyntheticOperator(Operator):
         pref = self._pref_approach(hand)
         # Blocks near the place pose: a person keeps the fingers and the hand clear of them.
         near = [] if goal is None else [
-            b for n, b in self._blocks.items() if n != moving and float(vnorm(b.p - goal.p)) < 0.3]
+            b for n, b in self._blocks.items() if n != moving and vnorm(b.p - goal.p) < 0.3]
         w_pick = self.params.pick_clearance_cost
         near_pick = [] if w_pick <= 0 else [
-            b for n, b in self._blocks.items() if n != moving and float(vnorm(b.p - block.p)) < 0.3]
+            b for n, b in self._blocks.items() if n != moving and vnorm(b.p - block.p) < 0.3]
         best: tuple[float, _Grasp, Pose] | None = None
         # Approaches: from above (the axis vertical now); only when no grasp from above can put
         # the block down (the hand would be in the table at the place: a standing block to be laid
@@ -766,7 +761,7 @@ class SyntheticOperator(Operator):
             rb = b.rotation
             for pt in pts:
                 local = np.abs(rb.T @ (pt - b.p)) - self._half
-                d = float(vnorm(np.clip(local, 0.0, None)))
+                d = vnorm(np.clip(local, 0.0, None))
                 total += max(0.0, 1.0 - d / 0.03)
         return total
 
@@ -785,7 +780,7 @@ class SyntheticOperator(Operator):
             if not np.all(np.isfinite(bp)) or bp[2] < -0.02:
                 continue
             # Reaching across to the other arm's side is avoided (the arms would meet).
-            cost = float(vnorm(bp[:2] - hs.home[:2])) + \
+            cost = vnorm(bp[:2] - hs.home[:2]) + \
                 self.params.cross_reach_cost * max(0.0, -sign * float(bp[0]))
             cost += float(self._rng_plan.normal(0.0, 0.03))
             if cost < best_cost:
@@ -829,46 +824,7 @@ class SyntheticOperator(Operator):
         hs.label = "pick-up"
         hs.grip = 0.0
         hs.phase = "reach"
-        pre = self._pre_grasp(hs.grasp_pose)
-        hs.reach_via = None
-        clear = self._reach_over(hs, pre, step.block)
-        if clear is not None:
-            # up, over at that height, then down to the pre-grasp as usual
-            up = hs.p.copy()
-            up[2] = clear
-            over = pre.copy()
-            over[2] = clear
-            hs.reach_via = [(over, hs.grasp_pose.q), (pre, hs.grasp_pose.q)]
-            self._event(t, "reach_over", hand=hs.name, block=step.block, height_m=round(float(clear), 4))
-            self._move(hs, t, up, hs.q)
-            return
-        self._move(hs, t, pre, hs.grasp_pose.q)
-
-    def _reach_over(self, hs: _Hand, pre: np.ndarray, target: str | None) -> float | None:
-        """With ``reach_clearance_m``: the height (of the fingertip centre) to carry the empty hand
-        over the blocks between it and ``pre``, or None when the straight path keeps that clearance
-        above them (or the option is off). A block counts when the path comes within the gripper's
-        reach of it sideways: its half length plus the hand's half width (10 cm)."""
-        c = self.params.reach_clearance_m
-        if c <= 0:
-            return None
-        p0 = np.asarray(hs.p, dtype=float)
-        p1 = np.asarray(pre, dtype=float)
-        need = -math.inf
-        for name, b in self._blocks.items():
-            if name == target:
-                continue
-            bp = b.p
-            top = float(bp[2]) + float(np.abs(b.rotation[2, :]) @ self._half)  # the box's highest point
-            reach = float(np.max(self._half)) + 0.10
-            for k in range(11):
-                pt = p0 + (p1 - p0) * (k / 10.0)
-                if math.hypot(float(pt[0] - bp[0]), float(pt[1] - bp[1])) < reach and float(pt[2]) < top + c:
-                    need = max(need, top + c)
-                    break
-        if need == -math.inf:
-            return None
-        return max(need, float(p0[2]), float(p1[2]))
+        self._move(hs, t, self._pre_grasp(hs.grasp_pose), hs.grasp_pose.q)
 
     def _pre_grasp(self, grasp: Pose) -> np.ndarray:
         """Where the reach ends before the slow final approach: above the grasp for a hand that
@@ -1006,7 +962,7 @@ class SyntheticOperator(Operator):
         bad = True
         err_m = err_deg = float("nan")
         if bp is not None:
-            err_m = float(vnorm(bp.p - gp))
+            err_m = vnorm(bp.p - gp)
             err_deg = math.degrees(_sym_angle(bp.rotation, g.rotation))
             bad = err_m > p.tolerance_m or err_deg > p.tolerance_deg
         self._event(t, "placed", hand=hs.name, block=step.block, goal=step.goal_id,
@@ -1118,13 +1074,13 @@ class SyntheticOperator(Operator):
         prev = self._prev_blocks.get(step.block)
         still = prev is not None and abs(float(bp.p[2]) - float(prev.p[2])) <= 0.002
         low = p.release_gap_m <= 0 or gap <= p.release_gap_m or not still
-        if ang <= p.release_check_deg and float(vnorm(dp)) <= p.release_check_m and low:
+        if ang <= p.release_check_deg and vnorm(dp) <= p.release_check_m and low:
             return False
         if not low:
             dp[2] = -gap  # a visible gap under the block: move the hand down by it
         hs.adjustments += 1
         self._event(t, "adjust", hand=hs.name, block=step.block, goal=step.goal_id,
-                    off_deg=round(ang, 2), off_m=round(float(vnorm(dp[:2])), 4), gap_m=round(gap, 4))
+                    off_deg=round(ang, 2), off_m=round(vnorm(dp[:2]), 4), gap_m=round(gap, 4))
         # Turn the hand about the block by the error seen, and shift it by the offset seen.
         r_hand = Pose((0.0, 0.0, 0.0), tuple(hs.q)).rotation
         p_new = bp.p + r_err @ (hs.p - bp.p) + dp
@@ -1136,12 +1092,12 @@ class SyntheticOperator(Operator):
         reaches across the midline into the other arm's half of the table."""
         centre = self._frame.p[:2] + self._frame.rotation[:2, :2] @ np.mean(
             [self._goal.poses[s.goal_id].p[:2] for s in self._steps], axis=0)
-        if float(vnorm(hs.p[:2] - centre)) < self.params.aside_radius_m:
+        if vnorm(hs.p[:2] - centre) < self.params.aside_radius_m:
             return True
         # Near where the other hand is reaching for a block or putting one down: its arm has
         # to come past this one there.
         work = self._work_point(self._other(hs))
-        if work is not None and float(vnorm(hs.p[:2] - work[:2])) < self.params.aside_radius_m:
+        if work is not None and vnorm(hs.p[:2] - work[:2]) < self.params.aside_radius_m:
             return True
         sign = -1.0 if hs.name == "left" else 1.0
         return self.params.aside_radius_m > 0 and sign * float(hs.p[0]) < -self.params.middle_band_m
@@ -1173,7 +1129,7 @@ class SyntheticOperator(Operator):
             return False
         dp = hs.target.p - bp.p
         gap = -float(dp[2])
-        off = float(vnorm(dp[:2]))
+        off = vnorm(dp[:2])
         if not ((p.release_max_gap_m > 0 and gap > p.release_max_gap_m)
                 or (p.release_max_off_m > 0 and off > p.release_max_off_m)):
             return False
@@ -1202,7 +1158,7 @@ class SyntheticOperator(Operator):
             bp = self._blocks.get(step.block)
             if bp is None or step.block in held:
                 continue
-            moved = float(vnorm(bp.p - step.done_pose.p))
+            moved = vnorm(bp.p - step.done_pose.p)
             turned = math.degrees(_sym_angle(bp.rotation, step.done_pose.rotation))
             if moved <= p.tolerance_m and turned <= p.tolerance_deg:
                 step.disturbed_seen_t = None
@@ -1253,7 +1209,7 @@ class SyntheticOperator(Operator):
             ee = self._ee.get(hs.name)
             if ee is not None and not hs.seg.finished(t) and hs.lag_wait_s < p.max_lag_wait_s and \
                     not self._system_drives(hs) and self._support_state(hs) not in _HELD_BY_SUPPORT and \
-                    float(vnorm(ee.p - hs.p)) > p.lag_tol_m:
+                    vnorm(ee.p - hs.p) > p.lag_tol_m:
                 # The robot trails the hand: hold the movement until it catches up.
                 hs.seg.t0 += self._dt
                 hs.lag_wait_s += self._dt
@@ -1339,10 +1295,6 @@ class SyntheticOperator(Operator):
             return
         hs.snap_seen_t = None
         if hs.phase == "reach":
-            if moving_done and hs.reach_via:
-                p1, q1 = hs.reach_via.pop(0)
-                self._move(hs, t, p1, q1)
-                return
             if moving_done:
                 bp = self._blocks.get(step.block) if step.block else None
                 if bp is None:
@@ -1495,7 +1447,7 @@ class SyntheticOperator(Operator):
             s = (hs.tremor_a * np.sin(2 * math.pi * hs.tremor_f * (t - self._t0) + hs.tremor_ph)).sum(axis=2)
             p = p + amp * s[0]
             rot = s[1] * amp * 1e3 * math.radians(self.params.tremor_rot_deg_per_mm)
-            r = _rodrigues(rot, float(vnorm(rot))) @ Pose((0.0, 0.0, 0.0), tuple(q)).rotation
+            r = _rodrigues(rot, vnorm(rot)) @ Pose((0.0, 0.0, 0.0), tuple(q)).rotation
             q = _pose(r, p).q
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
             p, q = hs.home, _pose(_NEUTRAL_EE, hs.home).q

@@ -331,7 +331,7 @@ class PybulletRobot(Robot):
         # Linear speed: the target moves at most v * period from the last commanded target.
         step = pos - arm.target_p
         dmax = prm.max_ee_speed_m_s * self._period
-        n = float(vnorm(step))
+        n = vnorm(step)
         if n > dmax:
             c["ee_speed"] += 1
             pos = arm.target_p + step * (dmax / n)
@@ -547,7 +547,7 @@ class PybulletRobot(Robot):
     def _residual(self, arm: _Arm, qj: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> float:
         """Pose error (m + 0.1 m/rad) of arm joints ``qj`` from the target, on the kinematics twin."""
         p_ee, q_ee = self._twin_pose(arm, qj)
-        return float(vnorm(p_ee - pos)) + 0.1 * math.radians(
+        return vnorm(p_ee - pos) + 0.1 * math.radians(
             quat_angle_deg(q_ee, np.asarray(quat, dtype=float)))
 
     def _solve_ik(self, arm: _Arm, pos: Any, quat: Any, seed: np.ndarray,
@@ -933,7 +933,7 @@ class PybulletRobot(Robot):
         other = self._arms["right" if hand == "left" else "left"]
         away = pos - other.base_pos
         away[2] = 0.0
-        n = float(vnorm(away))
+        n = vnorm(away)
         step = np.array([0.0, 0.0, 0.015]) + (0.01 * away / n if n > 1e-6 else 0.0)
         sol, _r, _lim = self._solve_ik(arm, pos + step, quat, q, rest=self._rest_for(arm, pos))
         return sol

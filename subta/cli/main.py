@@ -233,12 +233,12 @@ def _summary(result) -> None:
                  f(m["time_s"], ".1f"), f(m["pos_err_m"], ".4f"), f(m["ori_err_deg"], ".2f"), m["end_reason"]))
     print()
     _table(rows)
-    events: list[dict] = []
-    try:
-        from subta.session.recorder import read_events
+    from subta.errors import UserError
+    from subta.session.recorder import read_events
 
+    try:
         events = read_events(result.output_dir)
-    except Exception:  # noqa: BLE001 - the breakdown is a courtesy; the session's files are written
+    except (OSError, UserError):  # the breakdown is a courtesy; the session's files are written
         events = []
     lines = session_breakdown(m, events)
     if lines:

@@ -27,6 +27,20 @@ def pose_columns(prefix: str) -> list[str]:
     return [f"{prefix}.{k}" for k in _POSE_KEYS]
 
 
+_POSE_COLUMNS: dict[str, tuple[str, ...]] = {}  # prefix -> pose_columns(prefix), built once per prefix
+
+
+def _put_pose(row: dict, prefix: str, pose: Pose | None) -> None:
+    cols = _POSE_COLUMNS.get(prefix)
+    if cols is None:
+        if len(_POSE_COLUMNS) > 4096:
+            _POSE_COLUMNS.clear()
+        cols = _POSE_COLUMNS[prefix] = tuple(pose_columns(prefix))
+    values = pose.as_list() if pose is not None else [float("nan")] * 7
+    for c, v in zip(cols, values, strict=True):
+        row[c] = float(v)
+
+
 def _arrow_column(pa: Any, values: list) -> Any:
     """One column of a part as a pyarrow array, built from its buffers.
 
@@ -65,72 +79,31 @@ def _arrow_column(pa: Any, values: list) -> Any:
     return pa.array(values)
 
 
-def tick_columns(block_names: list[str]) -> list[str]:
-    """The tick log's column names, in their order (those of :func:`tick_row`)."""
-    cols = ["tick", "t_s"]
-    for h in HANDS:
-        cols += pose_columns(f"{h}.hand")
-        cols.append(f"{h}.grip")
-        cols += pose_columns(f"{h}.ee_cmd")
-        cols.append(f"{h}.gripper_cmd")
-        cols += pose_columns(f"{h}.ee")
-        cols += [f"{h}.gripper_width_m", f"{h}.grasped", f"{h}.label", f"{h}.behavior", f"{h}.feedback"]
-    cols.append("task_label")
-    for b in block_names:
-        cols += pose_columns(f"block.{b}")
-        cols += pose_columns(f"tracked.{b}")
-        cols.append(f"tracked.{b}.confidence")
-    cols += ["intention", "plan"]
-    return cols
-
-
-_NAN7 = (float("nan"),) * 7
-
-
-def _pose_values(out: list, pose: Pose | None) -> None:
-    if pose is None:
-        out += _NAN7
-    else:
-        out += map(float, pose.position)
-        out += map(float, pose.quaternion)
-
-
-def tick_values(world: WorldState, block_names: list[str]) -> list[Any]:
-    """One tick's values, in the order of :func:`tick_columns`: raw input, assisted command,
-    robot, blocks, labels, beliefs. (Built as a flat list: a session records every tick, and a
-    row of a few hundred named cells cost a tenth of an M1 session's time outside the physics.)"""
-    out: list[Any] = [world.tick, world.t_s]
-    op, cmd, rob = world.operator, world.command, world.robot
-    nan = float("nan")
-    for h in HANDS:
-        _pose_values(out, op.hands[h].pose if op else None)
-        out.append(float(op.hands[h].grip) if op else nan)
-        _pose_values(out, cmd.ee_target[h] if cmd else None)
-        out.append(bool(cmd.gripper_closed[h]) if cmd else False)
-        _pose_values(out, rob.ee[h] if rob else None)
-        out.append(float(rob.gripper_width_m[h]) if rob else nan)
-        out.append((rob.grasped.get(h) or "") if rob else "")
-        out.append((op.labels.get(h) or "") if op else "")
-        beh = world.behaviors.get(h)
-        if isinstance(beh, dict):
-            out.append(beh.get("state", ""))
-            out.append(json.dumps(beh, default=str))
-        else:
-            out += ("", "")
-    out.append((op.task_label or "") if op else "")
-    for b in block_names:
-        _pose_values(out, rob.blocks.get(b) if rob else None)
-        tb = world.blocks.get(b)
-        _pose_values(out, tb.pose if tb else None)
-        out.append(float(tb.confidence) if tb else 0.0)
-    out.append(json.dumps(world.intention, default=str) if world.intention is not None else "")
-    out.append(json.dumps(world.plan, default=str) if world.plan is not None else "")
-    return out
-
-
 def tick_row(world: WorldState, block_names: list[str]) -> dict[str, Any]:
-    """One flat row per tick (column name -> value): :func:`tick_values` by :func:`tick_columns`."""
-    return dict(zip(tick_columns(block_names), tick_values(world, block_names), strict=True))
+    """One flat row per tick: raw input, assisted command, robot, blocks, labels, beliefs."""
+    row: dict[str, Any] = {"tick": world.tick, "t_s": world.t_s}
+    op, cmd, rob = world.operator, world.command, world.robot
+    for h in HANDS:
+        _put_pose(row, f"{h}.hand", op.hands[h].pose if op else None)
+        row[f"{h}.grip"] = float(op.hands[h].grip) if op else float("nan")
+        _put_pose(row, f"{h}.ee_cmd", cmd.ee_target[h] if cmd else None)
+        row[f"{h}.gripper_cmd"] = bool(cmd.gripper_closed[h]) if cmd else False
+        _put_pose(row, f"{h}.ee", rob.ee[h] if rob else None)
+        row[f"{h}.gripper_width_m"] = float(rob.gripper_width_m[h]) if rob else float("nan")
+        row[f"{h}.grasped"] = (rob.grasped.get(h) or "") if rob else ""
+        row[f"{h}.label"] = (op.labels.get(h) or "") if op else ""
+        beh = world.behaviors.get(h)
+        row[f"{h}.behavior"] = beh.get("state", "") if isinstance(beh, dict) else ""
+        row[f"{h}.feedback"] = json.dumps(beh, default=str) if isinstance(beh, dict) else ""
+    row["task_label"] = (op.task_label or "") if op else ""
+    for b in block_names:
+        _put_pose(row, f"block.{b}", rob.blocks.get(b) if rob else None)
+        tb = world.blocks.get(b)
+        _put_pose(row, f"tracked.{b}", tb.pose if tb else None)
+        row[f"tracked.{b}.confidence"] = float(tb.confidence) if tb else 0.0
+    row["intention"] = json.dumps(world.intention, default=str) if world.intention is not None else ""
+    row["plan"] = json.dumps(world.plan, default=str) if world.plan is not None else ""
+    return row
 
 
 class Recorder:
@@ -141,15 +114,14 @@ class Recorder:
         for old in self.log_dir.glob("part-*.parquet"):
             old.unlink()
         self.block_names = block_names
-        self.columns = tick_columns(block_names)
         self.rows_per_part = max(1, rows_per_part)
-        self._rows: list[list] = []
+        self._rows: list[dict] = []
         self._part = 0
         self._events = (self.dir / "events.jsonl").open("w", encoding="utf-8")
         self.n_events = 0
 
     def tick(self, world: WorldState) -> None:
-        self._rows.append(tick_values(world, self.block_names))
+        self._rows.append(tick_row(world, self.block_names))
         if len(self._rows) >= self.rows_per_part:
             self.flush()
 
@@ -164,9 +136,8 @@ class Recorder:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        cols = self.columns
-        table = pa.Table.from_arrays([_arrow_column(pa, list(values)) for values in zip(*self._rows, strict=True)],
-                                     names=cols)
+        cols = list(self._rows[0])
+        table = pa.Table.from_arrays([_arrow_column(pa, [r[c] for r in self._rows]) for c in cols], names=cols)
         tmp = self.log_dir / f".part-{self._part:05d}.tmp"
         # One part holds a second of ticks (20 rows at 20 Hz): compression, dictionaries and
         # column statistics cost most of the write at that size and save nothing.

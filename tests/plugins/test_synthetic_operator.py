@@ -652,33 +652,6 @@ def test_pick_clearance_cost_takes_a_block_at_the_end_away_from_its_neighbour():
     assert math.copysign(1.0, end_on) == -side and crowd_on < crowd_off, "on: the other end, clear of it"
 
 
-def test_reach_clearance_takes_the_empty_hand_over_a_block_in_its_way():
-    """horse M3 seed 0 (the main job), 120-121.5 s: the empty right hand went for the neck, which
-    lay behind the structure, in a straight line 10 cm above the table, and pushed the body into a
-    leg (30-48 N) until the leg slid. With ``reach_clearance_m`` (opt-in) the hand goes up and
-    over the blocks in its way, as a person does."""
-    ctx = _ctx("horse")
-    world = FakeWorld(ctx.task.n_blocks)
-    r_stand, z_stand = _CLASS_POSES["stand"]
-    r_lie, z_lie = _CLASS_POSES["lie"]
-    leg = Pose.from_matrix(r_stand, np.array([0.0, 0.55, z_stand]))  # 15 cm tall, between hand and block
-    far = Pose.from_matrix(r_lie, np.array([0.0, 0.75, z_lie]))
-    beside = Pose.from_matrix(r_stand, np.array([0.40, 0.55, z_stand]))  # well off the path
-
-    def over(clearance: float, blocks: dict) -> float | None:
-        op = SyntheticOperator(SyntheticParams(noise_scale=0.0, tremor_scale=0.0, reach_clearance_m=clearance))
-        op.reset(ctx, world.state())
-        op._blocks = {"target": far, **blocks}
-        hs = op._hands["right"]
-        hs.p = np.array([0.0, 0.35, 0.10])
-        return op._reach_over(hs, np.array([0.0, 0.75, 0.11]), "target")
-
-    assert over(0.0, {"leg": leg}) is None, "off (the default): straight"
-    assert over(0.05, {"beside": beside}) is None, "nothing in the way: straight"
-    h = over(0.05, {"leg": leg, "beside": beside})
-    assert h is not None and abs(h - (2 * HALF[0] + 0.05)) < 1e-9, "over the leg's top (15 cm) plus 5 cm"
-
-
 def test_a_waiting_hand_near_where_the_other_hand_reaches_is_in_the_way():
     """pyramid M1 seed 10: the right hand waited holding the cross at the front of the table,
     on the midline, while the left reached for a base block just behind it; the arms met, the
