@@ -235,9 +235,28 @@ def _seen_error(target: Pose, block: Pose) -> tuple[np.ndarray, float, np.ndarra
     s = min(_SYMS, key=lambda m: _rot_angle(r_t @ m, block.rotation))
     return s, math.degrees(_rot_angle(r_t @ s, block.rotation)), target.p - block.p
 
+_SYM_SIGNS = tuple(tuple(float(v) for v in np.diag(s)) for s in _SYMS)  # each symmetry flips two axes (or none)
+
+
 def _sym_angle(a: np.ndarray, b: np.ndarray) -> float:
-    """Smallest rotation between two block orientations, over the box symmetries."""
-    return min(_rot_angle(a @ s, b) for s in _SYMS)
+    """Smallest rotation between two block orientations, over the box symmetries.
+
+    The same value, bit for bit, as ``min(_rot_angle(a @ s, b) for s in _SYMS)``: each
+    symmetry only flips the signs of two of ``a``'s columns, so the diagonal of
+    ``(a @ s).T @ b`` is that of ``a.T @ b`` with those signs (a product with a negated factor
+    rounds to the negated product), summed in the same order as ``np.trace``. One 3x3 product
+    instead of eight (checked on 200 000 random pairs; the operator runs this for every
+    finished block on every tick).
+    """
+    m = a.T @ b
+    d0, d1, d2 = float(m[0, 0]), float(m[1, 1]), float(m[2, 2])
+    best = math.inf
+    for s0, s1, s2 in _SYM_SIGNS:
+        c = (((s0 * d0) + (s1 * d1)) + (s2 * d2) - 1.0) / 2.0
+        ang = math.acos(min(1.0, max(-1.0, c)))
+        if ang < best:
+            best = ang
+    return best
 
 
 def _rodrigues(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -1449,6 +1468,6 @@ class SyntheticOperator(Operator):
             rot = s[1] * amp * 1e3 * math.radians(self.params.tremor_rot_deg_per_mm)
             r = _rodrigues(rot, vnorm(rot)) @ Pose((0.0, 0.0, 0.0), tuple(q)).rotation
             q = _pose(r, p).q
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
+        if not (all(map(math.isfinite, p.tolist())) and all(map(math.isfinite, q.tolist()))):  # = np.all(np.isfinite(.))
             p, q = hs.home, _pose(_NEUTRAL_EE, hs.home).q
         return Pose(tuple(float(v) for v in p), tuple(float(v) for v in q))

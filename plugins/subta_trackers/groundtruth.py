@@ -28,6 +28,7 @@ class GroundTruthTracker(Tracker):
         self.rng = np.random.default_rng([ctx.seed, 7001])
         self.queue: deque = deque(maxlen=self.params.latency_ticks + 1)
         self.last: dict[str, TrackedBlock] = {}
+        self._scales: dict[int, np.ndarray] = {}  # per block count: the noise scales of one tick's draws
 
     def update(self, world: WorldState) -> dict[str, TrackedBlock]:
         truth = world.robot.blocks if world.robot is not None else {}
@@ -35,7 +36,24 @@ class GroundTruthTracker(Tracker):
         seen = self.queue[0]
         out: dict[str, TrackedBlock] = {}
         p = self.params
-        for name in sorted(seen):
+        names = sorted(seen)
+        if not p.dropout and names:
+            # The same draws as the loop below makes (per block: 3 position, then 3 rotation
+            # normals), in one call: the generator fills the rows in that order, and
+            # 0 + scale * z is what each normal(0, scale) computes (the same bits).
+            scale = self._scales.get(len(names))
+            if scale is None:
+                scale = self._scales[len(names)] = np.tile([p.pos_noise_m] * 3 + [p.ori_noise_deg] * 3, (len(names), 1))
+            noise = self.rng.normal(0.0, scale)
+            rpys = np.radians(noise[:, 3:])
+            for k, name in enumerate(names):
+                pose = seen[name]
+                pos = pose.p + noise[k, :3]
+                q = quat_multiply(quat_from_rpy(*rpys[k]), pose.q)
+                out[name] = TrackedBlock(Pose(tuple(pos), tuple(q / vnorm(q))), 1.0)
+            self.last = out
+            return out
+        for name in names:
             if p.dropout and self.rng.random() < p.dropout and name in self.last:
                 prev = self.last[name]
                 out[name] = TrackedBlock(prev.pose, prev.confidence * 0.9, stale=True)

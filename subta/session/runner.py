@@ -20,7 +20,7 @@ import numpy as np
 
 from subta.config.loader import ResolvedConfig, resolve_components
 from subta.contracts import HANDS, RobotCommand, SessionContext, WorldState
-from subta.geometry import Pose, quat_angle_deg
+from subta.geometry import Pose, quat_angle_deg, vnorm
 from subta.metrics import box_angle_deg, placement_metrics
 from subta.session.recorder import Recorder
 from subta.session.retarget import Retarget
@@ -180,7 +180,7 @@ class Session:
                             rest[b] = pose
                     else:
                         ref = rest[b]
-                        moved = float(np.linalg.norm(pose.p - ref.p))
+                        moved = vnorm(pose.p - ref.p)  # np.linalg.norm, bit for bit
                         # box_angle_deg <= the plain quaternion angle (the identity is one
                         # of the box's symmetries), so the cheap test settles most ticks.
                         if moved > MOVED_M or (quat_angle_deg(pose.q, ref.q) > 10.0

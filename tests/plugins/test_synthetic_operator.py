@@ -762,3 +762,22 @@ def test_with_snap_check_the_person_lifts_out_of_a_plane_snap_that_set_the_block
         assert all(abs(e["off_m"] - 0.03) < 0.005 for e in rejected)
         errs[check] = max(e_m for e_m, _ in _errors(op, world, "snake").values())
     assert errs[True] < 0.01 and errs[False] > 0.025, errs
+
+
+def test_sym_angle_is_the_smallest_angle_over_the_box_symmetries_bit_for_bit():
+    # _sym_angle takes one 3x3 product instead of one per symmetry; it must give the very same
+    # float as the plain definition (sessions are compared byte for byte).
+    from subta_operators.synthetic import _SYMS, _rot_angle, _sym_angle
+
+    rng = np.random.default_rng(5)
+    for i in range(3000):
+        q1 = rng.normal(size=4)
+        q2 = q1 + rng.normal(size=4) * 10.0 ** rng.uniform(-8, 0) if i % 3 else rng.normal(size=4)
+        a = Pose((0.0, 0.0, 0.0), tuple(q1 / np.linalg.norm(q1))).rotation
+        b = Pose((0.0, 0.0, 0.0), tuple(q2 / np.linalg.norm(q2))).rotation
+        assert _sym_angle(a, b) == min(_rot_angle(a @ s, b) for s in _SYMS)
+    # a half turn about z is one of the symmetries: no angle left
+    r = Pose((0.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0)).rotation
+    assert _sym_angle(np.eye(3), r) == pytest.approx(0.0, abs=1e-7)
+    assert math.degrees(_sym_angle(np.eye(3), Pose((0, 0, 0), tuple(quat_from_rpy(0, 0, 0.3))).rotation)) \
+        == pytest.approx(math.degrees(0.3))
