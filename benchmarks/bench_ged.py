@@ -119,7 +119,8 @@ def main() -> int:
         print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)))
         if k == 0:
             print("  ".join("-" * w for w in widths))
-    print("\n* the max_expansions safety net stopped at least one case (its time is a lower bound)")
+    if any(r[6].endswith("*") for r in rows[1:]):
+        print("\n* the max_expansions safety net stopped at least one case (its time is a lower bound)")
     return 0
 
 
