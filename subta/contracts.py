@@ -103,6 +103,9 @@ class TrackedBlock:
     pose: Pose
     confidence: float = 1.0
     stale: bool = False
+    # Session time (s) at which the pose was measured, when the tracker knows it (its latency);
+    # None: this tick's. Consumers that pair a pose with the robot's state at that time use it.
+    t_s: float | None = None
 
 
 @dataclass

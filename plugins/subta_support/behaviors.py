@@ -207,6 +207,14 @@ class SnapParams(BaseModel):
         True, description="After a snapped grasp, the EE follows the hand by the hand-to-EE offset it had at the grasp "
         "(like a clutch) instead of jumping back to the hand, so the held block moves with the hand as it was "
         "grasped and does not turn or shift when the snap lets go.")
+    offset_average_ticks: int = Field(
+        0, ge=0, description="(session 20) The held block's pose in the gripper, which every surface and target snap "
+        "relies on, is the mean of up to this many tracked readings while the block is carried (each paired with the "
+        "EE pose at the time the tracker measured it, TrackedBlock.t_s), instead of the one reading at the grasp "
+        "(0: the grasp reading only).")
+    offset_settle_ticks: int = Field(
+        3, ge=0, description="... readings from the first this many ticks after the grasp are not used (the fingers "
+        "are still squaring the block up).")
 
 
 @dataclass
@@ -251,6 +259,9 @@ class HandState:
     stall_best_m: float | None = None  # Snap to Surface: the EE's closest approach to its hold pose so far ...
     stall_since_s: float = 0.0  # ... and when it got there
     feedback: dict = field(default_factory=dict)
+    ee_hist: list = field(default_factory=list)  # (t_s, EE pose) of the last ticks (offset_average_ticks)
+    offset_since: float = 0.0  # when grasp_offset was taken at the grasp
+    offset_sum: tuple | None = None  # (n, position sum, sign-aligned quaternion sum) of the readings averaged
 
     def public(self) -> dict:
         return {"state": self.state, "block": self.block, **self.feedback}
@@ -558,6 +569,13 @@ class SnapBehaviors:
             ee_now = obs.ee[hand]
             hs.feedback = {}
             p = self.params
+            if p.offset_average_ticks > 0:
+                hs.ee_hist.append((t, ee_now))
+                if len(hs.ee_hist) > 12:
+                    del hs.ee_hist[0]
+                if held is not None and held == hs.block and hs.grasp_offset is not None and \
+                        hs.state in ("align_with_surface", "unsnap_surface", "approach_surface"):
+                    self._refine_offset(world, hs, held, t)
             if plan and plan.get("next_target_block"):
                 hs.feedback["target_block"] = plan["next_target_block"]
             # Held block and its relation to the EE, from the tracker.
@@ -579,6 +597,7 @@ class SnapBehaviors:
                     # delta2, then the safe lift, then placement support.
                     hs.block = held
                     hs.grasp_offset = ee_now.inverse().compose(bp)
+                    hs.offset_since, hs.offset_sum = t, None
                     hs.hold_pose = ee_now
                     hs.snap_hand_z = float(user.p[2])
                     # Right after a release the EE may still follow the hand through the kept
@@ -695,6 +714,7 @@ class SnapBehaviors:
                     hs.block = held
                     if bp is not None:
                         hs.grasp_offset = ee_now.inverse().compose(bp)  # the block in the EE frame
+                        hs.offset_since, hs.offset_sum = t, None
                     hs.hold_pose = hs.grasp_pose
                     hs.snap_hand_z = float(user.p[2])
                     hs.reindex = user.inverse().compose(hs.grasp_pose) if p.reindex_on_grasp else None
@@ -876,6 +896,41 @@ class SnapBehaviors:
         events, self.events = self.events, []
         world.behaviors["events"] = events
         return RobotCommand(ee_target=ee_out, gripper_closed=grip_out, ee_equivalents=eq_out)
+
+    def _refine_offset(self, world: WorldState, hs: HandState, held: str, t: float) -> None:
+        """Average the held block's pose in the gripper over the carry (offset_average_ticks).
+
+        Each reading pairs the tracked block with the EE pose at the time the tracker measured
+        it (its latency), so a moving hand does not skew it. The grasp-time reading is one noisy,
+        stale sample (the tracker's 1 mm and 0.3 deg per axis: 1.5 mm and 0.7 deg in the gripper,
+        the median in the main job); the mean of many is much closer. A reading far from the mean
+        (the block slipped in the fingers) starts the mean again from it.
+        """
+        p = self.params
+        tb = world.blocks.get(held)
+        if tb is None or tb.stale or t - hs.offset_since < p.offset_settle_ticks / float(self.ctx.rate_hz) - 1e-9:
+            return
+        ts = t if tb.t_s is None else tb.t_s
+        ee_then = next((e for tt, e in reversed(hs.ee_hist) if abs(tt - ts) < 1e-6), None)
+        if ee_then is None:
+            return
+        reading = ee_then.inverse().compose(tb.pose)
+        rp, rq = np.asarray(reading.p, dtype=float), np.asarray(reading.q, dtype=float)
+        if hs.offset_sum is not None:
+            n, ps, qs = hs.offset_sum
+            mq = qs / np.linalg.norm(qs)
+            if float(mq @ rq) < 0.0:
+                rq = -rq
+            if float(np.linalg.norm(rp - ps / n)) > 0.005 or quat_angle_deg(mq, rq) > 3.0:
+                hs.offset_sum = None  # slipped: start again
+            elif n >= p.offset_average_ticks:
+                hs.offset_sum = (n, ps - ps / n + rp, qs - qs / n + rq)  # a running window of about that many
+            else:
+                hs.offset_sum = (n + 1, ps + rp, qs + rq)
+        if hs.offset_sum is None:
+            hs.offset_sum = (1, rp, rq)
+        n, ps, qs = hs.offset_sum
+        hs.grasp_offset = Pose(tuple(float(v) for v in ps / n), tuple(float(v) for v in qs / np.linalg.norm(qs)))
 
     def _withdraw_faded(self, hs: HandState, t: float) -> tuple[np.ndarray, np.ndarray]:
         """The offset kept after a release, faded by the time since its fade began: the world

@@ -32,8 +32,8 @@ class GroundTruthTracker(Tracker):
 
     def update(self, world: WorldState) -> dict[str, TrackedBlock]:
         truth = world.robot.blocks if world.robot is not None else {}
-        self.queue.append(dict(truth))
-        seen = self.queue[0]
+        self.queue.append((float(world.t_s), dict(truth)))
+        seen_t, seen = self.queue[0]
         out: dict[str, TrackedBlock] = {}
         p = self.params
         names = sorted(seen)
@@ -50,18 +50,18 @@ class GroundTruthTracker(Tracker):
                 pose = seen[name]
                 pos = pose.p + noise[k, :3]
                 q = quat_multiply(quat_from_rpy(*rpys[k]), pose.q)
-                out[name] = TrackedBlock(Pose(tuple(pos), tuple(q / vnorm(q))), 1.0)
+                out[name] = TrackedBlock(Pose(tuple(pos), tuple(q / vnorm(q))), 1.0, t_s=seen_t)
             self.last = out
             return out
         for name in names:
             if p.dropout and self.rng.random() < p.dropout and name in self.last:
                 prev = self.last[name]
-                out[name] = TrackedBlock(prev.pose, prev.confidence * 0.9, stale=True)
+                out[name] = TrackedBlock(prev.pose, prev.confidence * 0.9, stale=True, t_s=prev.t_s)
                 continue
             pose = seen[name]
             pos = pose.p + self.rng.normal(0.0, p.pos_noise_m, 3)
             rpy = np.radians(self.rng.normal(0.0, p.ori_noise_deg, 3))
             q = quat_multiply(quat_from_rpy(*rpy), pose.q)
-            out[name] = TrackedBlock(Pose(tuple(pos), tuple(q / vnorm(q))), 1.0)
+            out[name] = TrackedBlock(Pose(tuple(pos), tuple(q / vnorm(q))), 1.0, t_s=seen_t)
         self.last = out
         return out
