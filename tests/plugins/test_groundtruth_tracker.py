@@ -82,3 +82,17 @@ def test_dropout_keeps_the_last_pose_marked_stale():
         got = tr.update(_world({"a": Pose((0.0, 0.0, 0.0))}))
         stale += got["a"].stale
     assert 60 < stale < 140
+
+
+def test_each_pose_says_when_it_was_measured():
+    tr = GroundTruthTracker(GroundTruthParams(latency_ticks=2, dropout=0.3))
+    tr.reset(_ctx(3))
+    for tick in range(30):
+        w = _world({"a": Pose((0.0, 0.0, 0.0)), "b": Pose((0.1, 0.0, 0.0))})
+        w.tick, w.t_s = tick, tick * 0.05
+        got = tr.update(w)
+        for tb in got.values():
+            if tb.stale:  # a dropped reading keeps the time of the pose it keeps
+                assert tb.t_s is not None and tb.t_s <= max(0.0, (tick - 3) * 0.05) + 1e-9
+            else:
+                assert tb.t_s == max(0, tick - 2) * 0.05

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from subta.contracts import HANDS, RobotCommand, RobotObservation, SessionContext, TrackedBlock, WorldState
-from subta.geometry import Pose, quat_from_matrix, quat_from_rpy, rotation_z
+from subta.geometry import Pose, quat_angle_deg, quat_from_matrix, quat_from_rpy, quat_multiply, rotation_z
 from subta.tasks.library import TaskLibrary
 from subta_support.behaviors import SnapBehaviors, SnapParams
 
@@ -30,6 +30,7 @@ class Rig:
         self.t = 0.0
         self.events = []
         self.choice: dict = {}  # the robot's ee_choice (which offered equivalent it drove to)
+        self.tracked: dict | None = None  # what the tracker reports, when not the blocks themselves
 
     def tick(self, right_pose, grip=False):
         self.t += 0.05
@@ -37,7 +38,8 @@ class Rig:
         obs = RobotObservation(ee=dict(self.ee), gripper_width_m={h: 0.0 if self.grasped[h] else 0.08 for h in HANDS},
                                joints={}, grasped=dict(self.grasped), blocks=blocks, ee_choice=dict(self.choice))
         world = WorldState(tick=int(self.t * 20), t_s=self.t, robot=obs,
-                           blocks={n: TrackedBlock(p) for n, p in blocks.items()}, plan=self.plan)
+                           blocks=self.tracked if self.tracked is not None else
+                           {n: TrackedBlock(p) for n, p in blocks.items()}, plan=self.plan)
         cmd = RobotCommand(ee_target={"left": self.ee["left"], "right": right_pose},
                            gripper_closed={"left": False, "right": grip})
         out = self.b.adjust(world, cmd)
@@ -852,3 +854,39 @@ def test_carry_equivalents_offers_the_carried_blocks_equivalents_and_the_re_inde
     hand = _snapped_grasp_then_carry(rig)
     out, _ = rig.tick(hand, grip=True)
     assert out.ee_equivalents == {}
+
+
+def test_offset_average_ticks_averages_the_held_block_in_the_gripper_from_latency_matched_readings():
+    """The grasp measured the block 2 mm and 1 deg off where it sits in the gripper. Carried
+    for 2 s while the hand moves 1 cm a tick, the tracker reports it one tick late with its
+    noise (1 mm, 0.3 deg per axis) and says when it measured it: the averaged offset ends
+    within 0.4 mm and 0.25 deg of the truth. Without averaging it stays the grasp's reading;
+    pairing each reading with the EE of the tick it arrives (ignoring t_s) is centimetres off."""
+    true_offset = Pose((0.003, -0.001, 0.018), tuple(quat_from_rpy(0.0, 0.0, math.radians(2.0))))
+    measured = Pose((0.005, -0.001, 0.018), tuple(quat_from_rpy(0.0, 0.0, math.radians(3.0))))
+    results = {}
+    for name, ticks, stamped in (("avg", 40, True), ("off", 0, True), ("unstamped", 40, False)):
+        rng = np.random.default_rng(3)
+        rig = Rig(offset_average_ticks=ticks)
+        b = rig.b.hands["right"]
+        b.state, b.block, b.grasp_offset, b.hold_pose = "approach_surface", "b0", measured, rig.ee["right"]
+        b.offset_since = 0.0
+        rig.grasped["right"] = "b0"
+        prev = None  # (time, true block pose) one tick back: the tracker's latency
+        for k in range(40):
+            hand = Pose((-0.2 + 0.01 * k, 0.5, 0.25), DOWN)
+            rig.ee["right"] = hand  # the perfect robot follows the hand (no snap this high)
+            truth = hand.compose(true_offset)
+            if prev is not None:
+                t_meas, seen = prev
+                noisy = Pose(tuple(seen.p + rng.normal(0.0, 0.001, 3)),
+                             tuple(quat_multiply(quat_from_rpy(*np.radians(rng.normal(0.0, 0.3, 3))), seen.q)))
+                rig.tracked = {"b0": TrackedBlock(noisy, t_s=t_meas if stamped else None)}
+            _, st = rig.tick(hand, grip=True)
+            assert st["state"] == "approach_surface"
+            prev = (rig.t, truth)
+        off = b.grasp_offset
+        results[name] = (1000 * float(np.linalg.norm(off.p - true_offset.p)), quat_angle_deg(off.q, true_offset.q))
+    assert results["avg"][0] < 0.4 and results["avg"][1] < 0.25, results
+    assert results["off"] == pytest.approx((2.0, 1.0), abs=1e-6), results
+    assert results["unstamped"][0] > 5.0, results
