@@ -228,6 +228,11 @@ class Session:
             hook.subta_session_end(world=world, summary=metrics)
             if video is not None:
                 video.close()
+                if video.frames == 0:
+                    import sys
+
+                    print(f"warning: --video: the robot backend '{cfg.robot.type}' has no camera (render() gave no "
+                          "image), so no session.mp4 was written", file=sys.stderr)
             for comp in (tracker, intention, planner, behaviors, operator):
                 close = getattr(comp, "close", None)
                 if callable(close):
@@ -257,6 +262,7 @@ class _VideoWriter:
         self.path = path
         self.fps = min(10.0, rate_hz)
         self._w = None
+        self.frames = 0
 
     def add(self, frame: Any) -> None:
         if frame is None:
@@ -267,6 +273,7 @@ class _VideoWriter:
             h, w = frame.shape[:2]
             self._w = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h))
         self._w.write(cv2.cvtColor(np.asarray(frame, dtype=np.uint8), cv2.COLOR_RGB2BGR))
+        self.frames += 1
 
     def close(self) -> None:
         if self._w is not None:

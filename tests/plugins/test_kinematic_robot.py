@@ -178,3 +178,17 @@ def test_a_full_session_runs_on_the_kinematic_backend(tmp_path):
     assert (tmp_path / "s" / "metrics.json").exists() and (tmp_path / "s" / "log").is_dir()
     assert res.metrics["time_s"] > 1.0
     assert res.metrics["progress"] > 0.0  # the simulated person placed blocks with it
+
+
+def test_video_with_a_backend_without_camera_says_so(tmp_path, capsys):
+    from subta.config.loader import load_config
+    from subta.plugins.manager import get_manager
+    from subta.session.runner import run_session
+
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    rc = load_config(os.path.join(root, "configs", "m1.yaml"), ["robot.type=kinematic", "timeout_s=1", "video=true"],
+                     {"task": "tower", "seed": 0, "output": str(tmp_path / "s")})
+    run_session(rc, get_manager())
+    assert "has no camera" in capsys.readouterr().err
+    assert not (tmp_path / "s" / "session.mp4").exists()
+    assert (tmp_path / "s" / "metrics.json").exists()
