@@ -81,8 +81,12 @@ class VisionTracker(Tracker):
             from subta_vision.sources import RenderScene, SimCameraSource
 
             if robot is None or not hasattr(robot, "physics_client"):
-                raise RuntimeError("vision trackers need a simulated robot (ctx.robot.physics_client) or a "
-                                   "frame source passed to the tracker")
+                from subta.errors import UserError
+
+                kind = type(robot).__name__ if robot is not None else "none"
+                raise UserError(f"the vision trackers render the pybullet scene, and this session's robot ({kind}) has "
+                                "none", field="tracker.type",
+                                hint="use robot.type=pybullet with a vision tracker, or tracker.type=groundtruth")
             color = tuple(ctx.task.spec.block.color_rgba[:3]) if hasattr(ctx.task, "spec") else (0.8, 0.62, 0.4)
             self.scene = RenderScene(robot.physics_client, robot.block_body_ids, self.size, self.params.markers,
                                      color, renderer=self.params.renderer)

@@ -192,3 +192,16 @@ def test_video_with_a_backend_without_camera_says_so(tmp_path, capsys):
     assert "has no camera" in capsys.readouterr().err
     assert not (tmp_path / "s" / "session.mp4").exists()
     assert (tmp_path / "s" / "metrics.json").exists()
+
+
+def test_a_vision_tracker_on_the_kinematic_backend_is_a_clear_user_error(tmp_path):
+    from subta.config.loader import load_config
+    from subta.errors import UserError
+    from subta.plugins.manager import get_manager
+    from subta.session.runner import run_session
+
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    rc = load_config(os.path.join(root, "configs", "m1.yaml"), ["robot.type=kinematic", "tracker.type=aruco"],
+                     {"task": "tower", "seed": 0, "output": str(tmp_path / "s")})
+    with pytest.raises(UserError, match="tracker.type"):
+        run_session(rc, get_manager())
