@@ -48,6 +48,14 @@ from subta_sim.params import PybulletParams
 
 __all__ = ["KinematicRobot", "KinematicParams", "panda_fk", "PANDA_LIMITS"]
 
+try:  # the gufunc behind np.linalg.solve, without its wrapper (as in the pybullet backend's DLS)
+    from numpy.linalg import _umath_linalg
+
+    def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return _umath_linalg.solve(a, b, signature="dd->d")
+except ImportError:  # pragma: no cover - numpy moved it
+    _solve = np.linalg.solve
+
 _PB = PybulletParams.model_fields
 
 
@@ -299,47 +307,59 @@ class KinematicRobot(Robot):
         resid = math.inf
         bp_f = [float(v) for v in arm.base_p]
         br_f = [float(v) for v in arm.base_r.ravel()]
-        eye6 = lam2 * np.eye(6)
+        t00, t01, t02, t10, t11, t12, t20, t21, t22 = (float(v) for v in r_t.ravel())
+        px, py, pz = (float(v) for v in pos)
+        damp = lam2 * np.eye(6)
+        lo, hi = self._lo, self._hi
         for it in range(n_it + 1):
-            pl, rl, axes = _fk_floats(qj.tolist(), bp_f, br_f)
-            p, r = np.array(pl), np.array(rl).reshape(3, 3)
-            ep = pos - p
-            # orientation error: axis-angle of r_t r^T
-            re = r_t @ r.T
-            w = 0.5 * np.array([re[2, 1] - re[1, 2], re[0, 2] - re[2, 0], re[1, 0] - re[0, 1]])
-            sn = vnorm(w)
-            ang = math.atan2(sn, (float(re[0, 0] + re[1, 1] + re[2, 2]) - 1.0) / 2.0)
-            eo = w * (ang / sn) if sn > 1e-12 else np.zeros(3)
-            en = vnorm(ep)
+            (cx, cy, cz), rl, axes = _fk_floats(qj.tolist(), bp_f, br_f)
+            r00, r01, r02, r10, r11, r12, r20, r21, r22 = rl
+            ex, ey, ez = px - cx, py - cy, pz - cz
+            # orientation error: the axis-angle of R_t R^T (its skew part and its trace), in floats
+            wx = 0.5 * ((t20 * r10 + t21 * r11 + t22 * r12) - (t10 * r20 + t11 * r21 + t12 * r22))
+            wy = 0.5 * ((t00 * r20 + t01 * r21 + t02 * r22) - (t20 * r00 + t21 * r01 + t22 * r02))
+            wz = 0.5 * ((t10 * r00 + t11 * r01 + t12 * r02) - (t00 * r10 + t01 * r11 + t02 * r12))
+            tr = (t00 * r00 + t01 * r01 + t02 * r02 + t10 * r10 + t11 * r11 + t12 * r12
+                  + t20 * r20 + t21 * r21 + t22 * r22)
+            sn = math.sqrt(wx * wx + wy * wy + wz * wz)
+            ang = math.atan2(sn, (tr - 1.0) / 2.0)
+            k = ang / sn if sn > 1e-12 else 0.0
+            en = math.sqrt(ex * ex + ey * ey + ez * ez)
             prev, resid = resid, en + 0.1 * ang
             if (en < prm.ik_residual_m and ang < 10.0 * prm.ik_residual_m) or it == n_it:
                 break
             if it >= 3 and resid > prm.ik_stall_ratio * prev:
                 break  # no more progress (a joint at its limit, a target out of reach)
-            o = np.array([a[0] for a in axes])  # (7, 3) joint origins
-            z = np.array([a[1] for a in axes])  # (7, 3) joint axes
-            d = p - o
-            jac = np.empty((6, 7))
-            jac[0] = z[:, 1] * d[:, 2] - z[:, 2] * d[:, 1]  # z x (p - o)
-            jac[1] = z[:, 2] * d[:, 0] - z[:, 0] * d[:, 2]
-            jac[2] = z[:, 0] * d[:, 1] - z[:, 1] * d[:, 0]
-            jac[3:] = 0.1 * z.T  # 0.1 m per rad
-            err = np.concatenate([ep, 0.1 * eo])
+            rows: list[list[float]] = [[], [], [], [], [], []]
+            for (ox, oy, oz), (zx, zy, zz) in axes:  # z x (p - o), and z (0.1 m per rad)
+                dx, dy, dz = cx - ox, cy - oy, cz - oz
+                rows[0].append(zy * dz - zz * dy)
+                rows[1].append(zz * dx - zx * dz)
+                rows[2].append(zx * dy - zy * dx)
+                rows[3].append(0.1 * zx)
+                rows[4].append(0.1 * zy)
+                rows[5].append(0.1 * zz)
+            jac = np.array(rows)
+            err = np.array((ex, ey, ez, 0.1 * k * wx, 0.1 * k * wy, 0.1 * k * wz))
             pull = gain * (rest - qj)
-            free = np.ones(7, dtype=bool)
+            free = None
             for _ in range(3):
-                # a joint held at its limit, pushed further out, sits this step out and the others
-                # solve the rest (the pybullet backend's DLS does the same)
-                jf = jac[:, free]
-                jinv = jf.T @ np.linalg.inv(jf @ jf.T + eye6)
-                dq = np.zeros(7)
-                dq[free] = jinv @ err + (np.eye(int(free.sum())) - jinv @ jf) @ pull[free]
-                blocked = ((qj + dq < self._lo) & (dq < 0) & (qj <= self._lo + 1e-6)) | \
-                          ((qj + dq > self._hi) & (dq > 0) & (qj >= self._hi - 1e-6))
+                # dq = J^T (J J^T + l^2 I)^-1 (e - J n) + n: the task step plus the pull n in the null
+                # space. A joint held at its limit, pushed further out, sits the step out and the
+                # others solve the rest (as the pybullet backend's DLS does).
+                jf, nf = (jac, pull) if free is None else (jac[:, free], pull[free])
+                y = _solve(jf @ jf.T + damp, (err - jf @ nf)[:, None])[:, 0]
+                d = jf.T @ y + nf
+                if free is None:
+                    dq = d
+                else:
+                    dq = np.zeros(7)
+                    dq[free] = d
+                blocked = ((qj + dq < lo) & (dq < 0) & (qj <= lo + 1e-6)) | ((qj + dq > hi) & (dq > 0) & (qj >= hi - 1e-6))
                 if not blocked.any():
                     break
                 at_limit = True
-                free &= ~blocked
+                free = ~blocked if free is None else free & ~blocked
                 if not free.any():
                     dq = np.zeros(7)
                     break
@@ -347,7 +367,7 @@ class KinematicRobot(Robot):
             if big > 0.3:
                 dq *= 0.3 / big
             raw = qj + dq
-            qj = np.clip(raw, self._lo, self._hi)
+            qj = np.clip(raw, lo, hi)
             at_limit = at_limit or bool(np.any(qj != raw))
         return qj, at_limit, resid
 
