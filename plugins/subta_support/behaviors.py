@@ -215,6 +215,9 @@ class SnapParams(BaseModel):
     offset_settle_ticks: int = Field(
         3, ge=0, description="... readings from the first this many ticks after the grasp are not used (the fingers "
         "are still squaring the block up).")
+    offset_average_in_air: bool = Field(
+        False, description="... only while the block is carried in the air (Approach Surface), not while it still "
+        "rests on or drags over its surface (Align with Surface, Unsnap Surface).")
 
 
 @dataclass
@@ -573,8 +576,9 @@ class SnapBehaviors:
                 hs.ee_hist.append((t, ee_now))
                 if len(hs.ee_hist) > 12:
                     del hs.ee_hist[0]
-                if held is not None and held == hs.block and hs.grasp_offset is not None and \
-                        hs.state in ("align_with_surface", "unsnap_surface", "approach_surface"):
+                states = ("approach_surface",) if p.offset_average_in_air else \
+                    ("align_with_surface", "unsnap_surface", "approach_surface")
+                if held is not None and held == hs.block and hs.grasp_offset is not None and hs.state in states:
                     self._refine_offset(world, hs, held, t)
             if plan and plan.get("next_target_block"):
                 hs.feedback["target_block"] = plan["next_target_block"]
