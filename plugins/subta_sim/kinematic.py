@@ -41,20 +41,14 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from subta.contracts import HANDS, Robot, RobotCommand, RobotObservation, SessionContext
-from subta.geometry import Pose, quat_angle_deg, quat_from_matrix, quat_from_rpy, quat_multiply, quat_slerp, quat_to_matrix, vnorm
+from subta.contracts import HANDS, DeviceNotConnectedError, Robot, RobotCommand, RobotObservation, SessionContext
+from subta.geometry import Pose, quat_from_matrix, quat_from_rpy, quat_multiply, quat_to_matrix, vnorm
 from subta_sim.layout import _corners, footprints_overlap, place_blocks
+from subta_sim.limits import limit_ee_target
+from subta_sim.limits import solve as _solve
 from subta_sim.params import PybulletParams
 
 __all__ = ["KinematicRobot", "KinematicParams", "panda_fk", "PANDA_LIMITS"]
-
-try:  # the gufunc behind np.linalg.solve, without its wrapper (as in the pybullet backend's DLS)
-    from numpy.linalg import _umath_linalg
-
-    def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        return _umath_linalg.solve(a, b, signature="dd->d")
-except ImportError:  # pragma: no cover - numpy moved it
-    _solve = np.linalg.solve
 
 _PB = PybulletParams.model_fields
 
@@ -246,41 +240,9 @@ class KinematicRobot(Robot):
 
     def _require(self) -> None:
         if not self._connected:
-            from subta.contracts import DeviceNotConnectedError
-
             raise DeviceNotConnectedError("kinematic robot: call connect() first")
 
     # ------------------------------------------------------------------ commands
-    def _limit_target(self, arm: _KArm, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
-        prm, c = self.params, self.safety_counts
-        pos = np.asarray(pose.position, dtype=float)
-        q = np.asarray(pose.quaternion, dtype=float)
-        if pos.shape != (3,) or not np.all(np.isfinite(pos)):
-            c["invalid_target"] += 1
-            pos = arm.target_p.copy()
-        qn = vnorm(q) if q.shape == (4,) and np.all(np.isfinite(q)) else 0.0
-        if qn < 1e-9:
-            c["invalid_target"] += 1
-            q = arm.target_q.copy()
-        else:
-            q = q / qn
-        clamped = np.clip(pos, prm.workspace_min_m, prm.workspace_max_m)
-        if not np.array_equal(clamped, pos):
-            c["workspace"] += 1
-        pos = clamped
-        step = pos - arm.target_p
-        dmax = prm.max_ee_speed_m_s * self._period
-        n = vnorm(step)
-        if n > dmax:
-            c["ee_speed"] += 1
-            pos = arm.target_p + step * (dmax / n)
-        amax = prm.max_ee_angular_speed_deg_s * self._period
-        ang = quat_angle_deg(arm.target_q, q)
-        if ang > amax:
-            c["ee_angular_speed"] += 1
-            q = quat_slerp(arm.target_q, q, amax / ang)
-        return pos, q
-
     def _rest(self, arm: _KArm, pos: np.ndarray) -> np.ndarray:
         """The null-space rest posture for a target at ``pos``: home, the base joint turned toward it."""
         rest = np.clip(np.asarray(self.params.home_joints, dtype=float), self._lo, self._hi)
@@ -378,7 +340,7 @@ class KinematicRobot(Robot):
             arm = self._arms[hand]
             pose = cmd.ee_target.get(hand) if cmd.ee_target else None
             if pose is not None:
-                pos, q = self._limit_target(arm, pose)
+                pos, q = limit_ee_target(pose, arm.target_p, arm.target_q, prm, self._period, c)
                 arm.target_p, arm.target_q = pos, q
                 seed = arm.ik_goal if arm.ik_goal is not None else arm.q_cmd
                 q_ik, at_limit, resid = self._ik(arm, pos, self._driven(arm, q), seed)

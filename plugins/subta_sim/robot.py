@@ -21,8 +21,11 @@ from typing import Any
 import numpy as np
 
 from subta.contracts import HANDS, DeviceNotConnectedError, Robot, RobotCommand, RobotObservation, SessionContext
-from subta.geometry import Pose, quat_angle_deg, quat_from_rpy, quat_multiply, quat_slerp, vnorm
+from subta.geometry import Pose, quat_angle_deg, quat_from_rpy, quat_multiply, vnorm
 from subta_sim.layout import place_blocks
+from subta_sim.limits import finite as _finite
+from subta_sim.limits import limit_ee_target
+from subta_sim.limits import solve as _solve
 from subta_sim.params import PybulletParams
 
 __all__ = ["PybulletRobot", "PybulletParams", "EE_LINK", "ARM_JOINTS", "FINGER_JOINTS"]
@@ -35,29 +38,9 @@ HAND_LINK = 8  # panda_hand
 SAFETY_KEYS = ("invalid_target", "workspace", "ee_speed", "ee_angular_speed", "joint_limit", "joint_speed",
                "ee_speed_joint", "clearance")
 
-
-_slerp = quat_slerp  # shared implementation in subta.geometry
-
-
 _EYE = [np.eye(k) for k in range(8)]
 _ZERO3 = [0.0, 0.0, 0.0]
 _ZEROS9 = [0.0] * 9
-# The gufunc behind np.linalg.solve, called directly: the same LAPACK solve (so the same
-# result, bit for bit), without the wrapper's checks and error-state context, which cost
-# twice the solve itself at the DLS IK's 6x6 size. Its matrices (J J^T + l^2 I) are never
-# singular.
-try:
-    from numpy.linalg import _umath_linalg
-
-    def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        return _umath_linalg.solve(a, b, signature="dd->d")
-except ImportError:  # pragma: no cover - numpy moved it
-    _solve = np.linalg.solve
-
-
-def _finite(a: np.ndarray) -> bool:
-    """``np.all(np.isfinite(a))`` for a small float vector, in plain floats."""
-    return all(map(math.isfinite, a.tolist()))
 
 
 def _box_gaps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -310,38 +293,7 @@ class PybulletRobot(Robot):
                                     physicsClientId=cid)
 
     def _limit_target(self, arm: _Arm, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
-        prm, c = self.params, self.safety_counts
-        pos = np.asarray(pose.position, dtype=float)
-        q = np.asarray(pose.quaternion, dtype=float)
-        if pos.shape != (3,) or not _finite(pos):
-            c["invalid_target"] += 1
-            pos = arm.target_p.copy()
-        qn = vnorm(q) if q.shape == (4,) and _finite(q) else 0.0
-        if qn < 1e-9:
-            c["invalid_target"] += 1
-            q = arm.target_q.copy()
-        else:
-            q = q / qn
-        # Workspace box.
-        lo, hi = np.asarray(prm.workspace_min_m), np.asarray(prm.workspace_max_m)
-        clamped = np.clip(pos, lo, hi)
-        if clamped.tolist() != pos.tolist():
-            c["workspace"] += 1
-        pos = clamped
-        # Linear speed: the target moves at most v * period from the last commanded target.
-        step = pos - arm.target_p
-        dmax = prm.max_ee_speed_m_s * self._period
-        n = vnorm(step)
-        if n > dmax:
-            c["ee_speed"] += 1
-            pos = arm.target_p + step * (dmax / n)
-        # Angular speed.
-        amax = prm.max_ee_angular_speed_deg_s * self._period
-        ang = quat_angle_deg(arm.target_q, q)
-        if ang > amax:
-            c["ee_angular_speed"] += 1
-            q = _slerp(arm.target_q, q, amax / ang)
-        return pos, q
+        return limit_ee_target(pose, arm.target_p, arm.target_q, self.params, self._period, self.safety_counts)
 
     def command(self, cmd: RobotCommand) -> None:
         self._require()

@@ -30,6 +30,7 @@ to the planner's target pose when the held block comes near it.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -262,7 +263,7 @@ class HandState:
     stall_best_m: float | None = None  # Snap to Surface: the EE's closest approach to its hold pose so far ...
     stall_since_s: float = 0.0  # ... and when it got there
     feedback: dict = field(default_factory=dict)
-    ee_hist: list = field(default_factory=list)  # (t_s, EE pose) of the last ticks (offset_average_ticks)
+    ee_hist: deque = field(default_factory=lambda: deque(maxlen=12))  # (t_s, EE pose), last ticks (offset_average_ticks)
     offset_since: float = 0.0  # when grasp_offset was taken at the grasp
     offset_sum: tuple | None = None  # (n, position sum, sign-aligned quaternion sum) of the readings averaged
 
@@ -574,8 +575,6 @@ class SnapBehaviors:
             p = self.params
             if p.offset_average_ticks > 0:
                 hs.ee_hist.append((t, ee_now))
-                if len(hs.ee_hist) > 12:
-                    del hs.ee_hist[0]
                 states = ("approach_surface",) if p.offset_average_in_air else \
                     ("align_with_surface", "unsnap_surface", "approach_surface")
                 if held is not None and held == hs.block and hs.grasp_offset is not None and hs.state in states:

@@ -47,21 +47,20 @@ class GroundTruthTracker(Tracker):
             noise = self.rng.normal(0.0, scale)
             rpys = np.radians(noise[:, 3:])
             for k, name in enumerate(names):
-                pose = seen[name]
-                pos = pose.p + noise[k, :3]
-                q = quat_multiply(quat_from_rpy(*rpys[k]), pose.q)
-                out[name] = TrackedBlock(Pose(tuple(pos), tuple(q / vnorm(q))), 1.0, t_s=seen_t)
-            self.last = out
-            return out
-        for name in names:
-            if p.dropout and self.rng.random() < p.dropout and name in self.last:
-                prev = self.last[name]
-                out[name] = TrackedBlock(prev.pose, prev.confidence * 0.9, stale=True, t_s=prev.t_s)
-                continue
-            pose = seen[name]
-            pos = pose.p + self.rng.normal(0.0, p.pos_noise_m, 3)
-            rpy = np.radians(self.rng.normal(0.0, p.ori_noise_deg, 3))
-            q = quat_multiply(quat_from_rpy(*rpy), pose.q)
-            out[name] = TrackedBlock(Pose(tuple(pos), tuple(q / vnorm(q))), 1.0, t_s=seen_t)
+                out[name] = _noisy(seen[name], noise[k, :3], rpys[k], seen_t)
+        else:
+            for name in names:
+                if p.dropout and self.rng.random() < p.dropout and name in self.last:
+                    prev = self.last[name]
+                    out[name] = TrackedBlock(prev.pose, prev.confidence * 0.9, stale=True, t_s=prev.t_s)
+                    continue
+                dpos = self.rng.normal(0.0, p.pos_noise_m, 3)
+                out[name] = _noisy(seen[name], dpos, np.radians(self.rng.normal(0.0, p.ori_noise_deg, 3)), seen_t)
         self.last = out
         return out
+
+
+def _noisy(pose: Pose, dpos: np.ndarray, rpy: np.ndarray, t_s: float) -> TrackedBlock:
+    """``pose`` moved by ``dpos`` and turned by the roll-pitch-yaw ``rpy`` (rad), measured at ``t_s``."""
+    q = quat_multiply(quat_from_rpy(*rpy), pose.q)
+    return TrackedBlock(Pose(tuple(pose.p + dpos), tuple(q / vnorm(q))), 1.0, t_s=t_s)

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from subta.contracts import SessionContext, TrackedBlock, Tracker, WorldState
+from subta.errors import UserError
 from subta.geometry import Pose
 from subta_vision.cameras import CameraModel, default_rig, load_calibration
 from subta_vision.markers import _natural
@@ -81,8 +82,6 @@ class VisionTracker(Tracker):
             from subta_vision.sources import RenderScene, SimCameraSource
 
             if robot is None or not hasattr(robot, "physics_client"):
-                from subta.errors import UserError
-
                 kind = type(robot).__name__ if robot is not None else "none"
                 raise UserError(f"the vision trackers render the pybullet scene, and this session's robot ({kind}) has "
                                 "none", field="tracker.type",

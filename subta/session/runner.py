@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -229,8 +230,6 @@ class Session:
             if video is not None:
                 video.close()
                 if video.frames == 0:
-                    import sys
-
                     print(f"warning: --video: the robot backend '{cfg.robot.type}' has no camera (render() gave no "
                           "image), so no session.mp4 was written", file=sys.stderr)
             for comp in (tracker, intention, planner, behaviors, operator):

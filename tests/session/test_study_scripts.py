@@ -356,3 +356,41 @@ def test_bench_session_runs_a_reference_commit_beside_this_checkout_and_names_a_
     # two passes (cores swapped, or this-ref-ref-this on one core): every session twice per code
     assert len(got["this"]["snake"]) == 2 and len(got["against"]["snake"]) == 2
     assert all(rtf > 0 and sim == 0.5 for rtf, sim in got["this"]["snake"] + got["against"]["snake"])
+
+
+def test_scan_grasp_offsets_scores_the_grasp_reading_and_the_carry_mean_and_names_bad_input(tmp_path):
+    import json
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    r = _run("scan_grasp_offsets.py", str(tmp_path / "nowhere"))
+    assert r.returncode == 2 and "nowhere: no such folder" in r.stderr
+    sess = tmp_path / "horse-m3-seed0"
+    (sess / "log").mkdir(parents=True)
+    (sess / "config.json").write_text(json.dumps({"mode": "m3", "task": "horse", "tracker": {"latency_ticks": 1}}))
+    events = [{"tick": 5, "t_s": 0.25, "type": "behavior", "hand": "right", "from": "grasp_object",
+               "to": "align_with_surface", "cause": "block grasped on its plane", "block": "b0"},
+              {"tick": 40, "t_s": 2.0, "type": "behavior", "hand": "right", "from": "approach_surface",
+               "to": "snap_to_surface", "cause": "held block near the table", "block": "b0"}]
+    (sess / "events.jsonl").write_text("".join(json.dumps(e) + "\n" for e in events))
+    # the hand is still until tick 8, then moves 1 cm a tick; the block hangs 2 cm under it; the
+    # tracker reports the block of two rows back (a row logs the robot after its tick), and on the
+    # grasp's row it is 3 mm off
+    def ee_x(k):
+        return 0.01 * max(0, k - 8)
+    rows = []
+    for k in range(50):
+        row = {"tick": k, "right.grasped": "b0" if k >= 5 else ""}
+        for pre, z in (("right.ee", 0.2), ("block.b0", 0.18)):
+            row.update({f"{pre}.x": ee_x(k), f"{pre}.y": 0.5, f"{pre}.z": z, f"{pre}.qx": 0.0, f"{pre}.qy": 0.0,
+                        f"{pre}.qz": 0.0, f"{pre}.qw": 1.0})
+        row.update({f"tracked.b0.{a}": row[f"block.b0.{a}"] for a in ("y", "z", "qx", "qy", "qz", "qw")})
+        row["tracked.b0.x"] = ee_x(k - 2) + (0.003 if k == 5 else 0.0)
+        rows.append(row)
+    pq.write_table(pa.Table.from_pylist(rows), sess / "log" / "part-00000.parquet")
+    r = _run("scan_grasp_offsets.py", str(sess))
+    assert r.returncode == 0, r.stderr
+    lines = {ln.split("|")[1].strip(): ln.split("|")[2:] for ln in r.stdout.splitlines() if ln.startswith("| ")}
+    assert float(lines["one reading at the grasp"][0]) == 3.0
+    assert float(lines["mean over the carry (<= 40)"][0]) == 0.0
