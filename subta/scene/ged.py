@@ -472,6 +472,7 @@ class _Tables:
         self.part_n = max(0.0, self.full_n - min(c.node_subst_orientation, c.node_subst_support))
         self.stars = np.full((64, 64), np.nan)
         self.vec: dict = {}  # (id(goal), goal node, bundle) -> savings over goal nodes (see _Solver._vec)
+        self.iso_memo: dict = {}  # (current labels, goal labels) -> _isolated_solve's answer
         self.n_lab = self.n_attr = -1
         self.refresh()
 
@@ -687,12 +688,22 @@ def _lsa_max(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _isolated_solve(rows: list[int], cols: list[int], lab_sav: list[list[float]],
-                    full_n: float) -> tuple[float, list[tuple[int, int]]]:
+                    full_n: float, memo: dict | None = None) -> tuple[float, list[tuple[int, int]]]:
     """Best node savings pairing current-label list ``rows`` with goal-label list ``cols``.
 
     Exact label matches first (optimal: the node cost is a weighted Hamming metric, so
     swapping towards an exact match never loses), then a Hungarian on the rest.
-    Returns the value and pairs (row position, col position) with positive saving."""
+    Returns the value and pairs (row position, col position) with positive saving.
+    ``memo``: a dict of earlier answers of the same cost setting (the answer is a function of
+    the two label lists alone; the caller must not change the pairs list it gets)."""
+    if memo is not None:
+        key = (tuple(rows), tuple(cols))
+        hit = memo.get(key)
+        if hit is None:
+            if len(memo) > 20000:
+                memo.clear()
+            hit = memo[key] = _isolated_solve(rows, cols, lab_sav, full_n)
+        return hit
     val = 0.0
     pairs: list[tuple[int, int]] = []
     by_lab: dict[int, list[int]] = {}
@@ -981,7 +992,8 @@ class _Solver:
         if not rest or not free:
             return 0.0
         l1, l2 = self.g1.l, self.g2.l
-        val, pairs = _isolated_solve([l1[u] for u in rest], [l2[v] for v in free], self.t.lab_sav, self.full_n)
+        val, pairs = _isolated_solve([l1[u] for u in rest], [l2[v] for v in free], self.t.lab_sav, self.full_n,
+                                     self.t.iso_memo)
         for r, c in pairs:
             phi[rest[r]] = free[c]
             used[free[c]] = True
@@ -1338,8 +1350,9 @@ class _Solver:
         at = {u: k for k, u in enumerate(seq)}
         back: list[list[tuple[int, int, bool]]] = [[] for _ in range(ns)]
         rest_e = [0.0] * (ns + 1)
-        gattrs = set(g2.edges.values())
-        mx: dict[int, float] = {}
+        mx = g2.aux.get(("mx", t))  # current attr -> its best saving against any goal edge (per goal and costs)
+        if mx is None:
+            mx = g2.aux[("mx", t)] = {}
         for (i, j), a in g1.edges.items():
             ki, kj = at[i], at[j]
             if ki < kj:
@@ -1348,7 +1361,7 @@ class _Solver:
                 back[ki].append((j, a, True))  # decided at i: goal edge (phi[i], phi[j])
             m = mx.get(a)
             if m is None:
-                m = mx[a] = max((se[a][b] for b in gattrs), default=0.0)
+                m = mx[a] = max((se[a][b] for b in set(g2.edges.values())), default=0.0)
             rest_e[max(ki, kj)] += m
         for k in range(ns - 1, -1, -1):
             rest_e[k] += rest_e[k + 1]
@@ -1361,9 +1374,12 @@ class _Solver:
             c[l1[seq[k]]] = c.get(l1[seq[k]], 0) + 1
             c1s[k] = c
         rem = [ns - k + len(iso) for k in range(ns + 1)]
-        c2f: dict[int, int] = {}
-        for lab in l2:
-            c2f[lab] = c2f.get(lab, 0) + 1
+        c2f0 = g2.aux.get("c2f")  # goal label counts
+        if c2f0 is None:
+            c2f0 = g2.aux["c2f"] = {}
+            for lab in l2:
+                c2f0[lab] = c2f0.get(lab, 0) + 1
+        c2f = dict(c2f0)
         nsav = [ls[l1[u]] for u in range(n1)]
         full_n, part_n = self.full_n, self.t.part_n
         sym = _component_symmetry(g1)
@@ -1381,7 +1397,7 @@ class _Solver:
             v = iso_memo.get(key)
             if v is None:
                 free = [l2[x] for x in range(n2) if not used[x]]
-                v = iso_memo[key] = _isolated_solve(iso_l, free, ls, full_n)[0] if free else 0.0
+                v = iso_memo[key] = _isolated_solve(iso_l, free, ls, full_n, t.iso_memo)[0] if free else 0.0
             return v
 
         def node_ub(k: int, free_n: int) -> float:

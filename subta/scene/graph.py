@@ -75,8 +75,12 @@ class BlockGeometry:
         n = np.linalg.norm(u)
         self.u = u / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
         self.v = np.array([-self.u[1], self.u[0], 0.0])
-        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
+        corners = _UNIT_CORNERS * half
         self.corners_xy = (self.c + corners @ self.r.T)[:, :2]
+        # The footprint's centre and a radius no corner is beyond (the box's half diagonal), in
+        # plain floats: a cheap lower bound on the footprint separation (_separation_lower_bound).
+        self.cx, self.cy = float(self.c[0]), float(self.c[1])
+        self.radius_xy = math.sqrt(float(half @ half))
 
     @cached_property
     def pu(self) -> np.ndarray:
@@ -99,6 +103,9 @@ class BlockGeometry:
         return float(proj.max() - proj.min())
 
 
+_UNIT_CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+
+
 def orientation_class(pose: Pose, size_m: tuple[float, float, float]) -> int:
     return BlockGeometry(pose, size_m).orientation
 
@@ -114,6 +121,19 @@ def _footprint_separation(a: BlockGeometry, b: BlockGeometry) -> float:
     return best
 
 
+def _separation_lower_bound(a: BlockGeometry, b: BlockGeometry) -> float:
+    """A lower bound on :func:`_footprint_separation` from the centres and radii alone.
+
+    Along a unit horizontal axis k every corner of ``a`` projects within ``radius_xy`` of
+    its centre's projection, so the separation along k is at least |d . k| - r_a - r_b
+    (d the centres' offset); and of ``a``'s two orthonormal axes u, v one has
+    |d . k| >= |d| / sqrt(2), since (d . u)^2 + (d . v)^2 = |d|^2. The 1e-7 m covers rounding
+    (the bound only decides which pairs need the exact test, so ``h`` is unchanged)."""
+    d = math.hypot(b.cx - a.cx, b.cy - a.cy)
+    return d * _INV_SQRT2 - a.radius_xy - b.radius_xy - 1e-7
+
+
+_INV_SQRT2 = 1.0 / math.sqrt(2.0)
 _CUT = math.radians(-45.0)
 
 
@@ -139,13 +159,26 @@ def scene_graph(
     names = list(geo)
     for name in names:
         g.add_node(name, pose=poses[name], orientation=geo[name].orientation, support="table")
+    # The separation is symmetric (the same four values, maximised), so each pair's is computed once.
+    seps: dict[tuple[int, int], float] = {}
+    index = {name: i for i, name in enumerate(names)}
+
+    def separation(a, b) -> float:
+        i, j = index[a], index[b]
+        key = (i, j) if i < j else (j, i)
+        sep = seps.get(key)
+        if sep is None:
+            sep = seps[key] = _footprint_separation(geo[a], geo[b])
+        return sep
+
     for a in names:
         for b in names:
             if a == b:
                 continue
             ga, gb = geo[a], geo[b]
-            sep = _footprint_separation(ga, gb)
-            if abs(gb.bottom - ga.top) <= params.contact_tol_m and sep < -1e-4:
+            # the cheap tests first: b resting at a's top, footprints that may overlap
+            if (abs(gb.bottom - ga.top) <= params.contact_tol_m and _separation_lower_bound(ga, gb) < -1e-4
+                    and separation(a, b) < -1e-4):
                 offset = float((gb.c - ga.c) @ ga.pu)
                 if abs(offset) < params.center_tol_m:
                     pos = 1
@@ -161,8 +194,7 @@ def scene_graph(
             ga, gb = geo[a], geo[b]
             if abs(ga.bottom - gb.bottom) > params.same_height_tol_m:
                 continue
-            sep = _footprint_separation(ga, gb)
-            if sep > params.neighbor_gap_m:
+            if _separation_lower_bound(ga, gb) > params.neighbor_gap_m or separation(a, b) > params.neighbor_gap_m:
                 continue
             d = gb.c - ga.c
             along = float(d @ ga.pu)

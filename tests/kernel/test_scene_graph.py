@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import networkx as nx
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -86,3 +87,88 @@ def test_pointed_axis_heads_into_one_half_turn():
         h = math.degrees(math.atan2(u[1], u[0]))
         assert -45.0 - 1e-6 <= h < 135.0, deg
         assert abs(abs(math.cos(a) * u[0] + math.sin(a) * u[1]) - 1.0) < 1e-9  # u or -u
+
+
+def _random_scene(rng: np.random.Generator, n: int, spread: float) -> dict[str, Pose]:
+    """``n`` blocks at random headings, some tilted, some stacked, in a square of ``spread``."""
+    from subta.geometry import quat_from_rpy
+
+    poses = {}
+    for i in range(n):
+        z = float(rng.choice([0.015, 0.045, 0.075, 0.075 + rng.normal(0, 0.01)]))
+        tilt = rng.normal(0, 0.05, 2) if rng.random() < 0.3 else (0.0, 0.0)
+        roll = float(rng.choice([0.0, math.pi / 2])) + float(tilt[0])
+        q = quat_from_rpy(roll, float(tilt[1]), float(rng.uniform(-math.pi, math.pi)))
+        poses[f"b{i}"] = Pose((float(rng.uniform(0, spread)), float(rng.uniform(0, spread)), z),
+                              tuple(float(v) for v in q))
+    return poses
+
+
+def test_separation_lower_bound_never_exceeds_the_separation():
+    """h skips the exact footprint test of a pair when this bound already decides it, so it
+    must hold for every pair (tilted, standing, overlapping, far apart)."""
+    from subta.scene.graph import BlockGeometry, _footprint_separation, _separation_lower_bound
+
+    rng = np.random.default_rng(0)
+    size = (0.15, 0.05, 0.03)
+    decided = 0
+    for _ in range(300):
+        geo = [BlockGeometry(p, size) for p in _random_scene(rng, 6, 0.5).values()]
+        for a in geo:
+            for b in geo:
+                if a is b:
+                    continue
+                lb, sep = _separation_lower_bound(a, b), _footprint_separation(a, b)
+                assert lb <= sep
+                decided += lb > SceneGraphParams().neighbor_gap_m  # pairs whose exact test h skips
+    assert decided > 2000  # the bound does decide most far pairs
+
+
+def test_h_equals_the_plain_all_pairs_rules():
+    """``scene_graph`` tests each pair's footprints only where cheap checks leave it open; the
+    graph must be the one the rules give with every pair tested (written out here)."""
+    from subta.scene.graph import BlockGeometry, _footprint_separation, _front
+
+    def plain(poses, size, prm):
+        geo = {k: BlockGeometry(p, size) for k, p in poses.items()}
+        g = nx.DiGraph()
+        for n in geo:
+            g.add_node(n, orientation=geo[n].orientation, support="table")
+        for a in geo:
+            for b in geo:
+                ga, gb = geo[a], geo[b]
+                if a != b and abs(gb.bottom - ga.top) <= prm.contact_tol_m and _footprint_separation(ga, gb) < -1e-4:
+                    off = float((gb.c - ga.c) @ ga.pu)
+                    pos = 1 if abs(off) < prm.center_tol_m else (3 if off > 0 else 2)
+                    g.add_edge(a, b, attr=(gb.orientation, _front(ga, gb), pos, 0))
+                    g.nodes[b]["support"] = "block"
+        parents = {frozenset(e) for e in g.edges}
+        for a in geo:
+            for b in geo:
+                ga, gb = geo[a], geo[b]
+                if (a == b or frozenset((a, b)) in parents or abs(ga.bottom - gb.bottom) > prm.same_height_tol_m
+                        or _footprint_separation(ga, gb) > prm.neighbor_gap_m):
+                    continue
+                d = gb.c - ga.c
+                along = float(d @ ga.pu)
+                if abs(along) < prm.center_tol_m:
+                    along = float(d @ ga.pv)
+                g.add_edge(a, b, attr=(gb.orientation, _front(ga, gb), 0, 2 if along > 0 else 1))
+        for n in geo:
+            if g.nodes[n]["support"] == "table" and abs(geo[n].bottom - prm.table_z_m) > prm.contact_tol_m:
+                g.nodes[n]["support"] = "air"
+        return g
+
+    rng = np.random.default_rng(1)
+    size = (0.15, 0.05, 0.03)
+    prm = SceneGraphParams(table_z_m=0.0)
+    edges = 0
+    for k in range(200):
+        poses = _random_scene(rng, 8, 0.3 + 0.5 * (k % 3))
+        got, want = scene_graph(poses, size, prm), plain(poses, size, prm)
+        assert {n: (d["orientation"], d["support"]) for n, d in got.nodes(data=True)} == \
+            {n: (d["orientation"], d["support"]) for n, d in want.nodes(data=True)}
+        assert {(a, b): d["attr"] for a, b, d in got.edges(data=True)} == \
+            {(a, b): d["attr"] for a, b, d in want.edges(data=True)}
+        edges += want.number_of_edges()
+    assert edges > 200  # the scenes are crowded enough to have relations
