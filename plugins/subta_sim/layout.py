@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from subta.errors import UserError
 from subta.geometry import Pose, quat_from_rpy
 
 __all__ = ["place_blocks", "footprints_overlap"]
@@ -76,5 +77,10 @@ def place_blocks(n: int, size_m: tuple[float, float, float], seed: int, *, x_ran
                 f"b{i}": Pose((x, y, height / 2), tuple(float(v) for v in quat_from_rpy(0.0, 0.0, yaw)))  # type: ignore[arg-type]
                 for i, (x, y, yaw, _c) in enumerate(placed)
             }
-    raise ValueError(f"could not place {n} blocks of size {size_m} in x {x_range}, y {y_range} "
-                     f"with {clearance} m clearance; widen the band or lower the clearance")
+    raise UserError(
+        f"could not place {n} blocks of size {size_m} in the pick-up band x {tuple(x_range)}, y {tuple(y_range)} "
+        f"with {clearance} m clearance and {min_center_distance} m between centres (seed {seed})",
+        field="robot.block_x_range_m, robot.block_y_range_m",
+        hint="widen the band or lower robot.block_clearance_m / robot.block_min_center_distance_m; for example "
+             "12 blocks of 15 cm fit --set 'robot.block_x_range_m=[-0.5,0.5]' --set 'robot.block_y_range_m=[0.22,0.62]' "
+             "and 20 fit x [-0.55, 0.55], y [0.2, 0.7] (docs/robot.md)")

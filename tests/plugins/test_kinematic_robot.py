@@ -205,3 +205,14 @@ def test_a_vision_tracker_on_the_kinematic_backend_is_a_clear_user_error(tmp_pat
                      {"task": "tower", "seed": 0, "output": str(tmp_path / "s")})
     with pytest.raises(UserError, match="tracker.type"):
         run_session(rc, get_manager())
+
+
+def test_a_task_too_big_for_the_pick_up_band_is_a_clear_user_error(tmp_path):
+    """Before, 12 blocks in the default band ended in a ValueError traceback from the layout."""
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    r = subprocess.run([sys.executable, "-m", "subta.cli.main", "run", os.path.join(root, "configs", "m1.yaml"),
+                        "--task", "wall-12", "--output", str(tmp_path / "s"), "--set", "robot.type=kinematic",
+                        "--set", "robot.placement_attempts=20"], capture_output=True, text=True, cwd=root)
+    assert r.returncode == 2, r.stderr
+    assert "robot.block_x_range_m" in r.stderr and "could not place 12 blocks" in r.stderr
+    assert "Traceback" not in r.stderr
