@@ -75,12 +75,18 @@ class BlockGeometry:
         n = np.linalg.norm(u)
         self.u = u / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
         self.v = np.array([-self.u[1], self.u[0], 0.0])
-        corners = _UNIT_CORNERS * half
-        self.corners_xy = (self.c + corners @ self.r.T)[:, :2]
-        # The footprint's centre and a radius no corner is beyond (the box's half diagonal), in
-        # plain floats: a cheap lower bound on the footprint separation (_separation_lower_bound).
+        self._half = half
+        # Plain floats for _separation_estimate: the centre, the two horizontal axes and the
+        # box's three half-axes (columns of R scaled by the half sizes), each in x and y.
         self.cx, self.cy = float(self.c[0]), float(self.c[1])
-        self.radius_xy = math.sqrt(float(half @ half))
+        self.ux, self.uy = float(self.u[0]), float(self.u[1])
+        r, h = self.r.tolist(), half.tolist()
+        self.half_axes_xy = tuple((r[0][i] * h[i], r[1][i] * h[i]) for i in range(3))
+
+    @cached_property
+    def corners_xy(self) -> np.ndarray:
+        """The box's eight corners in x and y (its footprint's hull is theirs)."""
+        return (self.c + (_UNIT_CORNERS * self._half) @ self.r.T)[:, :2]
 
     @cached_property
     def pu(self) -> np.ndarray:
@@ -121,19 +127,30 @@ def _footprint_separation(a: BlockGeometry, b: BlockGeometry) -> float:
     return best
 
 
-def _separation_lower_bound(a: BlockGeometry, b: BlockGeometry) -> float:
-    """A lower bound on :func:`_footprint_separation` from the centres and radii alone.
+def _separation_estimate(a: BlockGeometry, b: BlockGeometry) -> float:
+    """:func:`_footprint_separation` from the boxes' centres and half-axes, in plain floats.
 
-    Along a unit horizontal axis k every corner of ``a`` projects within ``radius_xy`` of
-    its centre's projection, so the separation along k is at least |d . k| - r_a - r_b
-    (d the centres' offset); and of ``a``'s two orthonormal axes u, v one has
-    |d . k| >= |d| / sqrt(2), since (d . u)^2 + (d . v)^2 = |d|^2. The 1e-7 m covers rounding
-    (the bound only decides which pairs need the exact test, so ``h`` is unchanged)."""
-    d = math.hypot(b.cx - a.cx, b.cy - a.cy)
-    return d * _INV_SQRT2 - a.radius_xy - b.radius_xy - 1e-7
+    A box projects on a horizontal unit axis k onto the interval centred at its centre's
+    projection with half-width sum_i |k . r_i| h_i (r_i its axes, h_i its half sizes): that is
+    the projection of its eight corners, so along k the footprints are |d . k| - w_a - w_b
+    apart (d the centres' offset). It equals the corner-by-corner figure up to rounding (some
+    1e-16 m; :data:`_SEP_TOL` leaves a wide margin), at a fraction of the cost, so ``h`` only
+    tests corners where a pair is within that margin of a threshold."""
+    dx, dy = b.cx - a.cx, b.cy - a.cy
+    best = -math.inf
+    for kx, ky in ((a.ux, a.uy), (-a.uy, a.ux), (b.ux, b.uy), (-b.uy, b.ux)):
+        w = 0.0
+        for ex, ey in a.half_axes_xy:
+            w += abs(kx * ex + ky * ey)
+        for ex, ey in b.half_axes_xy:
+            w += abs(kx * ex + ky * ey)
+        sep = abs(dx * kx + dy * ky) - w
+        if sep > best:
+            best = sep
+    return best
 
 
-_INV_SQRT2 = 1.0 / math.sqrt(2.0)
+_SEP_TOL = 1e-9  # m: an estimate this close to a threshold is decided by the exact corner test
 _CUT = math.radians(-45.0)
 
 
@@ -159,26 +176,36 @@ def scene_graph(
     names = list(geo)
     for name in names:
         g.add_node(name, pose=poses[name], orientation=geo[name].orientation, support="table")
-    # The separation is symmetric (the same four values, maximised), so each pair's is computed once.
-    seps: dict[tuple[int, int], float] = {}
+    # Both separation figures are symmetric in the pair (the same four values, maximised), so
+    # each pair's are computed once.
+    est: dict[tuple[int, int], float] = {}
+    exact: dict[tuple[int, int], float] = {}
     index = {name: i for i, name in enumerate(names)}
 
-    def separation(a, b) -> float:
+    def versus(a, b, limit: float) -> int:
+        """The sign of (footprint separation - ``limit``): the exact corner test's, which runs
+        only where the estimate is within _SEP_TOL of the limit."""
         i, j = index[a], index[b]
         key = (i, j) if i < j else (j, i)
-        sep = seps.get(key)
-        if sep is None:
-            sep = seps[key] = _footprint_separation(geo[a], geo[b])
-        return sep
+        e = est.get(key)
+        if e is None:
+            e = est[key] = _separation_estimate(geo[a], geo[b])
+        if e < limit - _SEP_TOL:
+            return -1
+        if e > limit + _SEP_TOL:
+            return 1
+        x = exact.get(key)
+        if x is None:
+            x = exact[key] = _footprint_separation(geo[a], geo[b])
+        return 1 if x > limit else (-1 if x < limit else 0)
 
     for a in names:
         for b in names:
             if a == b:
                 continue
             ga, gb = geo[a], geo[b]
-            # the cheap tests first: b resting at a's top, footprints that may overlap
-            if (abs(gb.bottom - ga.top) <= params.contact_tol_m and _separation_lower_bound(ga, gb) < -1e-4
-                    and separation(a, b) < -1e-4):
+            # the cheap test first: b resting at a's top; then footprints overlapping
+            if abs(gb.bottom - ga.top) <= params.contact_tol_m and versus(a, b, -1e-4) < 0:
                 offset = float((gb.c - ga.c) @ ga.pu)
                 if abs(offset) < params.center_tol_m:
                     pos = 1
@@ -194,7 +221,7 @@ def scene_graph(
             ga, gb = geo[a], geo[b]
             if abs(ga.bottom - gb.bottom) > params.same_height_tol_m:
                 continue
-            if _separation_lower_bound(ga, gb) > params.neighbor_gap_m or separation(a, b) > params.neighbor_gap_m:
+            if versus(a, b, params.neighbor_gap_m) > 0:
                 continue
             d = gb.c - ga.c
             along = float(d @ ga.pu)

@@ -104,24 +104,24 @@ def _random_scene(rng: np.random.Generator, n: int, spread: float) -> dict[str, 
     return poses
 
 
-def test_separation_lower_bound_never_exceeds_the_separation():
-    """h skips the exact footprint test of a pair when this bound already decides it, so it
-    must hold for every pair (tilted, standing, overlapping, far apart)."""
-    from subta.scene.graph import BlockGeometry, _footprint_separation, _separation_lower_bound
+def test_separation_estimate_equals_the_corner_test_to_rounding():
+    """h decides a pair from this estimate unless it is within _SEP_TOL of a threshold, so it
+    must agree with the corner-by-corner separation far inside that margin, for every pair
+    (tilted, standing, overlapping, far apart)."""
+    from subta.scene.graph import _SEP_TOL, BlockGeometry, _footprint_separation, _separation_estimate
 
     rng = np.random.default_rng(0)
     size = (0.15, 0.05, 0.03)
-    decided = 0
+    worst, pairs = 0.0, 0
     for _ in range(300):
         geo = [BlockGeometry(p, size) for p in _random_scene(rng, 6, 0.5).values()]
         for a in geo:
             for b in geo:
-                if a is b:
-                    continue
-                lb, sep = _separation_lower_bound(a, b), _footprint_separation(a, b)
-                assert lb <= sep
-                decided += lb > SceneGraphParams().neighbor_gap_m  # pairs whose exact test h skips
-    assert decided > 2000  # the bound does decide most far pairs
+                if a is not b:
+                    worst = max(worst, abs(_separation_estimate(a, b) - _footprint_separation(a, b)))
+                    pairs += 1
+    assert pairs == 300 * 30
+    assert worst < 1e-3 * _SEP_TOL
 
 
 def test_h_equals_the_plain_all_pairs_rules():
