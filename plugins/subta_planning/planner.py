@@ -49,7 +49,15 @@ class GedPlannerParams(BaseModel):
         2.0, ge=0, description="Score = distance + intention_weight * (1 - p), p the estimated probability of "
         "the variant's task in world.intention['task'] (p = 1 when there is no estimate).")
     max_expansions: int | None = Field(
-        None, ge=1, description="Search budget per goal; None keeps the distance exact (the default).")
+        None, ge=1, description="Search budget per goal for every task; None (the default): exact, except for "
+        "large tasks (large_task_max_expansions).")
+    large_task_blocks: int = Field(
+        8, ge=1, description="Goals of this many blocks or more are large: their planning calls get "
+        "large_task_max_expansions when max_expansions is None.")
+    large_task_max_expansions: int | None = Field(
+        500, ge=1, description="Search budget per goal of a large task (a planning call stops there with the best "
+        "mapping found, and the plan's `exact` is false; some 50 ms at 20 blocks). None: exact, which at 20 blocks "
+        "can take minutes a call (docs/planner.md).")
     reread_max_nodes: int = Field(
         6, ge=0, description="Identical blocks make some structures readable in several ways at the same edit cost "
         "(two blocks at right angles are a handle and its crossbar, or a crossbar and its prong): with at most this "
@@ -257,7 +265,10 @@ def plan_scene(cur_graph, cur_poses: dict[str, Pose], all_poses: dict[str, Pose]
         best = None
         for task_name, variant, prepared in goals:
             hint = (hints or {}).get((task_name, variant.name))
-            res = ged(p1, prepared, params.costs, hint=hint, max_expansions=params.max_expansions)
+            budget = params.max_expansions
+            if budget is None and prepared.n >= params.large_task_blocks:
+                budget = params.large_task_max_expansions
+            res = ged(p1, prepared, params.costs, hint=hint, max_expansions=budget)
             p = probs.get(task_name, 1.0) if probs else 1.0
             score = res.distance + params.intention_weight * (1.0 - p)
             if best is None or score < best[0] - 1e-9:

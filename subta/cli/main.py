@@ -208,6 +208,9 @@ def session_breakdown(m: dict, events: list[dict]) -> list[str]:
         most = ", ".join(f"{b} {n}" for b, n in sorted(by.items(), key=lambda kv: (-kv[1], kv[0])))
         out.append(f"knocked {len(knocked)} time{'s' if len(knocked) != 1 else ''}" + (f" ({most})" if most else "")
                    + f"; lost off the table: {len(lost)}")
+    if m.get("plan_not_exact_ticks"):
+        out.append(f"planner: the search budget stopped the plan of {m['plan_not_exact_ticks']} ticks (best mapping "
+                   "found, not proven optimal; planner.large_task_max_expansions)")
     ops: dict[str, int] = {}
     for e in events:
         if e.get("type") == "operator" and e.get("event") in ("repair", "placement_failed", "abandon_block",

@@ -120,6 +120,7 @@ class Session:
         rest: dict[str, Pose | None] = dict(initial)
         free_since: dict[str, float] = {b: 0.0 for b in block_names}
         knocked: list[dict] = []
+        plan_not_exact = 0  # ticks whose plan a search budget stopped (not exact)
         reason = "timeout"
         done_at: float | None = None
         n_ticks = int(math.ceil(cfg.timeout_s * cfg.rate_hz))
@@ -153,6 +154,8 @@ class Session:
                     world.intention = intention.estimate(world)
                 if planner is not None:
                     world.plan = planner.plan(world)
+                    if isinstance(world.plan, dict) and world.plan.get("exact") is False:
+                        plan_not_exact += 1
                 if behaviors is not None:
                     cmd = behaviors.adjust(world, cmd)
                     for ev in world.behaviors.pop("events", []):
@@ -222,6 +225,8 @@ class Session:
             metrics["lost_blocks"] = sorted(n for n, bp in final.items() if float(bp.p[2]) < OFF_TABLE_Z_M)
             safety = dict(getattr(robot, "safety_counts", {}) or {})
             metrics["safety_clips"] = safety
+            if plan_not_exact:  # a search budget stopped the planner (large tasks; docs/planner.md)
+                metrics["plan_not_exact_ticks"] = plan_not_exact
             emit({"type": "session_end", "reason": reason, "success": metrics["success"]})
             rec.close()
             (self.out / "metrics.json").write_text(json.dumps(metrics, indent=2))

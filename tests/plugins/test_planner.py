@@ -323,3 +323,46 @@ def test_a_task_whose_scenes_reach_the_search_imports_the_assignment_solver_at_r
     ).format(plugins=str(ROOT / "plugins"))
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
     assert r.stdout.split() == ["False", "True"], r.stdout + r.stderr
+
+
+def test_a_large_task_gets_the_search_budget_and_says_its_plan_is_not_exact():
+    """20 blocks lying loose close together: the exact search would take minutes (it froze a
+    stack-20 M3 session), so a large task's planning call stops at large_task_max_expansions
+    and says so; the 5-block study tasks and an explicit None stay exact."""
+    import time
+
+    from subta.scene.ged import clear_cache
+
+    goal = LIB.get("stack-20").goals[0]
+    names = list(goal.poses)
+    scene = loose_band(names, random.Random(3), spacing_m=0.17)  # 15 cm blocks 17 cm apart: neighbours
+    p = planner("stack-20")
+    assert p.params.max_expansions is None and p.params.large_task_max_expansions == 500
+    clear_cache()
+    t0 = time.perf_counter()
+    plan = p.plan(world(scene))
+    assert time.perf_counter() - t0 < 5.0  # (about 50 ms here; a loose bound, the point is "not minutes")
+    assert plan["exact"] is False and len(plan["mapping"]) == 20
+    # the budget only applies from large_task_blocks on (arch has 3 blocks), and an explicit
+    # max_expansions applies to every task
+    import subta_planning.planner as mod
+
+    seen = []
+
+    def spy(*a, **k):
+        seen.append(k.get("max_expansions"))
+        return ged0(*a, **k)
+
+    ged0 = mod.ged
+    arch = LIB.get("arch").goals[0].poses
+    loose = loose_band(list(arch), random.Random(0), spacing_m=0.17)
+    try:
+        mod.ged = spy
+        for prm in (GedPlannerParams(), GedPlannerParams(large_task_blocks=3, large_task_max_expansions=7),
+                    GedPlannerParams(max_expansions=9)):
+            q = GedPlanner(prm)
+            q.reset(SessionContext(task=LIB.get("arch"), mode="m3", seed=0, rate_hz=20.0, retarget=None))
+            q.plan(world(loose))
+    finally:
+        mod.ged = ged0
+    assert seen == [None, 7, 9]

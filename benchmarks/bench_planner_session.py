@@ -1,0 +1,109 @@
+"""Benchmark: the task planner's time per planning call inside full M3 sessions.
+
+    python benchmarks/bench_planner_session.py [--tasks wall-12,stack-20] [--seeds 2] [--timeout 60]
+        [--set planner.large_task_max_expansions=null] [--set k=v ...]
+
+``bench_ged.py`` times the GED kernel on states drawn from the goal. This one times what a
+session pays: every ``GedPlanner.plan`` call (one a tick: ``h`` of the tracked scene, the
+GED search when the scene graph changed, the next target and pose), in M3 sessions of the
+given tasks with the ``oracle`` intention (the learned model handles up to 5 blocks). For
+each task it prints the calls, how many ran a search, the median / p99 / max time per
+call (all calls, and the calls that searched), the GED calls the search budget stopped
+(not exact), and the session's real-time factor. The pick-up band is widened for the
+12- and 20-block tasks (the default one holds 5 blocks; docs/robot.md). Pins itself to
+one CPU core; sessions write to a temporary folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "plugins"))
+
+# bands that hold the benchmark tasks' blocks (docs/robot.md)
+BANDS = {12: ("[-0.5,0.5]", "[0.22,0.62]"), 20: ("[-0.55,0.55]", "[0.2,0.7]")}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tasks", default="wall-12,stack-20", help="comma-separated task names")
+    ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--timeout", type=float, default=60.0, help="simulated seconds per session")
+    ap.add_argument("--set", action="append", default=[], help="config override key=value (repeatable)")
+    args = ap.parse_args()
+
+    import subta_planning.planner as planner_mod
+    from subta.config.loader import load_config
+    from subta.plugins.manager import get_manager
+    from subta.session.runner import run_session
+    from subta.tasks.library import TaskLibrary
+
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    calls: list[tuple[float, bool]] = []  # (seconds, searched)
+    ged_stats = {"calls": 0, "stopped": 0}
+    plan0, ged0 = planner_mod.GedPlanner.plan, planner_mod.ged
+
+    def timed_plan(self, world):
+        n = ged_stats["calls"]
+        t0 = time.perf_counter()
+        out = plan0(self, world)
+        calls.append((time.perf_counter() - t0, ged_stats["calls"] > n))
+        return out
+
+    def counted_ged(*a, **k):
+        res = ged0(*a, **k)
+        ged_stats["calls"] += 1
+        ged_stats["stopped"] += not res.exact
+        return res
+
+    planner_mod.GedPlanner.plan, planner_mod.ged = timed_plan, counted_ged
+    lib = TaskLibrary()
+    cfg = ROOT / "configs" / "m3.yaml"
+    header = ("task", "seed", "calls", "searched", "med_ms", "p99_ms", "max_ms", "search_med_ms", "search_p99_ms",
+              "ged_calls", "budget_stops", "rtf")
+    rows = [header]
+    print(" | ".join(header), flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in args.tasks.split(","):
+            task = lib.get(name)
+            sets = ["intention.type=oracle", "observers=[]", f"timeout_s={args.timeout}"]
+            band = BANDS.get(12 if 5 < task.n_blocks <= 12 else 20 if task.n_blocks > 12 else 0)
+            if band:
+                sets += [f"robot.block_x_range_m={band[0]}", f"robot.block_y_range_m={band[1]}"]
+            for seed in range(args.first_seed, args.first_seed + args.seeds):
+                calls.clear()
+                ged_stats.update(calls=0, stopped=0)
+                rc = load_config(cfg, sets + args.set, {"task": name, "seed": seed, "output": f"{tmp}/{name}-{seed}"})
+                t0 = time.perf_counter()
+                res = run_session(rc, get_manager())
+                wall = time.perf_counter() - t0
+                t = np.array([c[0] for c in calls]) * 1e3
+                ts = np.array([c[0] for c in calls if c[1]]) * 1e3
+                row = (name, str(seed), str(len(t)), str(len(ts)), f"{np.median(t):.2f}", f"{np.percentile(t, 99):.2f}",
+                       f"{t.max():.1f}", f"{np.median(ts):.2f}" if len(ts) else "-",
+                       f"{np.percentile(ts, 99):.2f}" if len(ts) else "-", str(ged_stats["calls"]),
+                       str(ged_stats["stopped"]), f"{res.metrics['time_s'] / wall:.1f}x")
+                rows.append(row)
+                print(" | ".join(row), flush=True)
+    print()
+    widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
+    for k, r in enumerate(rows):
+        print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)))
+        if k == 0:
+            print("  ".join("-" * w for w in widths))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
