@@ -120,18 +120,37 @@ def graph_to_json(g) -> dict:
     return nx.node_link_data(h, edges="edges")
 
 
+_HEADINGS: dict = {}  # (position, quaternion, size) -> heading: the goal poses' come back every planning call
+
+
 def _heading(pose: Pose, size_m) -> float:
-    u = BlockGeometry(pose, size_m).u  # long horizontal axis (defined for every orientation class)
-    return math.atan2(float(u[1]), float(u[0]))
+    key = (pose.position, pose.quaternion, tuple(size_m))
+    h = _HEADINGS.get(key)
+    if h is None:
+        if len(_HEADINGS) > 4096:
+            _HEADINGS.clear()
+        u = BlockGeometry(pose, size_m).u  # long horizontal axis (defined for every orientation class)
+        h = _HEADINGS[key] = math.atan2(float(u[1]), float(u[0]))
+    return h
+
+
+_UPRIGHT: dict = {}  # its arguments -> the transform (a reading's frame is asked for again and again)
 
 
 def _upright_yaw_transform(block: Pose, goal: Pose, size_m, yaw_offset: float = 0.0) -> Pose:
     """T_world_task with T * goal ~= block, restricted to a yaw and a table-level translation."""
+    key = (block.position, block.quaternion, goal.position, goal.quaternion, tuple(size_m), yaw_offset)
+    hit = _UPRIGHT.get(key)
+    if hit is not None:
+        return hit
+    if len(_UPRIGHT) > 4096:
+        _UPRIGHT.clear()
     yaw = _heading(block, size_m) - _heading(goal, size_m) + yaw_offset
     r = rotation_z(yaw)
     t = block.p - r @ goal.p
     t[2] = 0.0
-    return Pose.from_matrix(r, t)
+    hit = _UPRIGHT[key] = Pose.from_matrix(r, t)
+    return hit
 
 
 def _frame(anchor: str, placed: list[str], mapping: dict, cur_poses: dict[str, Pose],
