@@ -366,3 +366,18 @@ def test_a_large_task_gets_the_search_budget_and_says_its_plan_is_not_exact():
     finally:
         mod.ged = ged0
     assert seen == [None, 7, 9]
+
+
+def test_the_large_task_config_runs_a_12_block_session(tmp_path):
+    """configs/m3-large.yaml: the oracle intention and a band that holds 12 and 20 blocks (the
+    default config stops at the band with a user error, and the gnn model at 5 blocks)."""
+    from subta.config.loader import load_config
+    from subta.plugins.manager import get_manager
+    from subta.session.runner import run_session
+
+    rc = load_config(ROOT / "configs" / "m3-large.yaml", ["timeout_s=3", "observers=[]"],
+                     {"seed": 2, "output": str(tmp_path / "s")})
+    assert rc.config.task == "wall-12"
+    res = run_session(rc, get_manager())
+    assert res.metrics["task"] == "wall-12" and res.metrics["n_goal"] == 12
+    assert (tmp_path / "s" / "metrics.json").exists()
