@@ -92,6 +92,10 @@ def add_parser(subparsers) -> None:
     p.add_argument("--frame", choices=["world", "task"], default="world",
                    help="frame of the state poses (default world; task: empty-scene anchor at the origin)")
     p.add_argument("--json", action="store_true", help="print the plan and both graphs as JSON")
+    p.add_argument("--max-expansions", type=int, default=None, metavar="N",
+                   help="stop the search after N expansions per goal (the distance is then an upper bound, "
+                        "marked as such); default: exact, however long it takes (sessions of large tasks cap "
+                        "it, see planner.large_task_max_expansions)")
     p.set_defaults(fn=cmd_plan)
 
 
@@ -117,7 +121,10 @@ def cmd_plan(args) -> int:
 
     task = _task(args)
     poses = load_state(args.state)
-    params = GedPlannerParams()
+    if args.max_expansions is not None and args.max_expansions < 1:
+        raise UserError("must be at least 1", field="--max-expansions", hint="leave it out for the exact distance")
+    # exact unless asked: one state is worth the wait (a session's planning calls are not)
+    params = GedPlannerParams(max_expansions=args.max_expansions, large_task_max_expansions=None)
     g, placed_poses = current_graph(poses, task.size_m, _sg_params(params))
     origin = Pose((0.0, 0.0, 0.0)) if args.frame == "task" else None
     goals = [(task.name, v, prepare(v.graph)) for v in task.goals]

@@ -381,3 +381,29 @@ def test_the_large_task_config_runs_a_12_block_session(tmp_path):
     res = run_session(rc, get_manager())
     assert res.metrics["task"] == "wall-12" and res.metrics["n_goal"] == 12
     assert (tmp_path / "s" / "metrics.json").exists()
+
+
+def test_plan_cli_is_exact_for_a_large_task_unless_given_a_budget(tmp_path, capsys):
+    """Sessions cap a large task's search (large_task_max_expansions); `subta plan` on one
+    state does not, unless --max-expansions says so (then the output says it is a bound)."""
+    from subta_planning.states import CASE_TYPES, make_case
+
+    goal = LIB.get("wall-12").goals[0]
+    rng = random.Random(0)  # bench_ged.py's draw: its wall-12 partial+loose state 15 (some 5 000 expansions)
+    states = [make_case(kind, goal.poses, rng) for kind in CASE_TYPES for _ in range(20)]
+    scene = states[20 + 15]
+    state = tmp_path / "state.yaml"
+    state.write_text("".join(f"- {{name: {n}, xyz_m: {[float(v) for v in p.position]}, "
+                             f"quat_xyzw: {[float(v) for v in p.quaternion]}}}\n" for n, p in scene.items()))
+    from subta.scene.ged import clear_cache
+
+    clear_cache()  # (exact results are remembered; the capped one first)
+    code, out, err = _run_plan(["plan", "wall-12", "--state", str(state), "--max-expansions", "500"], capsys)
+    assert code == 0, err
+    assert "search budget hit" in out
+    code, out, err = _run_plan(["plan", "wall-12", "--state", str(state), "--json"], capsys)
+    assert code == 0, err
+    plan = json.loads(out)
+    assert plan["exact"] is True and plan["distance"] == 32.0
+    code, _out, err = _run_plan(["plan", "wall-12", "--state", str(state), "--max-expansions", "0"], capsys)
+    assert code == EXIT_USER_ERROR and "--max-expansions" in err
