@@ -170,6 +170,47 @@ def _frame(anchor: str, placed: list[str], mapping: dict, cur_poses: dict[str, P
     return best
 
 
+class _InducedCost:
+    """:func:`_induced_cost` for many readings of the same placed blocks: the node and edge
+    costs looked up once (networkx's lookups were most of a re-read), summed in the same order,
+    so every value is the same."""
+
+    def __init__(self, placed: list[str], g, gg, costs: GedCosts):
+        self.placed, self.gg, self.costs = placed, gg, costs
+        self.g_nodes = {b: g.nodes[b] for b in placed}
+        self.g_edges = {(a, b): g.edges[a, b]["attr"] for a in placed for b in placed if a != b and g.has_edge(a, b)}
+        self.gg_adj = gg._adj
+        self.node_memo: dict = {}
+        self.edge_memo: dict = {}
+        self.pairs = [(a, b) for a in placed for b in placed if a != b]
+
+    def __call__(self, sig: dict) -> float:
+        costs, gg, nm, em = self.costs, self.gg, self.node_memo, self.edge_memo
+        c = 0.0
+        for b in self.placed:
+            key = (b, sig[b])
+            v = nm.get(key)
+            if v is None:
+                v = nm[key] = node_subst_cost(self.g_nodes[b], gg.nodes[sig[b]], costs)
+            c += v
+        adj, ge = self.gg_adj, self.g_edges
+        for a, b in self.pairs:
+            x = ge.get((a, b))
+            d2 = adj[sig[a]].get(sig[b])
+            if x is not None and d2 is not None:
+                y = d2["attr"]
+                key = (tuple(x), tuple(y))
+                v = em.get(key)
+                if v is None:
+                    v = em[key] = min(edge_subst_cost(x, y, costs), costs.edge_del + costs.edge_ins)
+                c += v
+            elif x is not None:
+                c += costs.edge_del
+            elif d2 is not None:
+                c += costs.edge_ins
+        return c
+
+
 def _induced_cost(sig: dict, placed: list[str], g, gg, costs: GedCosts) -> float:
     """Edit cost of reading the placed blocks as goal nodes ``sig``, over their own nodes
     and the edges among them."""
@@ -224,13 +265,14 @@ def _reread(mapping: dict, anchor: str, placed: list[str], reserved: set, g, gg,
     nodes = [n for n in goal_poses if n not in reserved]
     order = [anchor, *sorted(b for b in placed if b != anchor)]
     base = {b: mapping[b] for b in order}
-    base_cost = _induced_cost(base, order, g, gg, params.costs)
+    induced = _InducedCost(order, g, gg, params.costs)
+    base_cost = induced(base)
     base_fit = _fit(base, anchor, order, cur_poses, goal_poses, size_m)
     best = (base_fit - params.reread_gain_m, base)
     fits = [(base_fit, base)]
     for perm in itertools.permutations(nodes, len(order)):
         sig = dict(zip(order, perm, strict=True))
-        if sig == base or _induced_cost(sig, order, g, gg, params.costs) > base_cost + 1e-9:
+        if sig == base or induced(sig) > base_cost + 1e-9:
             continue
         f = _fit(sig, anchor, order, cur_poses, goal_poses, size_m)
         fits.append((f, sig))

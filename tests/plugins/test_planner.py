@@ -407,3 +407,30 @@ def test_plan_cli_is_exact_for_a_large_task_unless_given_a_budget(tmp_path, caps
     assert plan["exact"] is True and plan["distance"] == 32.0
     code, _out, err = _run_plan(["plan", "wall-12", "--state", str(state), "--max-expansions", "0"], capsys)
     assert code == EXIT_USER_ERROR and "--max-expansions" in err
+
+
+def test_the_rereads_cost_table_gives_the_induced_cost_to_the_last_bit():
+    """_reread scores every reading through _InducedCost (lookups done once); each value must
+    be _induced_cost's exactly (sessions stay the same), also with costs that do not add up
+    exactly in floating point."""
+    import itertools
+
+    from subta_planning.planner import _induced_cost, _InducedCost, _sg_params, current_graph
+    from subta_planning.states import CASE_TYPES, make_case
+
+    checked = 0
+    for name in ("horse", "pyramid", "tuningfork-ly"):
+        task = LIB.get(name)
+        goal = task.goals[0]
+        rng = random.Random(5)
+        for kind in CASE_TYPES:
+            for _ in range(3):
+                g, _ = current_graph(make_case(kind, goal.poses, rng), task.size_m, _sg_params(GedPlannerParams()))
+                placed = list(g.nodes)[:3]
+                for costs in (GedCosts(), GedCosts(edge_subst=0.3, node_subst_support=0.7, edge_subst_mode="flat")):
+                    fast = _InducedCost(placed, g, goal.graph, costs)
+                    for perm in itertools.permutations(list(goal.graph.nodes), len(placed)):
+                        sig = dict(zip(placed, perm, strict=True))
+                        assert fast(sig) == _induced_cost(sig, placed, g, goal.graph, costs)
+                        checked += 1
+    assert checked > 1000
