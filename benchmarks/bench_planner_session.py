@@ -41,9 +41,12 @@ def main() -> int:
     ap.add_argument("--timeout", type=float, default=60.0, help="simulated seconds per session")
     ap.add_argument("--set", action="append", default=[], help="config override key=value (repeatable)")
     args = ap.parse_args()
+    if args.seeds < 1 or args.timeout <= 0:
+        ap.error("--seeds must be at least 1 and --timeout above 0")
 
     import subta_planning.planner as planner_mod
     from subta.config.loader import load_config
+    from subta.errors import UserError
     from subta.plugins.manager import get_manager
     from subta.session.runner import run_session
     from subta.tasks.library import TaskLibrary
@@ -69,14 +72,19 @@ def main() -> int:
 
     planner_mod.GedPlanner.plan, planner_mod.ged = timed_plan, counted_ged
     lib = TaskLibrary()
+    try:
+        tasks = [lib.get(name) for name in args.tasks.split(",")]
+    except UserError as exc:
+        print(exc, file=sys.stderr)
+        return 2
     cfg = ROOT / "configs" / "m3.yaml"
     header = ("task", "seed", "calls", "searched", "med_ms", "p99_ms", "max_ms", "search_med_ms", "search_p99_ms",
               "ged_calls", "budget_stops", "rtf")
     rows = [header]
     print(" | ".join(header), flush=True)
     with tempfile.TemporaryDirectory() as tmp:
-        for name in args.tasks.split(","):
-            task = lib.get(name)
+        for task in tasks:
+            name = task.name
             sets = ["intention.type=oracle", "observers=[]", f"timeout_s={args.timeout}"]
             band = BANDS.get(12 if 5 < task.n_blocks <= 12 else 20 if task.n_blocks > 12 else 0)
             if band:

@@ -394,3 +394,22 @@ def test_scan_grasp_offsets_scores_the_grasp_reading_and_the_carry_mean_and_name
     lines = {ln.split("|")[1].strip(): ln.split("|")[2:] for ln in r.stdout.splitlines() if ln.startswith("| ")}
     assert float(lines["one reading at the grasp"][0]) == 3.0
     assert float(lines["mean over the carry (<= 40)"][0]) == 0.0
+
+
+def test_bench_scene_graph_compares_with_a_reference_commit_and_names_a_bad_one():
+    r = _run("bench_scene_graph.py", "--reps", "1", "--against", "HEAD")
+    assert r.returncode == 0, r.stderr
+    assert "graphs equal to HEAD's on" in r.stdout and "wall-12" in r.stdout
+    n = int(r.stdout.split(" states")[0])
+    assert f"equal to HEAD's on {n}" in r.stdout  # every state
+    r = _run("bench_scene_graph.py", "--reps", "1", "--against", "no-such-ref")
+    assert r.returncode == 2 and "--against no-such-ref" in r.stderr
+
+
+def test_bench_planner_session_times_the_planning_calls_of_a_short_session_and_names_bad_input():
+    r = _run("bench_planner_session.py", "--tasks", "arch", "--seeds", "1", "--timeout", "2")
+    assert r.returncode == 0, r.stderr
+    row = [ln for ln in r.stdout.splitlines() if ln.startswith("arch ")][-1].split()
+    assert row[1] == "0" and row[2] == "40"  # 2 s at 20 Hz: one planning call a tick
+    r = _run("bench_planner_session.py", "--tasks", "no-such-task")
+    assert r.returncode == 2 and "unknown task 'no-such-task'" in r.stderr
