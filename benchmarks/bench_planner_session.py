@@ -6,12 +6,12 @@
 ``bench_ged.py`` times the GED kernel on states drawn from the goal. This one times what a
 session pays: every ``GedPlanner.plan`` call (one a tick: ``h`` of the tracked scene, the
 GED search when the scene graph changed, the next target and pose), in M3 sessions of the
-given tasks with the ``oracle`` intention (the learned model handles up to 5 blocks). For
+given tasks from ``configs/m3-large.yaml`` (the ``oracle`` intention, since the learned model
+handles up to 5 blocks, and a pick-up band that holds 20 blocks). For
 each task it prints the calls, how many ran a search, the median / p99 / max time per
 call (all calls, and the calls that searched), the GED calls the search budget stopped
-(not exact), and the session's real-time factor. The pick-up band is widened for the
-12- and 20-block tasks (the default one holds 5 blocks; docs/robot.md). Pins itself to
-one CPU core; sessions write to a temporary folder.
+(not exact), and the session's real-time factor. Pins itself to one CPU core; sessions
+write to a temporary folder.
 """
 
 from __future__ import annotations
@@ -28,10 +28,6 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "plugins"))
-
-# bands that hold the benchmark tasks' blocks (docs/robot.md)
-BANDS = {12: ("[-0.5,0.5]", "[0.22,0.62]"), 20: ("[-0.55,0.55]", "[0.2,0.7]")}
-
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -77,7 +73,7 @@ def main() -> int:
     except UserError as exc:
         print(exc, file=sys.stderr)
         return 2
-    cfg = ROOT / "configs" / "m3.yaml"
+    cfg = ROOT / "configs" / "m3-large.yaml"
     header = ("task", "seed", "calls", "searched", "med_ms", "p99_ms", "max_ms", "search_med_ms", "search_p99_ms",
               "ged_calls", "budget_stops", "rtf")
     rows = [header]
@@ -85,10 +81,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for task in tasks:
             name = task.name
-            sets = ["intention.type=oracle", "observers=[]", f"timeout_s={args.timeout}"]
-            band = BANDS.get(12 if 5 < task.n_blocks <= 12 else 20 if task.n_blocks > 12 else 0)
-            if band:
-                sets += [f"robot.block_x_range_m={band[0]}", f"robot.block_y_range_m={band[1]}"]
+            sets = ["observers=[]", f"timeout_s={args.timeout}"]
             for seed in range(args.first_seed, args.first_seed + args.seeds):
                 calls.clear()
                 ged_stats.update(calls=0, stopped=0)

@@ -8,6 +8,7 @@ derives the next step from the optimal mapping. docs/planner.md describes the ru
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from collections import deque
@@ -120,37 +121,29 @@ def graph_to_json(g) -> dict:
     return nx.node_link_data(h, edges="edges")
 
 
-_HEADINGS: dict = {}  # (position, quaternion, size) -> heading: the goal poses' come back every planning call
-
-
 def _heading(pose: Pose, size_m) -> float:
-    key = (pose.position, pose.quaternion, tuple(size_m))
-    h = _HEADINGS.get(key)
-    if h is None:
-        if len(_HEADINGS) > 4096:
-            _HEADINGS.clear()
-        u = BlockGeometry(pose, size_m).u  # long horizontal axis (defined for every orientation class)
-        h = _HEADINGS[key] = math.atan2(float(u[1]), float(u[0]))
-    return h
+    return _heading_of(pose.position, pose.quaternion, tuple(size_m))
 
 
-_UPRIGHT: dict = {}  # its arguments -> the transform (a reading's frame is asked for again and again)
+@functools.lru_cache(maxsize=4096)  # the goal poses' headings come back every planning call
+def _heading_of(position: tuple, quaternion: tuple, size_m: tuple) -> float:
+    u = BlockGeometry(Pose(position, quaternion), size_m).u  # long horizontal axis (defined for every orientation class)
+    return math.atan2(float(u[1]), float(u[0]))
 
 
 def _upright_yaw_transform(block: Pose, goal: Pose, size_m, yaw_offset: float = 0.0) -> Pose:
     """T_world_task with T * goal ~= block, restricted to a yaw and a table-level translation."""
-    key = (block.position, block.quaternion, goal.position, goal.quaternion, tuple(size_m), yaw_offset)
-    hit = _UPRIGHT.get(key)
-    if hit is not None:
-        return hit
-    if len(_UPRIGHT) > 4096:
-        _UPRIGHT.clear()
+    return _upright_of(block.position, block.quaternion, goal.position, goal.quaternion, tuple(size_m), yaw_offset)
+
+
+@functools.lru_cache(maxsize=4096)  # a reading's frame is asked for once per permutation of a re-read
+def _upright_of(bp: tuple, bq: tuple, gp: tuple, gq: tuple, size_m: tuple, yaw_offset: float) -> Pose:
+    block, goal = Pose(bp, bq), Pose(gp, gq)
     yaw = _heading(block, size_m) - _heading(goal, size_m) + yaw_offset
     r = rotation_z(yaw)
     t = block.p - r @ goal.p
     t[2] = 0.0
-    hit = _UPRIGHT[key] = Pose.from_matrix(r, t)
-    return hit
+    return Pose.from_matrix(r, t)
 
 
 def _frame(anchor: str, placed: list[str], mapping: dict, cur_poses: dict[str, Pose],
@@ -171,9 +164,9 @@ def _frame(anchor: str, placed: list[str], mapping: dict, cur_poses: dict[str, P
 
 
 class _InducedCost:
-    """:func:`_induced_cost` for many readings of the same placed blocks: the node and edge
-    costs looked up once (networkx's lookups were most of a re-read), summed in the same order,
-    so every value is the same."""
+    """Edit cost of reading the placed blocks as goal nodes ``sig``, over their own nodes and
+    the edges among them. Called for many readings of the same blocks (a re-read), so the node
+    and edge costs are looked up once (networkx's lookups were most of a re-read)."""
 
     def __init__(self, placed: list[str], g, gg, costs: GedCosts):
         self.placed, self.gg, self.costs = placed, gg, costs
@@ -209,27 +202,6 @@ class _InducedCost:
             elif d2 is not None:
                 c += costs.edge_ins
         return c
-
-
-def _induced_cost(sig: dict, placed: list[str], g, gg, costs: GedCosts) -> float:
-    """Edit cost of reading the placed blocks as goal nodes ``sig``, over their own nodes
-    and the edges among them."""
-    c = 0.0
-    for b in placed:
-        c += node_subst_cost(g.nodes[b], gg.nodes[sig[b]], costs)
-    for a in placed:
-        for b in placed:
-            if a == b:
-                continue
-            e1, e2 = g.has_edge(a, b), gg.has_edge(sig[a], sig[b])
-            if e1 and e2:
-                c += min(edge_subst_cost(g.edges[a, b]["attr"], gg.edges[sig[a], sig[b]]["attr"], costs),
-                         costs.edge_del + costs.edge_ins)
-            elif e1:
-                c += costs.edge_del
-            elif e2:
-                c += costs.edge_ins
-    return c
 
 
 def _fit(sig: dict, anchor: str, placed: list[str], cur_poses, goal_poses, size_m) -> float:

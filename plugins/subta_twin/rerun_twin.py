@@ -58,9 +58,11 @@ class RerunTwin(Observer):
         self._block_names: list[str] | None = None  # the blocks last logged whole
         self._fingers: dict[str, float] = {}  # hand -> the width last drawn
         self._target: str | None = None  # the target box's label as last logged whole; None: cleared / none
-        self._surface = True  # whether a surface may be shown (the first tick clears it if not)
+        self._surface = False  # whether a surface is shown (to clear when it goes)
         rec = self.rec
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        for h in HANDS:
+            rec.log(f"world/ee/{h}", rr.TransformAxes3D(0.05), static=True)
         rec.log("world/table", rr.Boxes3D(centers=[[0.0, 0.45, -0.025]], half_sizes=[[0.8, 0.6, 0.025]],
                                           colors=[[150, 150, 150, 255]], fill_mode="solid"), static=True)
         rec.log("info", rr.TextDocument(f"task {ctx.task.name}, mode {ctx.mode}, seed {ctx.seed}"), static=True)
@@ -70,7 +72,7 @@ class RerunTwin(Observer):
     # components, so a partial update (``from_fields``) of the moving parts shows the same boxes
     # as logging them whole; the sizes, labels and fill are logged again whenever they may have
     # changed (other blocks seen, another target, after a clear). The fingers are logged when the
-    # width changed by 0.5 mm (the width series has every tick's value), the axes once.
+    # width changed by 0.5 mm (the width series has every tick's value), the axes once (static).
 
     def _blocks(self, world: WorldState) -> None:
         rr, rec = self.rr, self.rec
@@ -106,11 +108,7 @@ class RerunTwin(Observer):
         if world.robot is not None:
             for h in HANDS:
                 ee = world.robot.ee[h]
-                tf = rr.Transform3D(translation=ee.position, quaternion=ee.quaternion)
-                if self._fingers.get(h) is None:
-                    rec.log(f"world/ee/{h}", tf, rr.TransformAxes3D(0.05))
-                else:
-                    rec.log(f"world/ee/{h}", tf)
+                rec.log(f"world/ee/{h}", rr.Transform3D(translation=ee.position, quaternion=ee.quaternion))
                 w = world.robot.gripper_width_m.get(h, 0.0)
                 last = self._fingers.get(h)
                 if last is None or abs(w - last) > 0.0005:

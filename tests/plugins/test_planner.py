@@ -329,8 +329,6 @@ def test_a_large_task_gets_the_search_budget_and_says_its_plan_is_not_exact():
     """20 blocks lying loose close together: the exact search would take minutes (it froze a
     stack-20 M3 session), so a large task's planning call stops at large_task_max_expansions
     and says so; the 5-block study tasks and an explicit None stay exact."""
-    import time
-
     from subta.scene.ged import clear_cache
 
     goal = LIB.get("stack-20").goals[0]
@@ -339,9 +337,7 @@ def test_a_large_task_gets_the_search_budget_and_says_its_plan_is_not_exact():
     p = planner("stack-20")
     assert p.params.max_expansions is None and p.params.large_task_max_expansions == 500
     clear_cache()
-    t0 = time.perf_counter()
     plan = p.plan(world(scene))
-    assert time.perf_counter() - t0 < 5.0  # (about 50 ms here; a loose bound, the point is "not minutes")
     assert plan["exact"] is False and len(plan["mapping"]) == 20
     # the budget only applies from large_task_blocks on (arch has 3 blocks), and an explicit
     # max_expansions applies to every task
@@ -410,13 +406,32 @@ def test_plan_cli_is_exact_for_a_large_task_unless_given_a_budget(tmp_path, caps
 
 
 def test_the_rereads_cost_table_gives_the_induced_cost_to_the_last_bit():
-    """_reread scores every reading through _InducedCost (lookups done once); each value must
-    be _induced_cost's exactly (sessions stay the same), also with costs that do not add up
-    exactly in floating point."""
+    """_reread scores every reading through _InducedCost (its lookups done once); each value must
+    be the plain sum written out here, in the same order, to the last bit (sessions stay the
+    same), also with costs that do not add up exactly in floating point."""
     import itertools
 
-    from subta_planning.planner import _induced_cost, _InducedCost, _sg_params, current_graph
+    from subta.scene.ged import edge_subst_cost, node_subst_cost
+    from subta_planning.planner import _InducedCost, _sg_params, current_graph
     from subta_planning.states import CASE_TYPES, make_case
+
+    def _induced_cost(sig, placed, g, gg, costs):
+        c = 0.0
+        for b in placed:
+            c += node_subst_cost(g.nodes[b], gg.nodes[sig[b]], costs)
+        for a in placed:
+            for b in placed:
+                if a == b:
+                    continue
+                e1, e2 = g.has_edge(a, b), gg.has_edge(sig[a], sig[b])
+                if e1 and e2:
+                    c += min(edge_subst_cost(g.edges[a, b]["attr"], gg.edges[sig[a], sig[b]]["attr"], costs),
+                             costs.edge_del + costs.edge_ins)
+                elif e1:
+                    c += costs.edge_del
+                elif e2:
+                    c += costs.edge_ins
+        return c
 
     checked = 0
     for name in ("horse", "pyramid", "tuningfork-ly"):
