@@ -60,6 +60,8 @@ from __future__ import annotations
 import functools
 import itertools
 import math
+import os
+from array import array
 from collections import OrderedDict
 from collections.abc import Hashable, Mapping
 from typing import Any, Literal
@@ -82,7 +84,28 @@ def _scipy_lsa():
 
 
 __all__ = ["GedCosts", "GedResult", "PreparedGraph", "prepare", "ged", "networkx_costs", "mapping_cost",
-           "edge_subst_cost", "node_subst_cost", "clear_cache", "warm_up", "SEARCH_MIN_NODES"]
+           "edge_subst_cost", "node_subst_cost", "clear_cache", "warm_up", "SEARCH_MIN_NODES", "fast_path"]
+
+# The small-graph path in C (subta/scene/_gedfast.c, built by `pip install` where a C compiler is
+# there; optional): an exact port of the solver's steps for the graphs it takes, with the same
+# distance and mapping. Everything else, and everything without it, runs the Python below.
+# SUBTA_GED_PURE=1 turns it off (as does fast_path(False)).
+try:
+    from subta.scene import _gedfast as _C  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - depends on the build
+    _C = None
+if _C is not None and os.environ.get("SUBTA_GED_PURE", "") not in ("", "0"):
+    _C = None
+_C_BUILT = _C
+
+
+def fast_path(enabled: bool | None = None) -> bool:
+    """Whether calls use the C path (``subta.scene._gedfast``); ``enabled`` turns it on or off
+    (on only where it was built). Returns the state."""
+    global _C
+    if enabled is not None:
+        _C = _C_BUILT if enabled else None
+    return _C is not None
 
 _EPS = 1e-9
 _FREE = -1  # not assigned yet
@@ -198,7 +221,9 @@ class GedResult:
     @classmethod
     def _lazy(cls, distance: float, p1: PreparedGraph, p2: PreparedGraph, phi: list[int], costs: GedCosts,
               expanded: int, exact: bool) -> GedResult:
-        r = cls(distance, expanded=expanded, exact=exact)
+        r = cls.__new__(cls)
+        r.distance, r.expanded, r.exact = distance, expanded, exact
+        r._mapping = r._edit_path = r._inserted = None
         r._src = (p1, p2, phi, costs)
         return r
 
@@ -491,6 +516,17 @@ class _Tables:
             # sx[a + 1][b + 1] = se[a][b]; row / column 0: one side has no edge (saves nothing)
             self.sx = [[0.0] * (self.n_attr + 1)] + [[0.0] + row for row in self.se]
         self.quantum = _quantum(sorted({x for row in self.lab_sav for x in row} | {x for row in self.se for x in row}))
+        self._cbuf = None
+
+    def cbuf(self) -> tuple:
+        """The tables as the C path reads them: (lab_sav, n_lab, se, n_attr, constants), row-major doubles."""
+        if self._cbuf is None:
+            c = self.costs
+            self._cbuf = (array("d", [x for row in self.lab_sav for x in row]), len(self.lab_sav),
+                          array("d", [x for row in self.se for x in row]), len(self.se),
+                          (float(self.full_n), float(self.full_e), float(self.part_n), float(c.node_del),
+                           float(c.node_ins), float(c.edge_del), float(c.edge_ins)))
+        return self._cbuf
 
     def star_matrix(self) -> np.ndarray:
         m = self.stars
@@ -591,7 +627,19 @@ def _quantum(values: list[float]) -> float:
     return num / den if num else 0.0
 
 
+_LAST_TABLES: list = [None, None]  # the last cost setting asked for and its tables (hashing a model costs ~1 us)
+
+
 def _tables(c: GedCosts) -> _Tables:
+    t = _LAST_TABLES[1]
+    if _LAST_TABLES[0] is c and t.n_lab == len(_LABEL_LIST) and t.n_attr == len(_ATTR_LIST):
+        return t
+    t = _tables_of(c)
+    _LAST_TABLES[0], _LAST_TABLES[1] = c, t
+    return t
+
+
+def _tables_of(c: GedCosts) -> _Tables:
     t = _TABLES.get(c)
     if t is None:
         t = _TABLES[c] = _Tables(c)
@@ -1829,6 +1877,48 @@ def clear_cache() -> None:
     _CACHE.clear()
 
 
+def _c_goal(p2: PreparedGraph):
+    """The goal's C form (kept on the prepared goal), or None where the C path does not take it."""
+    gc = p2.aux.get("c")
+    if gc is None:
+        gc = p2.aux["c"] = _C.goal(p2.l, p2.edges) or False
+    return gc or None
+
+
+class _Parts:
+    """The current graph of a call the C path solved from a networkx graph: what GedResult's
+    mapping and edit path read of it (names, label ids, edges), as it was at the call."""
+
+    __slots__ = ("names", "_packed", "_l", "_edges")
+
+    def __init__(self, names: list, packed: bytes):
+        self.names, self._packed, self._l, self._edges = names, packed, None, None
+
+    @property
+    def n(self) -> int:
+        return len(self.names)
+
+    def _unpack(self) -> None:
+        a = array("i")
+        a.frombytes(self._packed)
+        n = len(self.names)
+        self._l = a[:n].tolist()
+        e = a[n:].tolist()
+        self._edges = {(e[k], e[k + 1]): e[k + 2] for k in range(0, len(e), 3)}
+
+    @property
+    def l(self) -> list[int]:  # noqa: E743 - PreparedGraph's name for it
+        if self._l is None:
+            self._unpack()
+        return self._l
+
+    @property
+    def edges(self) -> dict[tuple[int, int], int]:
+        if self._edges is None:
+            self._unpack()
+        return self._edges
+
+
 def mapping_cost(current: nx.DiGraph | PreparedGraph, goal: nx.DiGraph | PreparedGraph,
                  mapping: Mapping[Hashable, Hashable | None], costs: GedCosts | None = None) -> float:
     """Cost of the edit path induced by a node mapping (current node -> goal node or None)."""
@@ -1902,8 +1992,19 @@ def ged(current: nx.DiGraph | PreparedGraph, goal: nx.DiGraph | PreparedGraph, c
     whether it was proven optimal.
     """
     costs = costs or _DEFAULT_COSTS
+    fast = _C
+    if fast is not None and not cache and not hint and not isinstance(current, PreparedGraph):
+        # the whole call in C, from the networkx graph's own dicts (no PreparedGraph in Python)
+        p2 = goal if isinstance(goal, PreparedGraph) else PreparedGraph(goal)
+        gc = _c_goal(p2)
+        if gc is not None:
+            cb = _tables(costs).cbuf()
+            r = fast.solve_nx(current._node, current._adj, _LABELS, _ATTRS, gc, cb[0], cb[1], cb[2], cb[3], cb[4])
+            if r is not None:
+                return GedResult._lazy(float(round(r[0], 12)), _Parts(r[3], r[4]), p2, r[1], costs, r[2], True)
+    else:
+        p2 = goal if isinstance(goal, PreparedGraph) else PreparedGraph(goal)
     p1 = current if isinstance(current, PreparedGraph) else PreparedGraph(current)
-    p2 = goal if isinstance(goal, PreparedGraph) else PreparedGraph(goal)
     key = None
     if cache:
         key = (p1.key(), p2.key(), costs)
@@ -1911,12 +2012,30 @@ def ged(current: nx.DiGraph | PreparedGraph, goal: nx.DiGraph | PreparedGraph, c
         if hit is not None:
             _CACHE.move_to_end(key)
             return GedResult._lazy(hit[0], p1, p2, hit[1], costs, 0, True)
-    solver = _Solver(p1, p2, costs, max_expansions)
     ihint = None
     if hint:
         idx1 = {n: i for i, n in enumerate(p1.names)}
         idx2 = {n: i for i, n in enumerate(p2.names)}
         ihint = {idx1[k]: (idx2.get(v) if v is not None else None) for k, v in hint.items() if k in idx1}
+    if fast is not None:
+        gc = _c_goal(p2)
+        if gc is not None:
+            flat = None
+            if ihint:
+                flat = []
+                for u, v in ihint.items():
+                    flat.append(u)
+                    flat.append(_DEL if v is None else v)
+            cb = _tables(costs).cbuf()
+            r = fast.solve_prepared(p1.l, p1.edges, gc, cb[0], cb[1], cb[2], cb[3], cb[4], flat)
+            if r is not None:
+                dist = float(round(r[0], 12))
+                if key is not None:
+                    _CACHE[key] = (dist, r[1])
+                    if len(_CACHE) > _CACHE_SIZE:
+                        _CACHE.popitem(last=False)
+                return GedResult._lazy(dist, p1, p2, r[1], costs, r[2], True)
+    solver = _Solver(p1, p2, costs, max_expansions)
     dist, phi = solver.solve(ihint)
     dist = float(round(dist, 12))
     exact = not solver.aborted
