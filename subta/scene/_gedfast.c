@@ -613,7 +613,9 @@ static void symmetry(const Solver *S, int *sym) {
 typedef struct {
     Solver *S;
     int seq[MAXN], iso[MAXN], niso, iso_l[MAXN];
-    int back_j[SMALL_NODES][MAXE], back_a[SMALL_NODES][MAXE], back_o[SMALL_NODES][MAXE], nback[SMALL_NODES];
+    /* the edges decided at depth k join seq[k] to earlier nodes: at most two per earlier node */
+    int back_j[SMALL_NODES][2 * SMALL_NODES], back_a[SMALL_NODES][2 * SMALL_NODES], back_o[SMALL_NODES][2 * SMALL_NODES];
+    int nback[SMALL_NODES];
     double rest_e[SMALL_NODES + 1];
     int c1s[SMALL_NODES + 1][MAXLAB];
     int rem[SMALL_NODES + 1];
@@ -733,13 +735,13 @@ static void rec(Small *Z, int k, double cur, int free_n) {
     Z->phi[u] = FREE_;
 }
 
-/* _Solver._small_search: 1 = finished (S->phi, S->val updated when it found better), 0 = over budget. */
+/* _Solver._small_search: 1 = finished (S->phi, S->val updated when it found better), 0 = over its visit budget. */
 static int small_search(Solver *S) {
     const Graph *g1 = S->g1, *g2 = &S->G2->g;
     const Tab *t = S->t;
     int ns = S->ns, n1 = g1->n, n2 = g2->n;
-    Small *Z = (Small *)malloc(sizeof(Small));
-    if (!Z) return -1;
+    Small small_state;
+    Small *Z = &small_state;
     Z->S = S;
     for (int k = 0; k < ns; k++) Z->seq[k] = S->order[k];
     Z->niso = n1 - ns;
@@ -803,7 +805,6 @@ static int small_search(Solver *S) {
         memcpy(S->phi, Z->best_phi, sizeof(int) * (size_t)n1);
         S->val = value(S, S->phi);
     }
-    free(Z);
     return done;
 }
 
@@ -828,9 +829,7 @@ static int solve(Solver *S, const int *hu, const int *hv, int nh) {
     }
     if (!proven) {
         if (S->ns > SMALL_NODES) return 0;
-        int d = small_search(S);
-        if (d < 0) return -1;
-        if (!d) return 0;
+        if (!small_search(S)) return 0;
     }
     return 1;
 }
