@@ -42,6 +42,7 @@
 #define EPS 1e-9
 #define SMALL_NODES 7
 #define SMALL_VISITS 3000
+#define ENUM_NODES 24 /* the enumeration's most connected nodes (enumerate(): larger graphs) */
 
 typedef struct {
     int n, ne;
@@ -614,11 +615,12 @@ typedef struct {
     Solver *S;
     int seq[MAXN], iso[MAXN], niso, iso_l[MAXN];
     /* the edges decided at depth k join seq[k] to earlier nodes: at most two per earlier node */
-    int back_j[SMALL_NODES][2 * SMALL_NODES], back_a[SMALL_NODES][2 * SMALL_NODES], back_o[SMALL_NODES][2 * SMALL_NODES];
-    int nback[SMALL_NODES];
-    double rest_e[SMALL_NODES + 1];
-    int c1s[SMALL_NODES + 1][MAXLAB];
-    int rem[SMALL_NODES + 1];
+    int back_j[ENUM_NODES][2 * ENUM_NODES], back_a[ENUM_NODES][2 * ENUM_NODES], back_o[ENUM_NODES][2 * ENUM_NODES];
+    int nback[ENUM_NODES];
+    double rest_e[ENUM_NODES + 1];
+    int c1s[ENUM_NODES + 1][MAXLAB];
+    int rem[ENUM_NODES + 1];
+    long limit;
     int c2f[MAXLAB];
     int sym[MAXN];
     int phi[MAXN], used[MAXN];
@@ -653,7 +655,7 @@ static double node_ub(const Small *Z, int k, int free_n) {
 
 static void rec(Small *Z, int k, double cur, int free_n) {
     Z->visits++;
-    if (Z->visits > SMALL_VISITS) { Z->over = 1; return; }
+    if (Z->visits > Z->limit) { Z->over = 1; return; }
     const Solver *S = Z->S;
     const Graph *g1 = S->g1, *g2 = &S->G2->g;
     const Tab *t = S->t;
@@ -735,14 +737,17 @@ static void rec(Small *Z, int k, double cur, int free_n) {
     Z->phi[u] = FREE_;
 }
 
-/* _Solver._small_search: 1 = finished (S->phi, S->val updated when it found better), 0 = over its visit budget. */
-static int small_search(Solver *S) {
+/* _Solver._small_search with a budget of ``limit`` visits: 1 = finished, 0 = over the budget.
+ * S->phi and S->val are updated when it found better, also when it ran over (as in Python,
+ * where the search then goes on from that incumbent). */
+static int small_search(Solver *S, long limit) {
     const Graph *g1 = S->g1, *g2 = &S->G2->g;
     const Tab *t = S->t;
     int ns = S->ns, n1 = g1->n, n2 = g2->n;
     Small small_state;
     Small *Z = &small_state;
     Z->S = S;
+    Z->limit = limit;
     for (int k = 0; k < ns; k++) Z->seq[k] = S->order[k];
     Z->niso = n1 - ns;
     for (int k = 0; k < Z->niso; k++) { Z->iso[k] = S->order[ns + k]; Z->iso_l[k] = g1->l[Z->iso[k]]; }
@@ -797,7 +802,7 @@ static int small_search(Solver *S) {
     }
     S->expanded += Z->visits;
     int done = !Z->over;
-    if (done && Z->have_best) {
+    if (Z->have_best) {
         int used2[MAXN];
         for (int v = 0; v < n2; v++) used2[v] = 0;
         for (int u = 0; u < n1; u++) if (Z->best_phi[u] >= 0) used2[Z->best_phi[u]] = 1;
@@ -829,7 +834,7 @@ static int solve(Solver *S, const int *hu, const int *hv, int nh) {
     }
     if (!proven) {
         if (S->ns > SMALL_NODES) return 0;
-        if (!small_search(S)) return 0;
+        if (!small_search(S, SMALL_VISITS)) return 0;
     }
     return 1;
 }
@@ -959,7 +964,52 @@ static PyObject *py_solve_prepared(PyObject *self, PyObject *args) {
     return Py_BuildValue("(dNl)", distance_of(&S), phi, S.expanded);
 }
 
+/* The plain enumeration alone, for graphs the Python solver has prepared and given an incumbent
+ * (phi, its value): enumerate(l, edges, goal, lab_sav, n_lab, se, n_attr, consts, phi, val, limit)
+ * -> None (more than ENUM_NODES connected nodes) | (finished, phi, val, visits). */
+static PyObject *py_enumerate(PyObject *self, PyObject *args) {
+    PyObject *l, *edges, *cap, *ls, *se, *consts, *phi0;
+    int n_lab, n_attr;
+    double val0;
+    long limit;
+    if (!PyArg_ParseTuple(args, "OOOOiOiOOdl", &l, &edges, &cap, &ls, &n_lab, &se, &n_attr, &consts, &phi0, &val0, &limit))
+        return NULL;
+    Goal *G = (Goal *)PyCapsule_GetPointer(cap, "subta.ged.goal");
+    if (!G) return NULL;
+    Graph g;
+    int r = graph_from_prepared(l, edges, &g);
+    if (r < 0) return NULL;
+    if (r > 0) Py_RETURN_NONE;
+    if (!PyList_Check(phi0) || PyList_GET_SIZE(phi0) != g.n) { PyErr_SetString(PyExc_ValueError, "phi: one entry per node"); return NULL; }
+    Tab t; Py_buffer b1, b2;
+    if (parse_tab(ls, n_lab, se, n_attr, consts, &t, &b1, &b2) < 0) return NULL;
+    Solver S;
+    S.g1 = &g; S.G2 = G; S.t = &t;
+    int ok = 1;
+    const Graph *gs[2] = {&g, &G->g};
+    for (int z = 0; z < 2 && ok; z++) {
+        for (int u = 0; u < gs[z]->n; u++) if (gs[z]->l[u] < 0 || gs[z]->l[u] >= t.n_lab) ok = 0;
+        for (int e = 0; e < gs[z]->ne; e++) if (gs[z]->ek[e] < 0 || gs[z]->ek[e] >= t.n_attr) ok = 0;
+    }
+    if (ok) {
+        structure(&S);
+        if (S.ns > ENUM_NODES) ok = 0;
+    }
+    if (!ok) { PyBuffer_Release(&b1); PyBuffer_Release(&b2); Py_RETURN_NONE; }
+    for (int u = 0; u < g.n; u++) {
+        if (as_int(PyList_GET_ITEM(phi0, u), &S.phi[u])) { PyBuffer_Release(&b1); PyBuffer_Release(&b2); return NULL; }
+    }
+    S.val = val0;
+    S.expanded = 0;
+    int done = small_search(&S, limit);
+    PyBuffer_Release(&b1); PyBuffer_Release(&b2);
+    PyObject *phi = phi_list(S.phi, g.n);
+    if (!phi) return NULL;
+    return Py_BuildValue("(ONdl)", done ? Py_True : Py_False, phi, S.val, S.expanded);
+}
+
 static PyMethodDef methods[] = {
+    {"enumerate", py_enumerate, METH_VARARGS, "The plain enumeration from a given incumbent (larger graphs)."},
     {"goal", py_goal, METH_VARARGS, "A prepared goal's C form (l, edges) -> capsule, or None when too big."},
     {"solve_nx", py_solve_nx, METH_VARARGS, "Solve from a networkx graph's dicts; None when not for this path."},
     {"solve_prepared", py_solve_prepared, METH_VARARGS, "Solve from a PreparedGraph's lists; None when not for this path."},

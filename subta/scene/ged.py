@@ -184,6 +184,10 @@ _SMALL_NODES = 7  # non-isolated current nodes up to this: plain enumeration fir
 SEARCH_MIN_NODES = _SMALL_NODES + 1  # from this many non-isolated current nodes the assignment-bound search is
 # the normal path (smaller graphs reach it only past the plain enumeration's visit budget)
 _SMALL_VISITS = 3000  # its budget in visited nodes
+# With the C path (subta/scene/_gedfast.c) the same enumeration runs first for graphs of up to
+# _ENUM_NODES connected nodes too, with this budget (about 10 ms there), before the search.
+_ENUM_NODES = 24
+_ENUM_VISITS = 60000
 _PROOF_ODD = 8  # a proof search (see _Solver._search_or_prove) where at most this many blocks are foreign
 _PROOF_FIRST = 24  # the search's own nodes before it
 _PROOF_NODES = 80  # the proof search's node budget
@@ -1296,10 +1300,33 @@ class _Solver:
         if not proven:
             ns = self.g1.structure()[1]
             if ns > _SMALL_NODES:
-                self._search_or_prove()
+                visits = self._enumerate_large()
+                if visits is None or visits > _ENUM_VISITS:
+                    self._search_or_prove()
+                # counted after the search, whose root and budget go by its own count
+                self.expanded += min(visits or 0, _ENUM_VISITS)
             elif not self._small_search():
                 self._search()
         return self.const - self.best_val, self.best_phi
+
+    def _enumerate_large(self) -> int | None:
+        """With the C path: the plain enumeration of _small_search for more than _SMALL_NODES
+        connected nodes, in C, with a budget of _ENUM_VISITS visits, from the incumbent. Its
+        incumbent is kept; returns the visits (over the budget: not finished, the search goes on
+        from that incumbent), or None where it did not run (no C path, too big)."""
+        if _C is None or self.g1.structure()[1] > _ENUM_NODES:
+            return None
+        gc = _c_goal(self.g2)
+        if gc is None:
+            return None
+        r = _C.enumerate(self.g1.l, self.g1.edges, gc, *_tables(self.costs).cbuf(), list(self.best_phi),
+                         self.best_val, _ENUM_VISITS)
+        if r is None:
+            return None
+        done, phi, val, visits = r
+        if val > self.best_val + _EPS:
+            self.best_phi, self.best_val = phi, val
+        return visits if done else _ENUM_VISITS + 1
 
     # --- a proof search for nearly embedded graphs ------------------------------------------------
     #

@@ -490,6 +490,19 @@ def test_proof_search_keeps_the_search_result(budgets):
 
     rng = random.Random(7)
     seen = {"proved": 0, "threshold": 0}
+    # the Python search's own property: without the C path's enumeration, which runs before it
+    was = kernel.fast_path()
+    kernel.fast_path(False)
+    try:
+        _proof_search_cases(kernel, rng, budgets, seen)
+    finally:
+        kernel.fast_path(was)
+    assert seen["proved"] + seen["threshold"] >= 1
+    if budgets == (1, 80):
+        assert seen["proved"] >= 1 and seen["threshold"] >= 1
+
+
+def _proof_search_cases(kernel, rng, budgets, seen) -> None:
     for k in range(90):
         task, goal = BIG_GOALS[k % len(BIG_GOALS)]
         kind = ("misplaced", "random-drop")[k % 2]
@@ -508,9 +521,6 @@ def test_proof_search_keeps_the_search_result(budgets):
         plain._search_or_prove = plain._search  # the search alone
         pdist, pphi = plain.solve(None)
         assert dist == pytest.approx(pdist, abs=1e-9) and phi == pphi
-    assert seen["proved"] + seen["threshold"] >= 1
-    if budgets == (1, 80):
-        assert seen["proved"] >= 1 and seen["threshold"] >= 1
 
 
 def test_proof_search_runs_and_proves():
@@ -528,6 +538,8 @@ def test_proof_search_runs_and_proves():
         orig(self)
         outcomes["proved"] += self.proved
     kernel._Solver._search_or_prove = spy
+    was = kernel.fast_path()
+    kernel.fast_path(False)  # the Python search's own steps (with the C path most of these end in its enumeration)
     try:
         for _ in range(30):
             g1 = state_graph(task, make_case("misplaced", goal.poses, rng))
@@ -535,6 +547,7 @@ def test_proof_search_runs_and_proves():
             assert path_cost(g1, goal.graph, res.mapping, GedCosts()) == pytest.approx(res.distance)
     finally:
         kernel._Solver._search_or_prove = orig
+        kernel.fast_path(was)
     assert outcomes["tried"] >= 3 and outcomes["proved"] >= 1
 
 

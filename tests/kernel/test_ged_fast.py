@@ -1,10 +1,12 @@
 """The GED kernel's C path (subta/scene/_gedfast.c) against its pure-Python solver.
 
 The C path is an exact port of the Python solver's steps for the graphs it takes, so a call
-must give the same distance, the same mapping (every tie broken the same way), the same edit
-path and the same count of visited search nodes with it on and off. These tests hold that on
-random partial, misplaced, over-complete, loose and dropped states of every task, for three
-cost settings, with and without a hint, from networkx graphs and from prepared ones.
+on a graph of up to 7 connected blocks (every study task's) must give the same distance, the
+same mapping (every tie broken the same way), the same edit path and the same count of visited
+search nodes with it on and off. These tests hold that on random partial, misplaced,
+over-complete, loose and dropped states of every task, for three cost settings, with and without
+a hint, from networkx graphs and from prepared ones. On larger graphs the C path runs the plain
+enumeration before the search (_ENUM_VISITS): the same distance, maybe another optimal mapping.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import networkx as nx
 import pytest
 
 import subta.scene.ged as kernel
-from subta.scene.ged import GedCosts, clear_cache, ged, prepare
+from subta.scene.ged import GedCosts, clear_cache, ged, mapping_cost, prepare
 from subta.scene.graph import scene_graph
 from subta.tasks.library import GOAL_GRAPH_PARAMS, TaskLibrary
 
@@ -66,10 +68,21 @@ def test_the_c_path_gives_the_python_solvers_answer_on_every_task(costs):
             for kind, g1 in _cases(task, goal, 12 if small else 3, seed=len(goal.poses)):
                 budget = None if small else 20000
                 a, b = _both(g1, prepared, costs, cache=False, max_expansions=budget)
-                assert _same(a, b), (task.name, goal.name, kind, a, b)
                 # from a prepared current graph, with the result cache on (the planner's call)
                 a2, b2 = _both(prepare(g1), prepared, costs, max_expansions=budget)
-                assert _same(a2, b2), (task.name, goal.name, kind, a2, b2)
+                if prepare(g1).structure()[1] <= kernel._SMALL_NODES:
+                    # the Python solver ends in its embedding or its plain enumeration: the port's answer
+                    assert _same(a, b), (task.name, goal.name, kind, a, b)
+                    assert _same(a2, b2), (task.name, goal.name, kind, a2, b2)
+                else:
+                    # more connected blocks: the C path also enumerates them first (_ENUM_VISITS), so it
+                    # can meet another of the optimal mappings; the distance is the same where both are exact
+                    for x, y in ((a, b), (a2, b2)):
+                        if x.exact and y.exact:
+                            assert x.distance == y.distance, (task.name, goal.name, kind, x, y)
+                        elif y.exact:
+                            assert y.distance <= x.distance + 1e-9, (task.name, goal.name, kind, x, y)
+                        assert mapping_cost(g1, goal.graph, y.mapping, costs) == pytest.approx(y.distance)
                 total += 1
                 taken += kernel._C.solve_nx(g1._node, g1._adj, kernel._LABELS, kernel._ATTRS, kernel._c_goal(prepared),
                                             *kernel._tables(costs).cbuf()) is not None

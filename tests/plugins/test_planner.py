@@ -391,12 +391,25 @@ def test_plan_cli_is_exact_for_a_large_task_unless_given_a_budget(tmp_path, caps
     state = tmp_path / "state.yaml"
     state.write_text("".join(f"- {{name: {n}, xyz_m: {[float(v) for v in p.position]}, "
                              f"quat_xyzw: {[float(v) for v in p.quaternion]}}}\n" for n, p in scene.items()))
+    import subta.scene.ged as kernel
     from subta.scene.ged import clear_cache
 
     clear_cache()  # (exact results are remembered; the capped one first)
-    code, out, err = _run_plan(["plan", "wall-12", "--state", str(state), "--max-expansions", "500"], capsys)
+    was = kernel.fast_path()
+    kernel.fast_path(False)  # the Python search alone (the C path's enumeration finishes this state, below)
+    try:
+        code, out, err = _run_plan(["plan", "wall-12", "--state", str(state), "--max-expansions", "500"], capsys)
+    finally:
+        kernel.fast_path(was)
     assert code == 0, err
     assert "search budget hit" in out
+    if kernel.fast_path():
+        # the plain enumeration in C, before the search, has a budget of its own (visits, not
+        # expansions) and proves this state's optimum within it
+        clear_cache()
+        code, out, err = _run_plan(["plan", "wall-12", "--state", str(state), "--max-expansions", "500"], capsys)
+        assert code == 0, err
+        assert "search budget hit" not in out and "graph edit distance 32" in out
     code, out, err = _run_plan(["plan", "wall-12", "--state", str(state), "--json"], capsys)
     assert code == 0, err
     plan = json.loads(out)
