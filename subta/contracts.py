@@ -82,6 +82,9 @@ class RobotCommand:
     # same there: a box is symmetric). A backend may drive to one of them instead when it
     # reaches that one more easily, and says which in its next observation's ee_choice.
     ee_equivalents: dict[str, list[Pose]] = field(default_factory=dict)
+    # hand -> how far (m, both fingers together) an open gripper opens, where less than the
+    # backend's full opening is wanted (a narrow release beside other blocks). No entry: fully.
+    gripper_open_width_m: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass

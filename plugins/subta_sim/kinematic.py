@@ -377,10 +377,13 @@ class KinematicRobot(Robot):
                     dq = dq * (dq_max / big)
                 arm.q_cmd = self._limit_ee_motion(arm, np.clip(arm.q_cmd + dq, self._lo, self._hi))
             closed = bool(cmd.gripper_closed.get(hand, arm.closed)) if cmd.gripper_closed else arm.closed
+            w = cmd.gripper_open_width_m.get(hand) if cmd.gripper_open_width_m else None
             if closed != arm.closed:
                 arm.closed = closed
                 if not closed:
-                    self._open(arm)
+                    self._open(arm, w)
+            elif not closed and arm.held is None:
+                arm.width = self._open_width(w)
 
     @staticmethod
     def _driven(arm: _KArm, q: np.ndarray) -> np.ndarray:
@@ -451,8 +454,12 @@ class KinematicRobot(Robot):
         self._blocks[best] = [p + r @ loc_p, r @ loc_r]
         self._settle_all()  # what stood on it drops
 
-    def _open(self, arm: _KArm) -> None:
-        arm.width = self.params.gripper_open_width_m
+    def _open_width(self, w: float | None) -> float:
+        full = self.params.gripper_open_width_m
+        return full if w is None else min(max(float(w), 0.0), full)
+
+    def _open(self, arm: _KArm, w: float | None = None) -> None:
+        arm.width = self._open_width(w)
         if arm.held is not None:
             name = arm.held
             arm.held, arm.rel = None, None

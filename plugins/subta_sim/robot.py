@@ -72,6 +72,7 @@ class _Arm:
         self.blocked_restart_at = -1e9  # sim time of the last restart tried for that reason
         self.closed = False
         self.finger_target = 0.04
+        self.open_half = 0.04  # each finger's travel when open (RobotCommand.gripper_open_width_m)
         self.constraint: int | None = None
         self.attached: str | None = None
         self.lost_contact_steps = 0
@@ -219,7 +220,7 @@ class PybulletRobot(Robot):
                 p.setCollisionFilterPair(self._floor, body, -1, link, 0, **kw)
             arm.q_cmd = home_c.copy()
             arm.ik_seed = list(arm.ik_rest)
-            arm.finger_target = open_half
+            arm.finger_target = arm.open_half = open_half
             st = p.getLinkState(body, EE_LINK, computeForwardKinematics=True, **kw)
             arm.target_p = np.asarray(st[4], dtype=float)
             arm.target_q = np.asarray(st[5], dtype=float)
@@ -285,7 +286,7 @@ class PybulletRobot(Robot):
 
     def _apply_gripper(self, arm: _Arm) -> None:
         p, cid, prm = self._p, self._cid, self.params
-        target = 0.0 if arm.closed else prm.gripper_open_width_m / 2
+        target = 0.0 if arm.closed else arm.open_half
         arm.finger_target = target
         for j in FINGER_JOINTS:
             p.setJointMotorControl2(arm.body, j, p.POSITION_CONTROL, targetPosition=target,
@@ -327,13 +328,20 @@ class PybulletRobot(Robot):
                 arm.q_cmd = self._limit_joint_step_by_ee_speed(arm, arm.q_cmd + dq)
                 moved.append(hand)
             closed = bool(cmd.gripper_closed.get(hand, arm.closed)) if cmd.gripper_closed else arm.closed
+            w = cmd.gripper_open_width_m.get(hand) if cmd.gripper_open_width_m else None
+            open_half = prm.gripper_open_width_m / 2 if w is None else \
+                min(max(float(w), 0.0), prm.gripper_open_width_m) / 2
             if closed != arm.closed:
                 arm.closed = closed
+                arm.open_half = open_half
                 if not closed:
                     if prm.flip_release_clearance_m > 0:
                         arm.released = arm.attached if arm.attached is not None else arm.grasped
                         arm.released_at = self.sim_time_s
                     self._detach(arm)
+                self._apply_gripper(arm)
+            elif not closed and open_half != arm.open_half:
+                arm.open_half = open_half
                 self._apply_gripper(arm)
         if moved:
             if self._kin_blocks:

@@ -182,6 +182,14 @@ class SnapParams(BaseModel):
     release_fade_s: float = Field(0.5, ge=0, description="... and the offset is gone this long after it began to "
                                   "fade (a half turn of the gripper about its approach axis is kept, not turned "
                                   "back: the gripper is symmetric), s.")
+    release_open_margin_m: float = Field(
+        0.0, ge=0, description="Narrow release: where > 0, Release Object opens the fingers only to the width they "
+        "held the block at plus this much (both fingers together), so an opening finger does not push the blocks "
+        "beside the one let go; they open fully once the EE has risen release_open_lift_m above where it let go (or "
+        "release_hold_max_s has passed). 0: the fingers open fully at once (up to session 21), m.")
+    release_open_lift_m: float = Field(0.03, ge=0, description="... the height for the full opening, m.")
+    release_open_wide_s: float = Field(0.3, ge=0, description="... and where the block has not come free of the "
+                                       "fingers this long after they began to open, they open fully, s.")
     lift_m: float = Field(0.05, gt=0, description="Safe lift height of Unsnap Surface.")
     contact_press_m: float = Field(0.002, ge=0, description="Snap to Surface aims this far into the plane to keep contact.")
     block_press_m: float | None = Field(
@@ -266,6 +274,9 @@ class HandState:
     ee_hist: deque = field(default_factory=lambda: deque(maxlen=12))  # (t_s, EE pose), last ticks (offset_average_ticks)
     offset_since: float = 0.0  # when grasp_offset was taken at the grasp
     offset_sum: tuple | None = None  # (n, position sum, sign-aligned quaternion sum) of the readings averaged
+    narrow_w: float | None = None  # a narrow release's finger opening (release_open_margin_m), while it lasts
+    narrow_z: float = 0.0  # ... the EE height and time where it began
+    narrow_t: float = 0.0
 
     def public(self) -> dict:
         return {"state": self.state, "block": self.block, **self.feedback}
@@ -559,6 +570,7 @@ class SnapBehaviors:
         ee_out = dict(cmd.ee_target)
         eq_out: dict[str, list[Pose]] = {}
         grip_out = dict(cmd.gripper_closed)
+        width_out: dict[str, float] = {}
         taken = {hs.block for hs in self.hands.values() if hs.block}
         plan = world.plan if (self.mode == "m3" and self.params.use_plan and isinstance(world.plan, dict)) else None
         supports: set[str] | None = None  # blocks another block rests on (computed when needed)
@@ -859,7 +871,15 @@ class SnapBehaviors:
                 if hs.hold_pose is not None:
                     ee_out[hand] = hs.hold_pose
                 grip_out[hand] = False
-                opened = held is None and obs.gripper_width_m.get(hand, 0.0) > 0.07  # let go of the block
+                if p.release_open_margin_m > 0 and hs.narrow_w is None:
+                    # the fingers are still on the block (this tick's observation is from before the
+                    # command to open): their width is the block's across the grasp
+                    hs.narrow_w = obs.gripper_width_m.get(hand, 0.0) + p.release_open_margin_m
+                    hs.narrow_z, hs.narrow_t = float(ee_now.p[2]), t
+                if hs.narrow_w is not None and t - hs.narrow_t >= p.release_open_wide_s:
+                    hs.narrow_w = None  # the block is still between the fingers: open fully
+                w_open = 0.07 if hs.narrow_w is None else min(0.07, hs.narrow_w - 0.003)
+                opened = held is None and obs.gripper_width_m.get(hand, 0.0) > w_open  # let go of the block
                 if (grip or opened) and p.release_hold_offset_m > 0:
                     # Where the EE is held now, relative to the hand (a re-indexed grasp, a snap that
                     # drove the EE away from the hand): kept sideways while the fingers withdraw. Below
@@ -895,10 +915,20 @@ class SnapBehaviors:
                         and hs.withdraw_roll_t is not None and t - hs.withdraw_roll_t >= p.release_fade_s \
                         and float(np.linalg.norm(d)) < 1e-9 and quat_angle_deg(q, _IDENTITY_Q) < 1e-6:
                     hs.withdraw_offset = None
+            if hs.narrow_w is not None:
+                # a narrow release lasts while the hand lets go and withdraws, up to the lift
+                if grip_out[hand] or hs.state not in ("release_object", "free", "approach_object") or (
+                        hs.state != "release_object" and (float(ee_now.p[2]) - hs.narrow_z >= p.release_open_lift_m
+                                                          or t - hs.narrow_t >= p.release_hold_max_s)):
+                    hs.narrow_w = None
+                else:
+                    width_out[hand] = hs.narrow_w
+                    hs.feedback["narrow_release"] = True
             world.behaviors[hand] = hs.public()
         events, self.events = self.events, []
         world.behaviors["events"] = events
-        return RobotCommand(ee_target=ee_out, gripper_closed=grip_out, ee_equivalents=eq_out)
+        return RobotCommand(ee_target=ee_out, gripper_closed=grip_out, ee_equivalents=eq_out,
+                            gripper_open_width_m=width_out)
 
     def _refine_offset(self, world: WorldState, hs: HandState, held: str, t: float) -> None:
         """Average the held block's pose in the gripper over the carry (offset_average_ticks).

@@ -216,3 +216,19 @@ def test_a_task_too_big_for_the_pick_up_band_is_a_clear_user_error(tmp_path):
     assert r.returncode == 2, r.stderr
     assert "robot.block_x_range_m" in r.stderr and "could not place 12 blocks" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_an_open_gripper_opens_as_far_as_the_command_asks():
+    r = _robot()
+    obs = r.observe()
+    targets = {h: obs.ee[h] for h in HANDS}
+    r.command(RobotCommand(ee_target=targets, gripper_closed={h: True for h in HANDS}))
+    r.step(0.05)
+    r.command(RobotCommand(ee_target=targets, gripper_closed={h: False for h in HANDS},
+                           gripper_open_width_m={"right": 0.03, "left": 0.5}))
+    r.step(0.05)
+    w = r.observe().gripper_width_m
+    assert w["right"] == pytest.approx(0.03) and w["left"] == pytest.approx(0.08)
+    r.command(RobotCommand(ee_target=targets, gripper_closed={h: False for h in HANDS}))
+    r.step(0.05)
+    assert r.observe().gripper_width_m["right"] == pytest.approx(0.08)

@@ -676,3 +676,25 @@ def test_remembered_ee_pose_equals_pybullets_forward_kinematics(robot):
         robot._twin_q.pop(arm.twin, None)
         st = p.getLinkState(arm.twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
         assert (st[4], st[5]) == hit
+
+
+def test_an_open_gripper_opens_as_far_as_the_command_asks(robot):
+    """RobotCommand.gripper_open_width_m (a narrow release): the fingers open to it, and to the full
+    opening again when it is no longer asked; clamped to the backend's full opening."""
+    obs = robot.observe()
+    targets = {h: obs.ee[h] for h in ("left", "right")}
+    closed = {"left": True, "right": True}
+    _hold(robot, targets, closed, 1.0)
+
+    def hold(widths, seconds=1.0):
+        for _ in range(int(round(seconds * RATE_HZ))):
+            robot.command(RobotCommand(ee_target=targets, gripper_closed={"left": False, "right": False},
+                                       gripper_open_width_m=widths))
+            robot.step(DT)
+        return robot.observe().gripper_width_m
+
+    w = hold({"right": 0.03, "left": 0.5})
+    assert w["right"] == pytest.approx(0.03, abs=0.002)
+    assert w["left"] == pytest.approx(0.08, abs=0.002)  # more than the full opening: the full opening
+    w = hold({})
+    assert w["right"] == pytest.approx(0.08, abs=0.002)

@@ -890,3 +890,39 @@ def test_offset_average_ticks_averages_the_held_block_in_the_gripper_from_latenc
     assert results["avg"][0] < 0.4 and results["avg"][1] < 0.25, results
     assert results["off"] == pytest.approx((2.0, 1.0), abs=1e-6), results
     assert results["unstamped"][0] > 5.0, results
+
+
+def test_a_narrow_release_opens_the_fingers_only_a_little_until_the_ee_has_risen():
+    rig = Rig(release_open_margin_m=0.012, release_open_lift_m=0.05)
+    hand = _snapped_grasp_then_carry(rig)
+    out, _ = rig.tick(hand, grip=True)
+    assert out.gripper_open_width_m == {}  # holding: nothing asked of the opening
+    out, st = rig.tick(hand, grip=False)
+    assert st["state"] == "release_object" and st.get("narrow_release") is True
+    # the fingers held the block at 0 m in this rig (a perfect robot), so the opening is the margin
+    assert out.gripper_open_width_m == {"right": pytest.approx(0.012)} and out.gripper_closed["right"] is False
+    z0 = rig.b.hands["right"].narrow_z
+    rig.grasped["right"] = None
+    risen = []
+    for k in range(8):  # the hand rises 5 mm a tick; the EE follows it (3.2 cm below it at the release)
+        out, st = rig.tick(Pose((hand.p[0], hand.p[1], hand.p[2] + 0.005 * k), DOWN))
+        assert st["state"] == "free"
+        risen.append((round(float(rig.ee["right"].p[2]) - z0, 4), "right" in out.gripper_open_width_m))
+    # narrow on every tick on which the EE (as observed: where the previous command put it) is
+    # under 5 cm above where it let go, then fully open
+    seen = [0.0] + [r for r, _n in risen[:-1]]
+    assert [n for _r, n in risen] == [z < 0.05 for z in seen]
+    assert any(n for _r, n in risen) and not risen[-1][1] and rig.b.hands["right"].narrow_w is None
+    out, st = rig.tick(Pose((hand.p[0], hand.p[1], hand.p[2] + 0.05), DOWN))
+    assert out.gripper_open_width_m == {} and "narrow_release" not in st
+
+
+def test_without_a_release_margin_the_fingers_open_fully():
+    rig = Rig()
+    hand = _snapped_grasp_then_carry(rig)
+    rig.tick(hand, grip=True)
+    out, st = rig.tick(hand, grip=False)
+    assert st["state"] == "release_object" and out.gripper_open_width_m == {}
+    rig.grasped["right"] = None
+    out, _ = rig.tick(hand)
+    assert out.gripper_open_width_m == {}
