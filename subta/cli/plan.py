@@ -116,7 +116,7 @@ def _task(args):
 
 def cmd_plan(args) -> int:
     from subta.geometry import Pose
-    from subta.scene.ged import prepare
+    from subta.scene.ged import fast_path, prepare
     from subta_planning.planner import GedPlannerParams, _sg_params, current_graph, graph_to_json, plan_scene
 
     task = _task(args)
@@ -135,6 +135,7 @@ def cmd_plan(args) -> int:
         out["frame"] = args.frame
         out["current_graph"] = graph_to_json(g)
         out["goal_graph"] = graph_to_json(variant.graph)
+        out["kernel"] = "c" if fast_path() else "python"  # the GED kernel's C path (docs/planner.md)
         print(json.dumps(out, indent=2))
         return 0
     print(f"task {task.name}, goal '{plan['goal']}': graph edit distance {plan['distance']:g}"
@@ -152,4 +153,6 @@ def cmd_plan(args) -> int:
     for op in plan["edit_path"]:
         desc = ", ".join(f"{k} {v}" for k, v in op.items() if k not in ("op", "cost"))
         print(f"    {op['op']:<16} {desc}  (cost {op['cost']:g})")
+    print("  GED kernel: " + ("C path (subta.scene._gedfast)" if fast_path() else
+                              "pure Python (the C extension is not built or SUBTA_GED_PURE is set; docs/planner.md)"))
     return 0

@@ -167,8 +167,21 @@ def test_plan_cli_json_recomputes_with_networkx(tmp_path, capsys):
     costs = GedCosts(**data["costs"])
     ref = nx.graph_edit_distance(_graph(data["current_graph"]), _graph(data["goal_graph"]), **networkx_costs(costs))
     assert ref == data["distance"]
+    import subta.scene.ged as kernel
+
+    assert data["kernel"] == ("c" if kernel.fast_path() else "python")
     code, out, _ = _run_plan(["plan", "arch", "--state", str(state)], capsys)
     assert code == 0 and "lintel" in out and "graph edit distance" in out
+    assert ("GED kernel: C path" if kernel.fast_path() else "GED kernel: pure Python") in out
+    was = kernel.fast_path()
+    kernel.fast_path(False)
+    try:
+        code, out2, _ = _run_plan(["plan", "arch", "--state", str(state), "--json"], capsys)
+    finally:
+        kernel.fast_path(was)
+    plain = json.loads(out2)
+    assert plain["kernel"] == "python" and plain["distance"] == data["distance"]
+    assert plain["mapping"] == data["mapping"]  # 3 blocks: the same mapping on both paths
 
 
 @pytest.mark.parametrize("text, line, field", [
