@@ -1,7 +1,7 @@
 """Benchmark: the exact GED kernel (subta.scene.ged) against networkx.graph_edit_distance.
 
     .venv/bin/python benchmarks/bench_ged.py [--reps 20] [--nx-reps 5] [--nx-timeout 2] [--repeat 5] [--seed 0]
-        [--tasks stack-20] [--cases misplaced] [--per-case]
+        [--tasks stack-20] [--cases misplaced] [--per-case] [--pure]
 
 Per task size (horse: 5, wall-12: 12, stack-20: 20 blocks) and case type (states derived
 from the goal, see plugins/subta_planning/states.py) it prints the kernel's median, p99
@@ -11,6 +11,7 @@ does, the current graph converted on every call), networkx's median on the first
 and the speedup on the cases both finished. Same costs (GedCosts defaults) for both.
 scipy's assignment solver is imported before the first case (``subta.scene.ged.warm_up``, as
 the planner does for tasks of ``SEARCH_MIN_NODES`` or more blocks), so no case pays the import.
+``--pure`` times the kernel without its C path (as where the extension is not built).
 
 Each case runs the kernel ``--repeat`` times back to back; its time is the median of
 those calls (``ged_*`` columns, ``speedup_med``). The first of them comes right after the
@@ -34,7 +35,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "plugins"))
 
-from subta.scene.ged import GedCosts, ged, networkx_costs, prepare, warm_up  # noqa: E402
+from subta.scene.ged import GedCosts, fast_path, ged, networkx_costs, prepare, warm_up  # noqa: E402
 from subta.scene.graph import scene_graph  # noqa: E402
 from subta.tasks.library import GOAL_GRAPH_PARAMS, TaskLibrary  # noqa: E402
 from subta_planning.states import CASE_TYPES, make_case  # noqa: E402
@@ -55,7 +56,12 @@ def main() -> int:
     ap.add_argument("--cases", nargs="*", default=None,
                     help="only these case types (the states are drawn as in a full run, so they are the same)")
     ap.add_argument("--per-case", action="store_true", help="also print each case's median time")
+    ap.add_argument("--pure", action="store_true",
+                    help="the kernel without its C path (subta/scene/_gedfast.c), as on a machine without a C compiler")
     args = ap.parse_args()
+    if args.pure:
+        fast_path(False)
+    print(f"GED kernel: {'C path' if fast_path() else 'pure Python'}", flush=True)
     if args.repeat < 1:
         ap.error("--repeat must be at least 1")
     # the first search of a process imports scipy's assignment solver (0.5-0.8 s); the planner
