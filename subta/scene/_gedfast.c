@@ -117,6 +117,30 @@ static PyObject *K_ORIENT, *K_SUPPORT, *K_ATTR;
 /* A networkx DiGraph's _node and _adj dicts, with labels and attributes looked up in the
  * kernel's registries. Returns 0, 1 (not for this path: too big, a label or attribute not
  * registered yet, a self-loop, a missing field) or -1 on an error. names: a new list. */
+/* Node key -> index: by identity first (networkx keeps the same key objects in _node and _adj
+ * as a rule), else by equality through a dict built on first need. -1 and an error set, or -2
+ * where the key is not a node. */
+static int key_index(PyObject **keys, int n, PyObject *k, PyObject **index) {
+    for (int i = 0; i < n; i++) if (keys[i] == k) return i;
+    if (!*index) {
+        *index = PyDict_New();
+        if (!*index) return -1;
+        for (int i = 0; i < n; i++) {
+            PyObject *ix = PyLong_FromLong(i);
+            if (!ix || PyDict_SetItem(*index, keys[i], ix) < 0) { Py_XDECREF(ix); return -1; }
+            Py_DECREF(ix);
+        }
+    }
+    PyObject *ix = PyDict_GetItemWithError(*index, k);
+    if (!ix) return PyErr_Occurred() ? -1 : -2;
+    int v;
+    if (as_int(ix, &v)) return -1;
+    return v;
+}
+
+/* A networkx DiGraph's _node and _adj dicts, with labels and attributes looked up in the
+ * kernel's registries. Returns 0, 1 (not for this path: too big, a label or attribute not
+ * registered yet, a self-loop, a missing field) or -1 on an error. names: a new list. */
 static int graph_from_nx(PyObject *node, PyObject *adj, PyObject *labels, PyObject *attrs, Graph *g,
                          PyObject **names_out) {
     if (!PyDict_Check(node) || !PyDict_Check(adj) || !PyDict_Check(labels) || !PyDict_Check(attrs)) {
@@ -126,43 +150,49 @@ static int graph_from_nx(PyObject *node, PyObject *adj, PyObject *labels, PyObje
     Py_ssize_t n = PyDict_Size(node);
     if (n > MAXN) return 1;
     PyObject *names = PyList_New(n);
-    PyObject *index = PyDict_New();
-    if (!names || !index) { Py_XDECREF(names); Py_XDECREF(index); return -1; }
+    if (!names) return -1;
+    PyObject *index = NULL;
+    PyObject *keys[MAXN];
+    /* the (orientation, support) objects seen, with their label ids: most graphs have a few */
+    PyObject *seen_o[8], *seen_s[8];
+    int seen_id[8], nseen = 0;
     int rc = 1;
     Py_ssize_t pos = 0; PyObject *key, *val; int i = 0;
     g->n = (int)n; g->ne = 0;
     while (PyDict_Next(node, &pos, &key, &val)) {
         Py_INCREF(key);
         PyList_SET_ITEM(names, i, key);
-        PyObject *ix = PyLong_FromLong(i);
-        if (!ix || PyDict_SetItem(index, key, ix) < 0) { Py_XDECREF(ix); rc = -1; goto done; }
-        Py_DECREF(ix);
+        keys[i] = key;
         if (!PyDict_Check(val)) goto done;
         PyObject *o = PyDict_GetItemWithError(val, K_ORIENT);
         PyObject *s = o ? PyDict_GetItemWithError(val, K_SUPPORT) : NULL;
         if (!o || !s) { if (PyErr_Occurred()) rc = -1; goto done; }
-        PyObject *lab = PyTuple_Pack(2, o, s);
-        if (!lab) { rc = -1; goto done; }
-        PyObject *id = PyDict_GetItemWithError(labels, lab);
-        Py_DECREF(lab);
-        if (!id) { if (PyErr_Occurred()) rc = -1; goto done; }
-        if (as_int(id, &g->l[i])) { rc = -1; goto done; }
+        int found = -1;
+        for (int q = 0; q < nseen; q++) if (seen_o[q] == o && seen_s[q] == s) { found = seen_id[q]; break; }
+        if (found < 0) {
+            PyObject *lab = PyTuple_Pack(2, o, s);
+            if (!lab) { rc = -1; goto done; }
+            PyObject *id = PyDict_GetItemWithError(labels, lab);
+            Py_DECREF(lab);
+            if (!id) { if (PyErr_Occurred()) rc = -1; goto done; }
+            if (as_int(id, &found)) { rc = -1; goto done; }
+            if (nseen < 8) { seen_o[nseen] = o; seen_s[nseen] = s; seen_id[nseen] = found; nseen++; }
+        }
+        g->l[i] = found;
         i++;
     }
     if (PyDict_Size(adj) != n) goto done;
     pos = 0;
     int e = 0;
     while (PyDict_Next(adj, &pos, &key, &val)) {
-        PyObject *ia = PyDict_GetItemWithError(index, key);
-        if (!ia) { if (PyErr_Occurred()) rc = -1; goto done; }
-        int a; if (as_int(ia, &a)) { rc = -1; goto done; }
+        int a = key_index(keys, (int)n, key, &index);
+        if (a < 0) { if (a == -1) rc = -1; goto done; }
         if (!PyDict_Check(val)) goto done;
         Py_ssize_t p2 = 0; PyObject *b, *d;
         while (PyDict_Next(val, &p2, &b, &d)) {
             if (e >= MAXE) goto done;
-            PyObject *ib = PyDict_GetItemWithError(index, b);
-            if (!ib) { if (PyErr_Occurred()) rc = -1; goto done; }
-            int bj; if (as_int(ib, &bj)) { rc = -1; goto done; }
+            int bj = key_index(keys, (int)n, b, &index);
+            if (bj < 0) { if (bj == -1) rc = -1; goto done; }
             if (bj == a || !PyDict_Check(d)) goto done; /* a self-loop: the Python path raises */
             PyObject *at = PyDict_GetItemWithError(d, K_ATTR);
             if (!at) { if (PyErr_Occurred()) rc = -1; goto done; }
@@ -185,7 +215,7 @@ static int graph_from_nx(PyObject *node, PyObject *adj, PyObject *labels, PyObje
     build_lists(g);
     rc = 0;
 done:
-    Py_DECREF(index);
+    Py_XDECREF(index);
     if (rc == 0) *names_out = names; else Py_DECREF(names);
     return rc;
 }

@@ -2023,10 +2023,14 @@ def ged(current: nx.DiGraph | PreparedGraph, goal: nx.DiGraph | PreparedGraph, c
     if fast is not None and not cache and not hint and not isinstance(current, PreparedGraph):
         # the whole call in C, from the networkx graph's own dicts (no PreparedGraph in Python)
         p2 = goal if isinstance(goal, PreparedGraph) else PreparedGraph(goal)
-        gc = _c_goal(p2)
-        if gc is not None:
-            cb = _tables(costs).cbuf()
-            r = fast.solve_nx(current._node, current._adj, _LABELS, _ATTRS, gc, cb[0], cb[1], cb[2], cb[3], cb[4])
+        # the goal's C form and the cost tables, kept on the goal per cost setting (and registry size)
+        ent = p2.aux.get("cf")
+        if ent is None or ent[0] is not costs or ent[1] != len(_ATTR_LIST) or ent[2] != len(_LABEL_LIST):
+            gc = _c_goal(p2)
+            ent = p2.aux["cf"] = (costs, len(_ATTR_LIST), len(_LABEL_LIST),
+                                  None if gc is None else (gc, *_tables(costs).cbuf()))
+        if ent[3] is not None:
+            r = fast.solve_nx(current._node, current._adj, _LABELS, _ATTRS, *ent[3])
             if r is not None:
                 return GedResult._lazy(float(round(r[0], 12)), _Parts(r[3], r[4]), p2, r[1], costs, r[2], True)
     else:

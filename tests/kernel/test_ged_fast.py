@@ -160,3 +160,22 @@ def test_fast_path_turns_the_c_path_off_and_on():
         assert kernel._C is None
     finally:
         assert kernel.fast_path(True) is True
+
+
+def test_node_names_that_are_equal_but_not_the_same_object_are_one_node():
+    """The C path finds a neighbour's index by identity first; a graph whose edges name a node by an
+    equal but other object (a string built at run time) must still read as the same graph."""
+    task = LIB.get("horse")
+    goal = task.goals[0]
+    rng = random.Random(5)
+    g0 = scene_graph(make_case("misplaced", goal.poses, rng), task.size_m, GOAL_GRAPH_PARAMS)
+    g = nx.DiGraph()
+    for n, d in g0.nodes(data=True):
+        g.add_node(n, **d)
+    for a, b, d in g0.edges(data=True):
+        g.add_edge("".join(list(a)), "".join(list(b)), **d)  # equal names, new string objects
+    some = next(iter(g.edges))
+    assert some[0] is not next(n for n in g.nodes if n == some[0]) or some[1] is not next(n for n in g.nodes if n == some[1])
+    a, b = _both(g, prepare(goal.graph), GedCosts(), cache=False)
+    assert _same(a, b)
+    assert a.distance == ged(g0, goal.graph, cache=False).distance
