@@ -19,11 +19,14 @@
  * paths equal on random states of every task.
  *
  * Module functions (called from subta.scene.ged only):
- *   goal(l, out, inn, n_edges) -> capsule
+ *   goal(l, edges) -> capsule | None (over MAXN nodes)
  *   solve_nx(node, adj, labels, attrs, goal, lab_sav, n_lab, se, n_attr, consts)
  *       -> None | (distance, phi, expanded, names, packed: int32 label ids, then i, j, attr per edge)
- *   solve_prepared(l, out, inn, edges, goal, lab_sav, n_lab, se, n_attr, consts, hint)
+ *   solve_prepared(l, edges, goal, lab_sav, n_lab, se, n_attr, consts, hint)
  *       -> None | (distance, phi, expanded)
+ *   enumerate(l, edges, goal, lab_sav, n_lab, se, n_attr, consts, phi, value, limit)
+ *       -> None | (finished, phi, value, visits): the plain enumeration alone, for up to ENUM_NODES
+ *       connected nodes, from the Python solver's incumbent (ged.py, _Solver._enumerate_large)
  * consts = (full_n, full_e, part_n, node_del, node_ins, edge_del, edge_ins);
  * lab_sav / se: buffers of doubles, row-major n_lab x n_lab / n_attr x n_attr;
  * hint: a flat list [u0, v0, u1, v1, ...] (v = -2 for "deleted"), in the hint's order.
@@ -843,14 +846,20 @@ static int small_search(Solver *S, long limit) {
     return done;
 }
 
-/* _Solver.solve without the parts not ported: 1 = solved, 0 = not for this path, -1 = error. */
-static int solve(Solver *S, const int *hu, const int *hv, int nh) {
-    if (S->G2->g.n > MAXN) return 0;
+/* Whether every label and attribute id of both graphs has a row in the cost tables (the tables
+ * were built before an id was registered: the Python path takes the call). */
+static int ids_in_tables(const Solver *S) {
     const Graph *gs[2] = {S->g1, &S->G2->g};
     for (int z = 0; z < 2; z++) {
         for (int u = 0; u < gs[z]->n; u++) if (gs[z]->l[u] < 0 || gs[z]->l[u] >= S->t->n_lab) return 0;
         for (int e = 0; e < gs[z]->ne; e++) if (gs[z]->ek[e] < 0 || gs[z]->ek[e] >= S->t->n_attr) return 0;
     }
+    return 1;
+}
+
+/* _Solver.solve without the parts not ported: 1 = solved, 0 = not for this path. */
+static int solve(Solver *S, const int *hu, const int *hv, int nh) {
+    if (!ids_in_tables(S)) return 0;
     structure(S);
     S->expanded = 0;
     int r = embed(S);
@@ -949,7 +958,7 @@ static PyObject *py_solve_nx(PyObject *self, PyObject *args) {
     S.g1 = &g; S.G2 = G; S.t = &t;
     int ok = solve(&S, NULL, NULL, 0);
     PyBuffer_Release(&b1); PyBuffer_Release(&b2);
-    if (ok <= 0) { Py_DECREF(names); if (ok < 0) return PyErr_NoMemory(); Py_RETURN_NONE; }
+    if (!ok) { Py_DECREF(names); Py_RETURN_NONE; }
     PyObject *phi = phi_list(S.phi, g.n);
     /* the current graph as taken, for the result's edit path: int32 label ids, then (i, j, attr) per edge */
     PyObject *packed = PyBytes_FromStringAndSize(NULL, (Py_ssize_t)sizeof(int) * (g.n + 3 * g.ne));
@@ -987,7 +996,6 @@ static PyObject *py_solve_prepared(PyObject *self, PyObject *args) {
     S.g1 = &g; S.G2 = G; S.t = &t;
     int ok = solve(&S, hu, hv, nh);
     PyBuffer_Release(&b1); PyBuffer_Release(&b2);
-    if (ok < 0) return PyErr_NoMemory();
     if (!ok) Py_RETURN_NONE;
     PyObject *phi = phi_list(S.phi, g.n);
     if (!phi) return NULL;
@@ -1015,12 +1023,7 @@ static PyObject *py_enumerate(PyObject *self, PyObject *args) {
     if (parse_tab(ls, n_lab, se, n_attr, consts, &t, &b1, &b2) < 0) return NULL;
     Solver S;
     S.g1 = &g; S.G2 = G; S.t = &t;
-    int ok = 1;
-    const Graph *gs[2] = {&g, &G->g};
-    for (int z = 0; z < 2 && ok; z++) {
-        for (int u = 0; u < gs[z]->n; u++) if (gs[z]->l[u] < 0 || gs[z]->l[u] >= t.n_lab) ok = 0;
-        for (int e = 0; e < gs[z]->ne; e++) if (gs[z]->ek[e] < 0 || gs[z]->ek[e] >= t.n_attr) ok = 0;
-    }
+    int ok = ids_in_tables(&S);
     if (ok) {
         structure(&S);
         if (S.ns > ENUM_NODES) ok = 0;

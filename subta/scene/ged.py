@@ -1300,33 +1300,31 @@ class _Solver:
         if not proven:
             ns = self.g1.structure()[1]
             if ns > _SMALL_NODES:
-                visits = self._enumerate_large()
-                if visits is None or visits > _ENUM_VISITS:
+                done, visits = self._enumerate_large()
+                if not done:
                     self._search_or_prove()
                 # counted after the search, whose root and budget go by its own count
-                self.expanded += min(visits or 0, _ENUM_VISITS)
+                self.expanded += visits
             elif not self._small_search():
                 self._search()
         return self.const - self.best_val, self.best_phi
 
-    def _enumerate_large(self) -> int | None:
+    def _enumerate_large(self) -> tuple[bool, int]:
         """With the C path: the plain enumeration of _small_search for more than _SMALL_NODES
         connected nodes, in C, with a budget of _ENUM_VISITS visits, from the incumbent. Its
-        incumbent is kept; returns the visits (over the budget: not finished, the search goes on
-        from that incumbent), or None where it did not run (no C path, too big)."""
+        incumbent is kept. Returns (finished, visits): not finished, the search goes on from that
+        incumbent; (False, 0) where it did not run (no C path, too big)."""
         if _C is None or self.g1.structure()[1] > _ENUM_NODES:
-            return None
-        gc = _c_goal(self.g2)
-        if gc is None:
-            return None
-        r = _C.enumerate(self.g1.l, self.g1.edges, gc, *_tables(self.costs).cbuf(), list(self.best_phi),
-                         self.best_val, _ENUM_VISITS)
+            return False, 0
+        args = _c_args(self.g2, self.costs)
+        r = None if args is None else _C.enumerate(self.g1.l, self.g1.edges, *args, list(self.best_phi),
+                                                   self.best_val, _ENUM_VISITS)
         if r is None:
-            return None
+            return False, 0
         done, phi, val, visits = r
         if val > self.best_val + _EPS:
             self.best_phi, self.best_val = phi, val
-        return visits if done else _ENUM_VISITS + 1
+        return done, min(visits, _ENUM_VISITS)
 
     # --- a proof search for nearly embedded graphs ------------------------------------------------
     #
@@ -1904,12 +1902,24 @@ def clear_cache() -> None:
     _CACHE.clear()
 
 
-def _c_goal(p2: PreparedGraph):
-    """The goal's C form (kept on the prepared goal), or None where the C path does not take it."""
-    gc = p2.aux.get("c")
-    if gc is None:
-        gc = p2.aux["c"] = _C.goal(p2.l, p2.edges) or False
-    return gc or None
+def _c_args(p2: PreparedGraph, costs: GedCosts) -> tuple | None:
+    """The goal's C form and the cost tables, as the C functions take them after the current graph
+    (kept on the prepared goal per cost setting and registry size), or None where the C path does
+    not take the goal."""
+    ent = p2.aux.get("cf")
+    if ent is None or ent[0] is not costs or ent[1] != len(_ATTR_LIST) or ent[2] != len(_LABEL_LIST):
+        gc = p2.aux.get("c")
+        if gc is None:
+            gc = p2.aux["c"] = _C.goal(p2.l, p2.edges) or False
+        ent = p2.aux["cf"] = (costs, len(_ATTR_LIST), len(_LABEL_LIST),
+                              (gc, *_tables(costs).cbuf()) if gc else None)
+    return ent[3]
+
+
+def _remember(key: tuple, dist: float, phi: list[int]) -> None:
+    _CACHE[key] = (dist, phi)
+    if len(_CACHE) > _CACHE_SIZE:
+        _CACHE.popitem(last=False)
 
 
 class _Parts:
@@ -2019,22 +2029,15 @@ def ged(current: nx.DiGraph | PreparedGraph, goal: nx.DiGraph | PreparedGraph, c
     whether it was proven optimal.
     """
     costs = costs or _DEFAULT_COSTS
+    p2 = goal if isinstance(goal, PreparedGraph) else PreparedGraph(goal)
     fast = _C
     if fast is not None and not cache and not hint and not isinstance(current, PreparedGraph):
         # the whole call in C, from the networkx graph's own dicts (no PreparedGraph in Python)
-        p2 = goal if isinstance(goal, PreparedGraph) else PreparedGraph(goal)
-        # the goal's C form and the cost tables, kept on the goal per cost setting (and registry size)
-        ent = p2.aux.get("cf")
-        if ent is None or ent[0] is not costs or ent[1] != len(_ATTR_LIST) or ent[2] != len(_LABEL_LIST):
-            gc = _c_goal(p2)
-            ent = p2.aux["cf"] = (costs, len(_ATTR_LIST), len(_LABEL_LIST),
-                                  None if gc is None else (gc, *_tables(costs).cbuf()))
-        if ent[3] is not None:
-            r = fast.solve_nx(current._node, current._adj, _LABELS, _ATTRS, *ent[3])
+        args = _c_args(p2, costs)
+        if args is not None:
+            r = fast.solve_nx(current._node, current._adj, _LABELS, _ATTRS, *args)
             if r is not None:
                 return GedResult._lazy(float(round(r[0], 12)), _Parts(r[3], r[4]), p2, r[1], costs, r[2], True)
-    else:
-        p2 = goal if isinstance(goal, PreparedGraph) else PreparedGraph(goal)
     p1 = current if isinstance(current, PreparedGraph) else PreparedGraph(current)
     key = None
     if cache:
@@ -2049,29 +2052,21 @@ def ged(current: nx.DiGraph | PreparedGraph, goal: nx.DiGraph | PreparedGraph, c
         idx2 = {n: i for i, n in enumerate(p2.names)}
         ihint = {idx1[k]: (idx2.get(v) if v is not None else None) for k, v in hint.items() if k in idx1}
     if fast is not None:
-        gc = _c_goal(p2)
-        if gc is not None:
+        args = _c_args(p2, costs)  # after p1: its labels are registered
+        if args is not None:
             flat = None
             if ihint:
-                flat = []
-                for u, v in ihint.items():
-                    flat.append(u)
-                    flat.append(_DEL if v is None else v)
-            cb = _tables(costs).cbuf()
-            r = fast.solve_prepared(p1.l, p1.edges, gc, cb[0], cb[1], cb[2], cb[3], cb[4], flat)
+                flat = [x for u, v in ihint.items() for x in (u, _DEL if v is None else v)]
+            r = fast.solve_prepared(p1.l, p1.edges, *args, flat)
             if r is not None:
                 dist = float(round(r[0], 12))
                 if key is not None:
-                    _CACHE[key] = (dist, r[1])
-                    if len(_CACHE) > _CACHE_SIZE:
-                        _CACHE.popitem(last=False)
+                    _remember(key, dist, r[1])
                 return GedResult._lazy(dist, p1, p2, r[1], costs, r[2], True)
     solver = _Solver(p1, p2, costs, max_expansions)
     dist, phi = solver.solve(ihint)
     dist = float(round(dist, 12))
     exact = not solver.aborted
     if key is not None and exact:
-        _CACHE[key] = (dist, phi)
-        if len(_CACHE) > _CACHE_SIZE:
-            _CACHE.popitem(last=False)
+        _remember(key, dist, phi)
     return GedResult._lazy(dist, p1, p2, phi, costs, solver.expanded, exact)

@@ -84,8 +84,8 @@ def test_the_c_path_gives_the_python_solvers_answer_on_every_task(costs):
                             assert y.distance <= x.distance + 1e-9, (task.name, goal.name, kind, x, y)
                         assert mapping_cost(g1, goal.graph, y.mapping, costs) == pytest.approx(y.distance)
                 total += 1
-                taken += kernel._C.solve_nx(g1._node, g1._adj, kernel._LABELS, kernel._ATTRS, kernel._c_goal(prepared),
-                                            *kernel._tables(costs).cbuf()) is not None
+                taken += kernel._C.solve_nx(g1._node, g1._adj, kernel._LABELS, kernel._ATTRS,
+                                            *kernel._c_args(prepared, costs)) is not None
     # the point of the port: it takes nearly every call (not the large unembedded ones)
     assert taken >= 0.8 * total, (taken, total)
 
@@ -113,12 +113,11 @@ def test_the_c_path_follows_a_hint_as_the_python_solver_does():
 def test_graphs_the_c_path_does_not_take_go_to_the_python_solver():
     goal = LIB.get("horse").goals[0]
     prepared = prepare(goal.graph)
-    cb = kernel._tables(GedCosts()).cbuf()
-    gc = kernel._c_goal(prepared)
+    args = kernel._c_args(prepared, GedCosts())
     # a label no graph has had yet: not registered, so the C path leaves it to Python, which registers it
     g = nx.DiGraph()
     g.add_node("a", orientation=7, support="moon")
-    assert kernel._C.solve_nx(g._node, g._adj, kernel._LABELS, kernel._ATTRS, gc, *cb) is None
+    assert kernel._C.solve_nx(g._node, g._adj, kernel._LABELS, kernel._ATTRS, *args) is None
     a, b = _both(g, prepared, GedCosts(), cache=False)
     assert _same(a, b) and a.distance == pytest.approx(1.0 + len(goal.graph) + goal.graph.number_of_edges())
     # a self-loop is still the Python path's error
