@@ -786,6 +786,61 @@ def _isolated_solve(rows: list[int], cols: list[int], lab_sav: list[list[float]]
     return val, pairs
 
 
+def _max_matching(gain: dict[int, dict[int, float]], max_states: int) -> float | None:
+    """Weight of a maximum-weight matching of the graph ``gain`` (node -> {neighbour: weight > 0}),
+    by dynamic programming over its nodes in breadth-first order: a state is the set of nodes
+    seen, unmatched and with neighbours still to come (a bit mask), with its best weight so far.
+    None where a component needs more than ``max_states`` states (a dense graph)."""
+    total = 0.0
+    seen: set[int] = set()
+    for start in sorted(gain):
+        if start in seen:
+            continue
+        order = [start]
+        seen.add(start)
+        k = 0
+        while k < len(order):
+            for y in sorted(gain[order[k]]):
+                if y not in seen:
+                    seen.add(y)
+                    order.append(y)
+            k += 1
+        pos = {x: i for i, x in enumerate(order)}
+        last = [max(pos[y] for y in gain[x]) for x in order]  # position of each node's last neighbour
+        states = {0: 0.0}
+        for i, x in enumerate(order):
+            bit = 1 << i
+            nbrs = [(1 << pos[y], w) for y, w in gain[x].items() if pos[y] < i]
+            nxt: dict[int, float] = {}
+            for s, val in states.items():
+                s0 = s | bit if last[i] > i else s
+                if nxt.get(s0, -1.0) < val:
+                    nxt[s0] = val
+                for b, w in nbrs:
+                    if s & b:
+                        s1, v1 = s & ~b, val + w
+                        if nxt.get(s1, -1.0) < v1:
+                            nxt[s1] = v1
+            # nodes whose last neighbour was x are closed: drop them from the states
+            done = 0
+            for b, _w in nbrs:
+                j = b.bit_length() - 1
+                if last[j] == i:
+                    done |= b
+            if done:
+                merged: dict[int, float] = {}
+                for s, val in nxt.items():
+                    s2 = s & ~done
+                    if merged.get(s2, -1.0) < val:
+                        merged[s2] = val
+                nxt = merged
+            if len(nxt) > max_states:
+                return None
+            states = nxt
+        total += max(states.values())
+    return total
+
+
 def _by_gain(x: tuple[float, int]) -> tuple[float, int]:
     return -x[0], x[1]
 
@@ -1300,9 +1355,25 @@ class _Solver:
         if not proven:
             ns = self.g1.structure()[1]
             if ns > _SMALL_NODES:
+                # nothing beats an incumbent that meets the pair bound: the enumeration and the
+                # search would keep it (they replace an incumbent only by a better mapping)
+                cap = self.pair_bound()
+                cap = self._floor(cap) if cap < math.inf else cap
+                if cap > self.best_val + _EPS:
+                    self._improve()
+                if cap <= self.best_val + _EPS:
+                    self.proved = True
+                    return self.const - self.best_val, self.best_phi
+                before = self.best_val
                 done, visits = self._enumerate_large()
                 if not done:
-                    self._search_or_prove()
+                    if self.best_val > before + _EPS:
+                        self._improve()
+                    if cap <= self.best_val + _EPS:
+                        self.proved = True
+                    else:
+                        self.stop_at = min(self.stop_at, cap)  # a mapping reaching the bound ends it
+                        self._search_or_prove()
                 # counted after the search, whose root and budget go by its own count
                 self.expanded += visits
             elif not self._small_search():
@@ -1325,6 +1396,139 @@ class _Solver:
         if val > self.best_val + _EPS:
             self.best_phi, self.best_val = phi, val
         return done, min(visits, _ENUM_VISITS)
+
+    # --- local improvement of the incumbent ----------------------------------------------------------
+
+    def _improve(self) -> None:
+        """Better the incumbent by local moves until none helps: two current nodes swap their
+        images, or a node moves to a free goal node. A loose band of blocks the embedding had to
+        complete greedily is often several edits from the optimum; a few passes close most of
+        that, so the pair bound can then prove the result. Deterministic (a fixed scan order)."""
+        g1, g2, t = self.g1, self.g2, self.t
+        nb1 = g1.bundles()[0]
+        bd2 = g2.aux.get("bd")
+        if bd2 is None:
+            bd2 = g2.aux["bd"] = [dict(lst) for lst in g2.bundles()[0]]
+        ls, l1, l2, bs = t.lab_sav, g1.l, g2.l, t.bundle_sav
+        phi = list(self.best_phi)
+        n1 = g1.n
+
+        def part(a: int, b: int) -> float:  # value of a's and b's labels and bundles
+            v = 0.0
+            for u in (a, b):
+                pu = phi[u]
+                if pu < 0:
+                    continue
+                v += ls[l1[u]][l2[pu]]
+                row = bd2[pu]
+                for x, p in nb1[u]:
+                    if u == b and x == a:
+                        continue
+                    px = phi[x]
+                    if px >= 0:
+                        q = row.get(px)
+                        if q is not None:
+                            v += bs(p, q)
+            return v
+
+        gained = 0.0
+        improved = True
+        while improved:
+            improved = False
+            for a in range(n1):
+                for b in range(a + 1, n1):
+                    if phi[a] == phi[b]:
+                        continue
+                    before = part(a, b)
+                    phi[a], phi[b] = phi[b], phi[a]
+                    d = part(a, b) - before
+                    if d > _EPS:
+                        gained += d
+                        improved = True
+                    else:
+                        phi[a], phi[b] = phi[b], phi[a]
+            free = [v for v in range(g2.n) if v not in set(phi)]
+            for a in range(n1):
+                for k, w in enumerate(free):
+                    before = part(a, a)
+                    old = phi[a]
+                    phi[a] = w
+                    d = part(a, a) - before
+                    if d > _EPS:
+                        gained += d
+                        improved = True
+                        free[k] = old if old >= 0 else -1
+                    else:
+                        phi[a] = old
+                free = [v for v in free if v >= 0]
+        if gained > _EPS:
+            val = self._value(phi)
+            if val > self.best_val + _EPS:
+                self.best_phi, self.best_val = phi, val
+
+    # --- the pair bound: a root bound on the savings of any mapping ----------------------------------
+    #
+    # The savings of a mapping are its node savings plus, for every current bundle (the edges
+    # between two current nodes), what mapping it onto the goal bundle between their images saves.
+    # Bounded separately: the node savings by the best label assignment, and each bundle by the
+    # best it saves on any goal bundle of the class it lands on: a *pair* (edges both ways, as
+    # between two neighbours) or a *one-way* bundle (a parent edge). The coupling kept: a goal
+    # node has at most cap_pair pair bundles, so the current bundles a mapping puts on pairs have
+    # at most that many at any current node; with cap_pair = 1 (a stack's layers, say) they form
+    # a matching of the current graph, and the bound takes the best such matching (exactly, by a
+    # dynamic programme over the graph in breadth-first order). Beside the search's assignment
+    # bound, which lets every node pick its best neighbourhood on its own, this sees that a goal
+    # with few pairs cannot take every current pair as one: on the 20-block stack's loose-band
+    # states it meets the optimum on most states the search cannot finish.
+
+    _PAIR_DP_STATES = 4096  # the matching programme's states at most; past it the bound is not used
+
+    def pair_bound(self) -> float:
+        """Upper bound on the value (savings) of every mapping; inf where it is not computed."""
+        g1, g2, t = self.g1, self.g2, self.t
+        node = _isolated_solve(sorted(g1.l), sorted(g2.l), t.lab_sav, t.full_n, t.iso_memo)[0]
+        key = ("pairs", self.costs)
+        goal = g2.aux.get(key)
+        if goal is None:
+            nb2 = g2.bundles()[0]
+            pair_ids, one_ids, per_node = set(), set(), []
+            for lst in nb2:
+                k = 0
+                for _w, q in lst:
+                    a, b = _BUNDLE_LIST[q]
+                    if a and b:
+                        pair_ids.add(q)
+                        k += 1
+                    else:
+                        one_ids.add(q)
+                per_node.append(k)
+            goal = g2.aux[key] = (sorted(pair_ids), sorted(one_ids), max(per_node, default=0), sum(per_node) // 2, {})
+        pair_ids, one_ids, cap, n_pairs, memo = goal
+        bs = t.bundle_sav
+        base = 0.0
+        gain: dict[int, dict[int, float]] = {}
+        gains: list[float] = []
+        for u, lst in enumerate(g1.bundles()[0]):
+            for v, p in lst:
+                if v < u:
+                    continue
+                s = memo.get(p)
+                if s is None:
+                    s = memo[p] = (max((bs(p, q) for q in pair_ids), default=0.0),
+                                   max((bs(p, q) for q in one_ids), default=0.0))
+                base += s[1]
+                d = s[0] - s[1]
+                if d > _EPS:
+                    gains.append(d)
+                    gain.setdefault(u, {})[v] = d
+                    gain.setdefault(v, {})[u] = d
+        if not gains or not cap:
+            return node + base
+        top = sum(sorted(gains, reverse=True)[:n_pairs])
+        if cap > 1:
+            return node + base + top
+        m = _max_matching(gain, self._PAIR_DP_STATES)
+        return float("inf") if m is None else node + base + min(m, top)
 
     # --- a proof search for nearly embedded graphs ------------------------------------------------
     #
@@ -1375,6 +1579,7 @@ class _Solver:
         init_phi, init_val = list(self.best_phi), self.best_val
         sub = _Solver(self.g1, self.g2, self.costs, _PROOF_FIRST)
         sub.best_phi, sub.best_val = list(init_phi), init_val
+        sub.stop_at = self.stop_at
         sub._search()
         self.expanded += sub.expanded
         if not sub.aborted:  # the search itself, finished: its result

@@ -1,0 +1,139 @@
+"""The GED kernel's pair bound and local improvement (subta.scene.ged, session 23).
+
+The pair bound is only used to stop early: if it is ever below the optimum the kernel
+returns a wrong distance. So it is checked against brute force and the kernel's exact
+search (itself checked against networkx in test_ged.py) on scene states of every task and
+on random graphs, under three cost settings.
+"""
+
+from __future__ import annotations
+
+import random
+import sys
+from pathlib import Path
+
+import networkx as nx
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from subta.scene import ged as kernel
+from subta.scene.ged import GedCosts, _max_matching, _Solver, ged, prepare
+from subta.scene.graph import scene_graph
+from subta.tasks.library import GOAL_GRAPH_PARAMS, TaskLibrary
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_ged import COSTS, _random_forest, _random_graph, _search_only, brute_force, path_cost  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "plugins"))
+from subta_planning.states import CASE_TYPES, make_case, with_loose_rest  # noqa: E402
+
+LIB = TaskLibrary()
+ALL_GOALS = [(t, g) for t in LIB.all() for g in t.goals]
+
+
+def _lower_bound(g1, g2, costs) -> float:
+    s = _Solver(prepare(g1), prepare(g2), costs)
+    return s.const - s.pair_bound()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 10**6), st.integers(1, 14), st.floats(0.05, 0.7))
+def test_matching_programme_equals_networkx(seed, n, p):
+    rng = random.Random(seed)
+    g = nx.gnp_random_graph(n, p, seed=seed)
+    gain: dict[int, dict[int, float]] = {}
+    for u, v in g.edges:
+        w = rng.choice((0.5, 1.0, 1.5, 2.0, 3.5))
+        g.edges[u, v]["weight"] = w
+        gain.setdefault(u, {})[v] = w
+        gain.setdefault(v, {})[u] = w
+    ref = sum(g.edges[e]["weight"] for e in nx.max_weight_matching(g))
+    assert _max_matching(gain, 10**6) == pytest.approx(ref, abs=1e-9)
+
+
+def test_matching_programme_gives_up_on_dense_graphs():
+    g = nx.complete_graph(16)
+    gain = {u: {v: 1.0 for v in g[u]} for u in g}
+    assert _max_matching(gain, 64) is None
+    assert _max_matching(gain, 10**6) == pytest.approx(8.0)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10**6), st.integers(0, 2), st.integers(1, 4), st.integers(1, 4), st.booleans())
+def test_pair_bound_is_below_brute_force(seed, ci, n1, n2, forest):
+    rng = random.Random(seed)
+    g1 = _random_forest(rng, n1, "c") if forest else _random_graph(rng, n1, 0.5, "c")
+    g2 = _random_graph(rng, n2, 0.4, "g")
+    assert _lower_bound(g1, g2, COSTS[ci]) <= brute_force(g1, g2, COSTS[ci]) + 1e-9
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, len(ALL_GOALS) - 1), st.sampled_from(CASE_TYPES), st.integers(0, 10**6), st.integers(0, 2))
+def test_pair_bound_is_below_the_distance_on_every_task(ti, kind, seed, ci):
+    """Scene states of every task: the bound never exceeds the exact distance (the kernel's, or
+    for 12 and 20 blocks with many loose ones, the plain branch and bound's where it is quick)."""
+    task, goal = ALL_GOALS[ti]
+    rng = random.Random(seed)
+    poses = make_case(kind, goal.poses, rng)
+    if kind == "partial+loose" and len(goal.poses) > 5:
+        poses = with_loose_rest(goal.poses, rng, len(goal.poses) - rng.randint(0, 4))
+    g1 = scene_graph(poses, task.size_m, GOAL_GRAPH_PARAMS)
+    exact = ged(g1, prepare(goal.graph), COSTS[ci], cache=False)
+    assert exact.exact
+    assert _lower_bound(g1, goal.graph, COSTS[ci]) <= exact.distance + 1e-9
+
+
+def test_pair_bound_proves_loose_band_states_the_search_could_not():
+    """bench_ged.py's stack-20 partial+loose states (seed 0): on several of them the search
+    alone stops at 500 expansions unproven; with the local improvement and the pair bound the
+    kernel proves its answer, and the answer costs what it says. (A budget-stopped search's
+    answer can depend on the order labels and attributes were first seen in the process, so
+    the counts below leave a margin.)"""
+    task = LIB.get("stack-20")
+    goal = task.goals[0]
+    p2 = prepare(goal.graph)
+    rng = random.Random(0)
+    states = []
+    for kind in CASE_TYPES:
+        for _ in range(20):
+            poses = make_case(kind, goal.poses, rng)
+            if kind == "partial+loose":
+                states.append(scene_graph(poses, task.size_m, GOAL_GRAPH_PARAMS))
+    proved_now = proved_before = spent_now = spent_before = 0
+    improve, bound = _Solver._improve, _Solver.pair_bound
+    for g1 in states:
+        res = ged(g1, p2, cache=False, max_expansions=500)
+        assert path_cost(g1, goal.graph, res.mapping, GedCosts()) == pytest.approx(res.distance)
+        proved_now += res.exact
+        spent_now += res.expanded
+        try:
+            _Solver._improve, _Solver.pair_bound = (lambda self: None), (lambda self: float("inf"))
+            old = ged(g1, p2, cache=False, max_expansions=500)
+        finally:
+            _Solver._improve, _Solver.pair_bound = improve, bound
+        proved_before += old.exact
+        spent_before += old.expanded
+        assert res.distance <= old.distance + 1e-9  # the incumbent only gets better
+    assert proved_now >= proved_before + 2
+    assert spent_now < spent_before
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10**6), st.integers(0, 2))
+def test_proved_answers_equal_the_plain_search(seed, ci):
+    """wall-12 with up to 7 loose blocks: the answer, proved by the pair bound or not, is the
+    plain branch and bound's distance, on both kernel paths."""
+    task = LIB.get("wall-12")
+    goal = task.goals[0]
+    rng = random.Random(seed)
+    g1 = scene_graph(with_loose_rest(goal.poses, rng, rng.randint(5, 12)), task.size_m, GOAL_GRAPH_PARAMS)
+    ref = _search_only(g1, goal.graph, COSTS[ci])
+    for fast in (True, False):
+        kernel.fast_path(fast)
+        try:
+            res = ged(g1, prepare(goal.graph), COSTS[ci], cache=False)
+        finally:
+            kernel.fast_path(True)
+        assert res.exact
+        assert res.distance == pytest.approx(ref, abs=1e-9)
