@@ -35,7 +35,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "plugins"))
 
-from subta.scene.ged import GedCosts, fast_path, ged, networkx_costs, prepare, warm_up  # noqa: E402
+from subta.scene.ged import GedCosts, fast_path, ged, networkx_costs, pair_steps, prepare, warm_up  # noqa: E402
 from subta.scene.graph import scene_graph  # noqa: E402
 from subta.tasks.library import GOAL_GRAPH_PARAMS, TaskLibrary  # noqa: E402
 from subta_planning.states import CASE_TYPES, make_case  # noqa: E402
@@ -58,6 +58,9 @@ def main() -> int:
     ap.add_argument("--per-case", action="store_true", help="also print each case's median time")
     ap.add_argument("--pure", action="store_true",
                     help="the kernel without its C path (subta/scene/_gedfast.c), as on a machine without a C compiler")
+    ap.add_argument("--ab-pair", action="store_true",
+                    help="also time every case without the pair bound and local improvement (docs/planner.md), "
+                    "the calls alternating with the normal ones, and print those figures beside them")
     args = ap.parse_args()
     if args.pure:
         fast_path(False)
@@ -71,7 +74,8 @@ def main() -> int:
     costs = GedCosts()
     nxc = networkx_costs(costs)
     rows = [("task", "blocks", "case", "n", "ged_med_ms", "ged_p99_ms", "ged_max_ms", "cold_med_ms", "cold_p99_ms",
-             "nx_done", "nx_med_ms", "speedup_med", "speedup_cold")]
+             "nx_done", "nx_med_ms", "speedup_med", "speedup_cold")
+            + (("nopair_med_ms", "nopair_p99_ms", "nopair_max_ms") if args.ab_pair else ())]
     for name in args.tasks:
         task = lib.get(name)
         goal = task.goals[0]
@@ -79,17 +83,31 @@ def main() -> int:
         rng = random.Random(args.seed)
         for kind in CASE_TYPES:
             t_ged, t_cold, t_nx, ratio, ratio_cold, not_exact, nx_total = [], [], [], [], [], 0, 0
+            t_off, off_not_exact = [], 0
             for rep in range(args.reps):
                 g1 = scene_graph(make_case(kind, goal.poses, rng), task.size_m, GOAL_GRAPH_PARAMS)
                 if args.cases is not None and kind not in args.cases:
                     continue  # drawn all the same, so the states of the other case types stay the same
-                calls = []
+                calls, off = [], []
                 for _ in range(args.repeat):
                     t0 = time.perf_counter()
                     res = ged(g1, prepared, costs, cache=False, max_expansions=args.budget)
                     calls.append(time.perf_counter() - t0)
-                    if calls[-1] > 0.05:  # slow calls: their median would not differ, save the time
+                    if args.ab_pair:
+                        pair_steps(False)
+                        try:
+                            t0 = time.perf_counter()
+                            res_off = ged(g1, prepared, costs, cache=False, max_expansions=args.budget)
+                            off.append(time.perf_counter() - t0)
+                        finally:
+                            pair_steps(True)
+                        if res_off.exact and res.exact and abs(res_off.distance - res.distance) > 1e-9:
+                            print(f"  !! the pair steps changed an exact distance on {name}/{kind}")
+                    if calls[-1] > 0.05 and (not off or off[-1] > 0.05):  # slow: the median would not differ
                         break
+                if off:
+                    t_off.append(float(np.median(off)))
+                    off_not_exact += not res_off.exact
                 dt = float(np.median(calls))
                 if args.per_case:
                     print(f"  {name} {kind} #{rep}: {1e3 * dt:.2f} ms, distance {res.distance}", flush=True)
@@ -117,7 +135,9 @@ def main() -> int:
                          f"{len(t_nx)}/{nx_total}",
                          f"{1e3 * np.median(t_nx):.2f}" if t_nx else "-",
                          f"{np.median(ratio):.0f}x" if ratio else "-",
-                         f"{np.median(ratio_cold):.0f}x" if ratio_cold else "-"))
+                         f"{np.median(ratio_cold):.0f}x" if ratio_cold else "-")
+                        + ((f"{1e3 * np.median(t_off):.3f}", f"{1e3 * np.percentile(t_off, 99):.3f}",
+                            f"{1e3 * max(t_off):.2f}" + ("*" if off_not_exact else "")) if args.ab_pair else ()))
             print(" | ".join(rows[-1]), flush=True)
     print()
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]

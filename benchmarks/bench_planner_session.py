@@ -11,7 +11,10 @@ handles up to 5 blocks, and a pick-up band that holds 20 blocks). For
 each task it prints the calls, how many ran a search, the median / p99 / max time per
 call (all calls, and the calls that searched), the GED calls the search budget stopped
 (not exact), and the session's real-time factor. Pins itself to one CPU core; sessions
-write to a temporary folder.
+write to a temporary folder. ``--ab-pair`` runs every GED call twice more without the result
+cache, with and without the pair bound and the local improvement, in turn first (their results
+unused, so the session is the normal one), and prints both versions' median and p99 per call and
+budget stops (the real-time factor then includes those calls).
 """
 
 from __future__ import annotations
@@ -36,6 +39,9 @@ def main() -> int:
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--timeout", type=float, default=60.0, help="simulated seconds per session")
     ap.add_argument("--set", action="append", default=[], help="config override key=value (repeatable)")
+    ap.add_argument("--ab-pair", action="store_true",
+                    help="also run every GED call again without the pair bound and local improvement "
+                    "(docs/planner.md; its result is not used) and print both calls' times")
     args = ap.parse_args()
     if args.seeds < 1 or args.timeout <= 0:
         ap.error("--seeds must be at least 1 and --timeout above 0")
@@ -51,6 +57,7 @@ def main() -> int:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     calls: list[tuple[float, bool]] = []  # (seconds, searched)
     ged_stats = {"calls": 0, "stopped": 0}
+    ab: list[tuple[float, float, bool, bool]] = []  # (s with, s without, exact with, exact without)
     plan0, ged0 = planner_mod.GedPlanner.plan, planner_mod.ged
 
     def timed_plan(self, world):
@@ -64,6 +71,20 @@ def main() -> int:
         res = ged0(*a, **k)
         ged_stats["calls"] += 1
         ged_stats["stopped"] += not res.exact
+        if args.ab_pair:  # the same call twice more, without the result cache, in turn first
+            from subta.scene.ged import pair_steps
+
+            kk = dict(k, cache=False)
+            out = {}
+            for on in ((True, False) if len(ab) % 2 == 0 else (False, True)):
+                pair_steps(on)
+                try:
+                    t2 = time.perf_counter()
+                    r = ged0(*a, **kk)
+                    out[on] = (time.perf_counter() - t2, r.exact)
+                finally:
+                    pair_steps(True)
+            ab.append((out[True][0], out[False][0], out[True][1], out[False][1]))
         return res
 
     planner_mod.GedPlanner.plan, planner_mod.ged = timed_plan, counted_ged
@@ -76,6 +97,8 @@ def main() -> int:
     cfg = ROOT / "configs" / "m3-large.yaml"
     header = ("task", "seed", "calls", "searched", "med_ms", "p99_ms", "max_ms", "search_med_ms", "search_p99_ms",
               "ged_calls", "budget_stops", "rtf")
+    if args.ab_pair:
+        header += ("ged_med_ms", "ged_p99_ms", "ged_stops", "nopair_med_ms", "nopair_p99_ms", "nopair_stops")
     rows = [header]
     print(" | ".join(header), flush=True)
     with tempfile.TemporaryDirectory() as tmp:
@@ -84,6 +107,7 @@ def main() -> int:
             sets = ["observers=[]", f"timeout_s={args.timeout}"]
             for seed in range(args.first_seed, args.first_seed + args.seeds):
                 calls.clear()
+                ab.clear()
                 ged_stats.update(calls=0, stopped=0)
                 rc = load_config(cfg, sets + args.set, {"task": name, "seed": seed, "output": f"{tmp}/{name}-{seed}"})
                 t0 = time.perf_counter()
@@ -95,6 +119,12 @@ def main() -> int:
                        f"{t.max():.1f}", f"{np.median(ts):.2f}" if len(ts) else "-",
                        f"{np.percentile(ts, 99):.2f}" if len(ts) else "-", str(ged_stats["calls"]),
                        str(ged_stats["stopped"]), f"{res.metrics['time_s'] / wall:.1f}x")
+                if args.ab_pair:
+                    on = np.array([x[0] for x in ab]) * 1e3
+                    off = np.array([x[1] for x in ab]) * 1e3
+                    row += ((f"{np.median(on):.2f}", f"{np.percentile(on, 99):.2f}", str(sum(not x[2] for x in ab)),
+                             f"{np.median(off):.2f}", f"{np.percentile(off, 99):.2f}", str(sum(not x[3] for x in ab)))
+                            if len(ab) else ("-",) * 6)
                 rows.append(row)
                 print(" | ".join(row), flush=True)
     print()

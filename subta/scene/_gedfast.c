@@ -27,6 +27,9 @@
  *   enumerate(l, edges, goal, lab_sav, n_lab, se, n_attr, consts, phi, value, limit)
  *       -> None | (finished, phi, value, visits): the plain enumeration alone, for up to ENUM_NODES
  *       connected nodes, from the Python solver's incumbent (ged.py, _Solver._enumerate_large)
+ *   max_matching(edges, max_states) -> None | weight: ged.py's _max_matching (the pair bound's
+ *       matching programme), on a list of (u, v, w) with 0 <= u, v < MAXN, each pair once;
+ *       OverflowError where its table is too small for a step (the caller falls back to Python)
  * consts = (full_n, full_e, part_n, node_del, node_ins, edge_del, edge_ins);
  * lab_sav / se: buffers of doubles, row-major n_lab x n_lab / n_attr x n_attr;
  * hint: a flat list [u0, v0, u1, v1, ...] (v = -2 for "deleted"), in the hint's order.
@@ -1041,8 +1044,144 @@ static PyObject *py_enumerate(PyObject *self, PyObject *args) {
     return Py_BuildValue("(ONdl)", done ? Py_True : Py_False, phi, S.val, S.expanded);
 }
 
+/* ---- _max_matching: the pair bound's matching programme ------------------------------------ */
+
+#define MM_HASH 16384 /* > 2 * (max states * (1 + degree)) for max_states <= 4096 */
+
+typedef struct {
+    unsigned long long key[MM_HASH];
+    double val[MM_HASH];
+    unsigned char used[MM_HASH];
+    int slots[MM_HASH];
+    int n;
+} mm_table;
+
+static void mm_clear(mm_table *t) {
+    for (int k = 0; k < t->n; k++) t->used[t->slots[k]] = 0;
+    t->n = 0;
+}
+
+/* keep the larger value per key (Python: if nxt.get(s, -1.0) < v: nxt[s] = v) */
+static int mm_put(mm_table *t, unsigned long long key, double v) {
+    unsigned long long h = key * 0x9E3779B97F4A7C15ULL;
+    int k = (int)(h >> 50) & (MM_HASH - 1);
+    while (t->used[k]) {
+        if (t->key[k] == key) {
+            if (t->val[k] < v) t->val[k] = v;
+            return 0;
+        }
+        k = (k + 1) & (MM_HASH - 1);
+    }
+    if (t->n >= MM_HASH / 2) return -1;
+    t->used[k] = 1;
+    t->key[k] = key;
+    t->val[k] = -1.0 < v ? v : -1.0;
+    t->slots[t->n++] = k;
+    return 0;
+}
+
+static PyObject *py_max_matching(PyObject *self, PyObject *args) {
+    PyObject *edges;
+    Py_ssize_t max_states;
+    if (!PyArg_ParseTuple(args, "O!n", &PyList_Type, &edges, &max_states)) return NULL;
+    if (max_states > 4096) max_states = 4096;
+    static double w[MAXN][MAXN];
+    static int nb[MAXN][MAXN], deg[MAXN], has[MAXN];
+    memset(deg, 0, sizeof deg);
+    memset(has, 0, sizeof has);
+    Py_ssize_t m = PyList_GET_SIZE(edges);
+    for (Py_ssize_t k = 0; k < m; k++) {
+        PyObject *e = PyList_GET_ITEM(edges, k);
+        long u, v;
+        double x;
+        if (!PyArg_ParseTuple(e, "lld", &u, &v, &x)) return NULL;
+        if (u < 0 || v < 0 || u >= MAXN || v >= MAXN || u == v) Py_RETURN_NONE;
+        w[u][v] = w[v][u] = x;
+        nb[u][deg[u]++] = (int)v;
+        nb[v][deg[v]++] = (int)u;
+        has[u] = has[v] = 1;
+    }
+    for (int u = 0; u < MAXN; u++) { /* neighbours in increasing order, as Python's sorted() */
+        for (int a = 1; a < deg[u]; a++) {
+            int x = nb[u][a], b = a - 1;
+            while (b >= 0 && nb[u][b] > x) { nb[u][b + 1] = nb[u][b]; b--; }
+            nb[u][b + 1] = x;
+        }
+    }
+    static mm_table ta, tb;
+    mm_table *cur = &ta, *nxt = &tb;
+    int seen[MAXN] = {0};
+    double total = 0.0;
+    for (int start = 0; start < MAXN; start++) {
+        if (!has[start] || seen[start]) continue;
+        int order[MAXN], pos[MAXN], last[MAXN], len = 0;
+        order[len++] = start;
+        seen[start] = 1;
+        for (int k = 0; k < len; k++)
+            for (int a = 0; a < deg[order[k]]; a++) {
+                int y = nb[order[k]][a];
+                if (!seen[y]) { seen[y] = 1; order[len++] = y; }
+            }
+        for (int i = 0; i < len; i++) pos[order[i]] = i;
+        for (int i = 0; i < len; i++) {
+            int x = order[i], mx = -1;
+            for (int a = 0; a < deg[x]; a++) if (pos[nb[x][a]] > mx) mx = pos[nb[x][a]];
+            last[i] = mx;
+        }
+        mm_clear(cur);
+        mm_put(cur, 0ULL, 0.0);
+        for (int i = 0; i < len; i++) {
+            int x = order[i];
+            unsigned long long bit = 1ULL << i, done = 0ULL;
+            mm_clear(nxt);
+            for (int k = 0; k < cur->n; k++) {
+                int sl = cur->slots[k];
+                unsigned long long st = cur->key[sl];
+                double val = cur->val[sl];
+                if (mm_put(nxt, last[i] > i ? (st | bit) : st, val) < 0) goto overflow;
+                for (int a = 0; a < deg[x]; a++) {
+                    int y = nb[x][a], j = pos[y];
+                    if (j >= i) continue;
+                    unsigned long long b = 1ULL << j;
+                    if (st & b)
+                        if (mm_put(nxt, st & ~b, val + w[x][y]) < 0) goto overflow;
+                }
+            }
+            for (int a = 0; a < deg[x]; a++) {
+                int j = pos[nb[x][a]];
+                if (j < i && last[j] == i) done |= 1ULL << j;
+            }
+            if (done) {
+                mm_table *t = cur; /* merge nxt into cur with the closed nodes dropped */
+                mm_clear(t);
+                for (int k = 0; k < nxt->n; k++) {
+                    int sl = nxt->slots[k];
+                    mm_put(t, nxt->key[sl] & ~done, nxt->val[sl]);
+                }
+                cur = t; /* nxt is scratch again */
+            } else {
+                mm_table *t = cur;
+                cur = nxt;
+                nxt = t;
+            }
+            if (cur->n > max_states) Py_RETURN_NONE;
+        }
+        double best = -1.0;
+        for (int k = 0; k < cur->n; k++) {
+            double v = cur->val[cur->slots[k]];
+            if (v > best) best = v;
+        }
+        total += best;
+    }
+    return PyFloat_FromDouble(total);
+overflow: /* more states before merging than the table holds: the caller runs the Python programme */
+    PyErr_SetString(PyExc_OverflowError, "max_matching: too many states");
+    return NULL;
+}
+
 static PyMethodDef methods[] = {
     {"enumerate", py_enumerate, METH_VARARGS, "The plain enumeration from a given incumbent (larger graphs)."},
+    {"max_matching", py_max_matching, METH_VARARGS, "The pair bound's matching programme; None past max_states."},
     {"goal", py_goal, METH_VARARGS, "A prepared goal's C form (l, edges) -> capsule, or None when too big."},
     {"solve_nx", py_solve_nx, METH_VARARGS, "Solve from a networkx graph's dicts; None when not for this path."},
     {"solve_prepared", py_solve_prepared, METH_VARARGS, "Solve from a PreparedGraph's lists; None when not for this path."},

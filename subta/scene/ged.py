@@ -107,6 +107,19 @@ def fast_path(enabled: bool | None = None) -> bool:
         _C = _C_BUILT if enabled else None
     return _C is not None
 
+_PAIR_STEPS = True
+
+
+def pair_steps(enabled: bool | None = None) -> bool:
+    """Whether graphs of more than 7 connected nodes get the pair bound and the local
+    improvement (docs/planner.md, "The pair bound"); ``enabled`` turns them on or off, for
+    same-run comparisons (``benchmarks/bench_ged.py --ab-pair``). Returns the state."""
+    global _PAIR_STEPS
+    if enabled is not None:
+        _PAIR_STEPS = bool(enabled)
+    return _PAIR_STEPS
+
+
 _EPS = 1e-9
 _FREE = -1  # not assigned yet
 _DEL = -2  # assigned to "deleted"
@@ -790,7 +803,8 @@ def _max_matching(gain: dict[int, dict[int, float]], max_states: int) -> float |
     """Weight of a maximum-weight matching of the graph ``gain`` (node -> {neighbour: weight > 0}),
     by dynamic programming over its nodes in breadth-first order: a state is the set of nodes
     seen, unmatched and with neighbours still to come (a bit mask), with its best weight so far.
-    None where a component needs more than ``max_states`` states (a dense graph)."""
+    None where a component needs more than ``max_states`` states (a dense graph). The C path's
+    ``max_matching`` is a port of it (same order, same states, same figure)."""
     total = 0.0
     seen: set[int] = set()
     for start in sorted(gain):
@@ -1357,17 +1371,17 @@ class _Solver:
             if ns > _SMALL_NODES:
                 # nothing beats an incumbent that meets the pair bound: the enumeration and the
                 # search would keep it (they replace an incumbent only by a better mapping)
-                cap = self.pair_bound()
+                cap = self.pair_bound() if _PAIR_STEPS else math.inf
                 cap = self._floor(cap) if cap < math.inf else cap
-                if cap > self.best_val + _EPS:
-                    self._improve()
                 if cap <= self.best_val + _EPS:
                     self.proved = True
                     return self.const - self.best_val, self.best_phi
-                before = self.best_val
                 done, visits = self._enumerate_large()
                 if not done:
-                    if self.best_val > before + _EPS:
+                    # the local improvement, not for a nearly embedded structure (a turned or moved
+                    # block): its incumbent is usually optimal already, and the proof search is
+                    # made for it
+                    if cap < math.inf and self._proof_order() is None:
                         self._improve()
                     if cap <= self.best_val + _EPS:
                         self.proved = True
@@ -1431,13 +1445,39 @@ class _Solver:
                             v += bs(p, q)
             return v
 
+        full_n, full_e = t.full_n, t.full_e
+
+        def short(u: int) -> bool:
+            """u's label or one of its bundles saves less than in full. A swap of two nodes that
+            are not short cannot gain (their part is already the most it can be), so only swaps
+            with a short node are tried: the same moves are taken as in a full scan."""
+            pu = phi[u]
+            if pu < 0 or ls[l1[u]][l2[pu]] < full_n - _EPS:
+                return True
+            row = bd2[pu]
+            for x, p in nb1[u]:
+                px = phi[x]
+                q = row.get(px) if px >= 0 else None
+                o, i = _BUNDLE_LIST[p]
+                if q is None or bs(p, q) < full_e * ((o > 0) + (i > 0)) - _EPS:
+                    return True
+            return False
+
+        bad = [short(u) for u in range(n1)]
+
+        def touched(*nodes: int) -> None:
+            for u in nodes:
+                bad[u] = short(u)
+                for x, _p in nb1[u]:
+                    bad[x] = short(x)
+
         gained = 0.0
         improved = True
         while improved:
             improved = False
             for a in range(n1):
                 for b in range(a + 1, n1):
-                    if phi[a] == phi[b]:
+                    if phi[a] == phi[b] or not (bad[a] or bad[b]):
                         continue
                     before = part(a, b)
                     phi[a], phi[b] = phi[b], phi[a]
@@ -1445,10 +1485,14 @@ class _Solver:
                     if d > _EPS:
                         gained += d
                         improved = True
+                        touched(a, b)
                     else:
                         phi[a], phi[b] = phi[b], phi[a]
-            free = [v for v in range(g2.n) if v not in set(phi)]
+            taken = set(phi)
+            free = [v for v in range(g2.n) if v not in taken]
             for a in range(n1):
+                if not bad[a]:
+                    continue
                 for k, w in enumerate(free):
                     before = part(a, a)
                     old = phi[a]
@@ -1458,6 +1502,9 @@ class _Solver:
                         gained += d
                         improved = True
                         free[k] = old if old >= 0 else -1
+                        touched(a)
+                        if not bad[a]:
+                            break
                     else:
                         phi[a] = old
                 free = [v for v in free if v >= 0]
@@ -1506,8 +1553,7 @@ class _Solver:
         pair_ids, one_ids, cap, n_pairs, memo = goal
         bs = t.bundle_sav
         base = 0.0
-        gain: dict[int, dict[int, float]] = {}
-        gains: list[float] = []
+        edges: list[tuple[int, int, float]] = []
         for u, lst in enumerate(g1.bundles()[0]):
             for v, p in lst:
                 if v < u:
@@ -1519,15 +1565,24 @@ class _Solver:
                 base += s[1]
                 d = s[0] - s[1]
                 if d > _EPS:
-                    gains.append(d)
-                    gain.setdefault(u, {})[v] = d
-                    gain.setdefault(v, {})[u] = d
-        if not gains or not cap:
+                    edges.append((u, v, d))
+        if not edges or not cap:
             return node + base
-        top = sum(sorted(gains, reverse=True)[:n_pairs])
+        top = sum(sorted((e[2] for e in edges), reverse=True)[:n_pairs])
         if cap > 1:
             return node + base + top
-        m = _max_matching(gain, self._PAIR_DP_STATES)
+        m = -1.0
+        if _C is not None and g1.n <= 64:
+            try:
+                m = _C.max_matching(edges, self._PAIR_DP_STATES)
+            except OverflowError:  # a step too big for its table: the same programme in Python
+                m = -1.0
+        if m is not None and m < 0:
+            gain: dict[int, dict[int, float]] = {}
+            for u, v, d in edges:
+                gain.setdefault(u, {})[v] = d
+                gain.setdefault(v, {})[u] = d
+            m = _max_matching(gain, self._PAIR_DP_STATES)
         return float("inf") if m is None else node + base + min(m, top)
 
     # --- a proof search for nearly embedded graphs ------------------------------------------------

@@ -101,17 +101,16 @@ def test_pair_bound_proves_loose_band_states_the_search_could_not():
             if kind == "partial+loose":
                 states.append(scene_graph(poses, task.size_m, GOAL_GRAPH_PARAMS))
     proved_now = proved_before = spent_now = spent_before = 0
-    improve, bound = _Solver._improve, _Solver.pair_bound
     for g1 in states:
         res = ged(g1, p2, cache=False, max_expansions=500)
         assert path_cost(g1, goal.graph, res.mapping, GedCosts()) == pytest.approx(res.distance)
         proved_now += res.exact
         spent_now += res.expanded
+        kernel.pair_steps(False)
         try:
-            _Solver._improve, _Solver.pair_bound = (lambda self: None), (lambda self: float("inf"))
             old = ged(g1, p2, cache=False, max_expansions=500)
         finally:
-            _Solver._improve, _Solver.pair_bound = improve, bound
+            kernel.pair_steps(True)
         proved_before += old.exact
         spent_before += old.expanded
         assert res.distance <= old.distance + 1e-9  # the incumbent only gets better
@@ -137,3 +136,42 @@ def test_proved_answers_equal_the_plain_search(seed, ci):
             kernel.fast_path(True)
         assert res.exact
         assert res.distance == pytest.approx(ref, abs=1e-9)
+
+
+@pytest.mark.skipif(kernel._C_BUILT is None, reason="the C extension is not built")
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 10**6), st.integers(1, 30), st.floats(0.05, 0.6), st.sampled_from((8, 64, 4096)))
+def test_matching_programme_in_c_equals_python(seed, n, p, max_states):
+    """The C port gives the same figure, and gives up (None) on the same graphs."""
+    rng = random.Random(seed)
+    g = nx.gnp_random_graph(n, p, seed=seed)
+    edges = [(u, v, rng.choice((0.25, 0.5, 1.0, 1.5, 3.5))) for u, v in g.edges]
+    gain: dict[int, dict[int, float]] = {}
+    for u, v, w in edges:
+        gain.setdefault(u, {})[v] = w
+        gain.setdefault(v, {})[u] = w
+    ref = _max_matching(gain, max_states)
+    try:
+        got = kernel._C_BUILT.max_matching(edges, max_states)
+    except OverflowError:  # a step past the C table: pair_bound runs the Python programme then
+        assert n > 12
+        return
+    assert got == ref
+
+
+@pytest.mark.skipif(kernel._C_BUILT is None, reason="the C extension is not built")
+def test_pair_bound_is_the_same_on_both_paths():
+    """Dense and sparse current graphs: the same bound with and without the C path (where the C
+    table overflows, the Python programme runs)."""
+    rng = random.Random(3)
+    for n1 in (6, 12, 30):
+        for p in (0.1, 0.5, 0.9):
+            g1, g2 = _random_graph(rng, n1, p, "c"), _random_graph(rng, 20, 0.2, "g")
+            vals = []
+            for fast in (True, False):
+                kernel.fast_path(fast)
+                try:
+                    vals.append(_Solver(prepare(g1), prepare(g2), GedCosts()).pair_bound())
+                finally:
+                    kernel.fast_path(True)
+            assert vals[0] == vals[1]
