@@ -1551,21 +1551,36 @@ class _Solver:
                 per_node.append(k)
             goal = g2.aux[key] = (sorted(pair_ids), sorted(one_ids), max(per_node, default=0), sum(per_node) // 2, {})
         pair_ids, one_ids, cap, n_pairs, memo = goal
+        # the current bundles straight from the edges (PreparedGraph.bundles costs more, and a
+        # call the bound settles never needs it): (lower node, higher node) -> (attr + 1 of the
+        # edge from the lower, of the edge from the higher)
+        bund: dict[tuple[int, int], list[int]] = {}
+        for (i, j), k in g1.edges.items():
+            if i < j:
+                x = bund.get((i, j))
+                if x is None:
+                    bund[(i, j)] = [k + 1, 0]
+                else:
+                    x[0] = k + 1
+            else:
+                x = bund.get((j, i))
+                if x is None:
+                    bund[(j, i)] = [0, k + 1]
+                else:
+                    x[1] = k + 1
         bs = t.bundle_sav
         base = 0.0
         edges: list[tuple[int, int, float]] = []
-        for u, lst in enumerate(g1.bundles()[0]):
-            for v, p in lst:
-                if v < u:
-                    continue
-                s = memo.get(p)
-                if s is None:
-                    s = memo[p] = (max((bs(p, q) for q in pair_ids), default=0.0),
-                                   max((bs(p, q) for q in one_ids), default=0.0))
-                base += s[1]
-                d = s[0] - s[1]
-                if d > _EPS:
-                    edges.append((u, v, d))
+        for (u, v), (o, i) in bund.items():
+            s = memo.get((o, i))
+            if s is None:
+                p = _bundle_id((o, i))
+                s = memo[(o, i)] = (max((bs(p, q) for q in pair_ids), default=0.0),
+                                    max((bs(p, q) for q in one_ids), default=0.0))
+            base += s[1]
+            d = s[0] - s[1]
+            if d > _EPS:
+                edges.append((u, v, d))
         if not edges or not cap:
             return node + base
         top = sum(sorted((e[2] for e in edges), reverse=True)[:n_pairs])
