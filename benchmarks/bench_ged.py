@@ -43,6 +43,18 @@ from subta_planning.states import CASE_TYPES, make_case  # noqa: E402
 TASKS = ("horse", "wall-12", "stack-20")
 
 
+def pair_lower_bound(g1, prepared, costs) -> float | str:
+    """The distance the pair bound guarantees (docs/planner.md), for --per-case; '-' where the
+    kernel does not use it (up to 7 connected blocks)."""
+    from subta.scene.ged import PreparedGraph, _Solver
+
+    s = _Solver(PreparedGraph(g1), prepared, costs)
+    if s.g1.structure()[1] <= 7:
+        return "-"
+    b = s.pair_bound()
+    return "-" if b == float("inf") else s.const - s._floor(b)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=20, help="cases per task and case type")
@@ -55,7 +67,8 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--cases", nargs="*", default=None,
                     help="only these case types (the states are drawn as in a full run, so they are the same)")
-    ap.add_argument("--per-case", action="store_true", help="also print each case's median time")
+    ap.add_argument("--per-case", action="store_true",
+                    help="also print each case's median time, distance and pair bound (the distance it guarantees)")
     ap.add_argument("--pure", action="store_true",
                     help="the kernel without its C path (subta/scene/_gedfast.c), as on a machine without a C compiler")
     ap.add_argument("--ab-pair", action="store_true",
@@ -110,7 +123,9 @@ def main() -> int:
                     off_not_exact += not res_off.exact
                 dt = float(np.median(calls))
                 if args.per_case:
-                    print(f"  {name} {kind} #{rep}: {1e3 * dt:.2f} ms, distance {res.distance}", flush=True)
+                    lb = pair_lower_bound(g1, prepared, costs)
+                    print(f"  {name} {kind} #{rep}: {1e3 * dt:.2f} ms, distance {res.distance}"
+                          f"{'' if res.exact else ' (not proved)'}, pair bound {lb}", flush=True)
                 t_ged.append(dt)
                 t_cold.append(calls[0])
                 not_exact += not res.exact
