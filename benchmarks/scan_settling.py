@@ -17,8 +17,11 @@ box symmetry of the anchor that fits the final poses best) three ways:
   differs from ``metrics.json`` by more than 0.1 mm / 0.01 deg).
 
 It also prints how far the anchor moved between that tick and the end (mean, degrees and
-mm). Means per task and over all tasks. Reads ``events.jsonl``, ``metrics.json`` and the
-tick log. Exit code 2 on a missing folder or a recording it cannot read.
+mm), and the final *tilt* of the block and of the anchor: the angle between the box axis
+nearest the vertical and the vertical. Every goal block sits level, so an orientation error
+well above the two tilts is a turn about the vertical (yaw). Means per task and over all
+tasks. Reads ``events.jsonl``, ``metrics.json`` and the tick log. Exit code 2 on a missing
+folder or a recording it cannot read.
 """
 
 from __future__ import annotations
@@ -47,6 +50,12 @@ from subta.tasks.library import TaskLibrary  # noqa: E402
 def _frame(anchor: Pose, sym: np.ndarray, node_pose: Pose) -> Pose:
     """World <- task frame when the anchor block sits at goal node pose ``node_pose``."""
     return anchor.compose(Pose.from_matrix(sym, np.zeros(3))).compose(node_pose.inverse())
+
+
+def _tilt_deg(p: Pose) -> float:
+    """Angle between the box axis nearest the vertical and the vertical, degrees."""
+    r = p.rotation
+    return float(np.degrees(np.arccos(min(1.0, max(abs(float(r[2, k])) for k in range(3))))))
 
 
 def _err(block: Pose, target: Pose) -> tuple[float, float]:
@@ -111,6 +120,7 @@ def scan_session(sess: Path, lib: TaskLibrary, after_ticks: int) -> tuple[str, l
             "block_only": _err(block_pose(final, name), t_then.compose(node)),
             "final": fin,
             "anchor_moved": (float(np.linalg.norm(a_end.p - a_then.p)), box_angle_deg(a_end, a_then)),
+            "tilt": (_tilt_deg(block_pose(final, name)), _tilt_deg(a_end)),
         })
     return m["task"], out
 
@@ -145,8 +155,8 @@ def main() -> int:
           "block only (block final, anchor then), final (the metric); the anchor's motion afterwards")
     print()
     print("| task | blocks | settled mm | settled deg | block only mm | block only deg | final mm | final deg "
-          "| anchor moved mm | anchor turned deg |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| anchor moved mm | anchor turned deg | block tilt deg | anchor tilt deg |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     every: list[dict] = []
     for task in sorted(per_task) + ["all"]:
         v = every if task == "all" else per_task[task]
@@ -160,7 +170,8 @@ def main() -> int:
 
         print(f"| {task} | {len(v)} | {mean('settled', 0, 1e3)} | {mean('settled', 1, 1)} | "
               f"{mean('block_only', 0, 1e3)} | {mean('block_only', 1, 1)} | {mean('final', 0, 1e3)} | "
-              f"{mean('final', 1, 1)} | {mean('anchor_moved', 0, 1e3)} | {mean('anchor_moved', 1, 1)} |")
+              f"{mean('final', 1, 1)} | {mean('anchor_moved', 0, 1e3)} | {mean('anchor_moved', 1, 1)} | "
+              f"{mean('tilt', 0, 1)} | {mean('tilt', 1, 1)} |")
     return 0
 
 

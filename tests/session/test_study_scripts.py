@@ -294,7 +294,8 @@ def test_scan_unwinds_counts_a_hand_made_turn_round_with_a_block_in_hand(tmp_pat
 
 def test_scan_settling_splits_a_hand_made_error_into_the_blocks_and_the_anchors_share(tmp_path):
     """An arch whose anchor leg turns 2 deg about the vertical after the other leg was let go on
-    its spot: settled and block-only errors are zero, the final error is all the anchor's turn.
+    its spot: settled and block-only errors are zero, the final error is all the anchor's turn,
+    and neither block is tilted.
     A recorded error the scan cannot reproduce, and a missing folder, exit with code 2."""
     import json
     import math
@@ -332,8 +333,9 @@ def test_scan_settling_splits_a_hand_made_error_into_the_blocks_and_the_anchors_
     r = _run("scan_settling.py", str(tmp_path / "study"))
     assert r.returncode == 0, r.stderr
     [row] = [[c.strip() for c in line.split("|")[1:-1]] for line in r.stdout.splitlines() if line.startswith("| arch")]
-    # blocks | settled mm, deg | block only mm, deg | final mm, deg | anchor moved mm, turned deg
-    assert row[1:] == ["1", "0.0", "0.00", "0.0", "0.00", f"{want_mm:.1f}", "2.00", "0.0", "2.00"]
+    # blocks | settled mm, deg | block only mm, deg | final mm, deg | anchor moved mm, turned deg |
+    # block tilt, anchor tilt (a turn about the vertical tilts neither)
+    assert row[1:] == ["1", "0.0", "0.00", "0.0", "0.00", f"{want_mm:.1f}", "2.00", "0.0", "2.00", "0.00", "0.00"]
     metrics["per_block"][1]["ori_err_deg"] = 1.0
     (sess / "metrics.json").write_text(json.dumps(metrics))
     r = _run("scan_settling.py", str(tmp_path / "study"))
