@@ -1427,9 +1427,9 @@ class _Solver:
         phi = list(self.best_phi)
         n1 = g1.n
 
-        def part(a: int, b: int) -> float:  # value of a's and b's labels and bundles
+        def part(a: int, b: int) -> float:  # value of a's and b's labels and bundles (a's alone if a == b)
             v = 0.0
-            for u in (a, b):
+            for u in ((a,) if a == b else (a, b)):
                 pu = phi[u]
                 if pu < 0:
                     continue
