@@ -1046,7 +1046,7 @@ static PyObject *py_enumerate(PyObject *self, PyObject *args) {
 
 /* ---- _max_matching: the pair bound's matching programme ------------------------------------ */
 
-#define MM_HASH 16384 /* > 2 * (max states * (1 + degree)) for max_states <= 4096 */
+#define MM_HASH 16384 /* a step with more states than half of this raises OverflowError (Python runs it then) */
 
 typedef struct {
     unsigned long long key[MM_HASH];
@@ -1084,7 +1084,6 @@ static PyObject *py_max_matching(PyObject *self, PyObject *args) {
     PyObject *edges;
     Py_ssize_t max_states;
     if (!PyArg_ParseTuple(args, "O!n", &PyList_Type, &edges, &max_states)) return NULL;
-    if (max_states > 4096) max_states = 4096;
     static double w[MAXN][MAXN];
     static int nb[MAXN][MAXN], deg[MAXN], has[MAXN];
     memset(deg, 0, sizeof deg);
