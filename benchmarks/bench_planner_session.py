@@ -50,6 +50,7 @@ def main() -> int:
     from subta.config.loader import load_config
     from subta.errors import UserError
     from subta.plugins.manager import get_manager
+    from subta.scene.ged import pair_steps
     from subta.session.runner import run_session
     from subta.tasks.library import TaskLibrary
 
@@ -72,8 +73,6 @@ def main() -> int:
         ged_stats["calls"] += 1
         ged_stats["stopped"] += not res.exact
         if args.ab_pair:  # the same call twice more, without the result cache, in turn first
-            from subta.scene.ged import pair_steps
-
             kk = dict(k, cache=False)
             out = {}
             for on in ((True, False) if len(ab) % 2 == 0 else (False, True)):

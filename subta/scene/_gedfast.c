@@ -972,14 +972,21 @@ static PyObject *py_solve_nx(PyObject *self, PyObject *args) {
     return Py_BuildValue("(dNlNN)", distance_of(&S), phi, S.expanded, names, packed);
 }
 
+/* The goal from its capsule and the current graph from a PreparedGraph's lists: -1 with a Python
+ * error set, 1 where the graph is not for this path (graph_from_prepared), 0 when both are read. */
+static int goal_and_graph(PyObject *cap, PyObject *l, PyObject *edges, Goal **G, Graph *g) {
+    *G = (Goal *)PyCapsule_GetPointer(cap, "subta.ged.goal");
+    if (!*G) return -1;
+    return graph_from_prepared(l, edges, g);
+}
+
 static PyObject *py_solve_prepared(PyObject *self, PyObject *args) {
     PyObject *l, *edges, *cap, *ls, *se, *consts, *hint;
     int n_lab, n_attr;
     if (!PyArg_ParseTuple(args, "OOOOiOiOO", &l, &edges, &cap, &ls, &n_lab, &se, &n_attr, &consts, &hint)) return NULL;
-    Goal *G = (Goal *)PyCapsule_GetPointer(cap, "subta.ged.goal");
-    if (!G) return NULL;
+    Goal *G;
     Graph g;
-    int r = graph_from_prepared(l, edges, &g);
+    int r = goal_and_graph(cap, l, edges, &G, &g);
     if (r < 0) return NULL;
     if (r > 0) Py_RETURN_NONE;
     int hu[MAXN], hv[MAXN], nh = 0;
@@ -1015,10 +1022,9 @@ static PyObject *py_enumerate(PyObject *self, PyObject *args) {
     long limit;
     if (!PyArg_ParseTuple(args, "OOOOiOiOOdl", &l, &edges, &cap, &ls, &n_lab, &se, &n_attr, &consts, &phi0, &val0, &limit))
         return NULL;
-    Goal *G = (Goal *)PyCapsule_GetPointer(cap, "subta.ged.goal");
-    if (!G) return NULL;
+    Goal *G;
     Graph g;
-    int r = graph_from_prepared(l, edges, &g);
+    int r = goal_and_graph(cap, l, edges, &G, &g);
     if (r < 0) return NULL;
     if (r > 0) Py_RETURN_NONE;
     if (!PyList_Check(phi0) || PyList_GET_SIZE(phi0) != g.n) { PyErr_SetString(PyExc_ValueError, "phi: one entry per node"); return NULL; }

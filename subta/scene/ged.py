@@ -359,7 +359,7 @@ class PreparedGraph:
     embedding indices) is computed on first use and kept, so a prepared goal pays for it once.
     """
 
-    __slots__ = ("graph", "names", "l", "out", "inn", "edges", "n", "n_edges", "_key", "_nb", "_struct", "_goal",
+    __slots__ = ("graph", "names", "l", "out", "inn", "edges", "n", "n_edges", "_key", "_pairs", "_nb", "_struct", "_goal",
                  "aux")
 
     def __init__(self, g: nx.DiGraph):
@@ -397,7 +397,7 @@ class PreparedGraph:
                 inn[j].append((i, k))
         self.out, self.inn, self.edges = out, inn, edges
         self.n_edges = len(edges)
-        self._key = self._nb = self._struct = self._goal = None
+        self._key = self._pairs = self._nb = self._struct = self._goal = None
         self.aux: dict = {}
 
     @property
@@ -418,23 +418,28 @@ class PreparedGraph:
             self._key = (tuple(self.names), tuple(self.l), tuple(sorted(self.edges.items())))
         return self._key
 
+    def pair_bundles(self) -> dict[tuple[int, int], tuple[int, int]]:
+        """Every pair of linked nodes (i < j), in the order the edges first link them: (attr id + 1
+        of the edge i -> j, of the edge j -> i), 0 where there is none."""
+        if self._pairs is None:
+            d: dict[tuple[int, int], list[int]] = {}
+            for (i, j), k in self.edges.items():
+                key, side = ((i, j), 0) if i < j else ((j, i), 1)
+                x = d.get(key)
+                if x is None:
+                    x = d[key] = [0, 0]
+                x[side] = k + 1
+            self._pairs = {key: (o, i) for key, (o, i) in d.items()}
+        return self._pairs
+
     def bundles(self) -> tuple[list[list[tuple[int, int]]], list[tuple]]:
         """Per node: [(neighbour, bundle id)] (one entry per neighbour, both directions in one
         bundle) and its star key (the sorted bundle ids)."""
         if self._nb is None:
-            d: list[dict[int, list[int]]] = [{} for _ in range(self.n)]
-            for (i, j), k in self.edges.items():
-                x = d[i].get(j)
-                if x is None:
-                    d[i][j] = [k + 1, 0]
-                else:
-                    x[0] = k + 1
-                y = d[j].get(i)
-                if y is None:
-                    d[j][i] = [0, k + 1]
-                else:
-                    y[1] = k + 1
-            nb = [[(j, _bundle_id((o, i))) for j, (o, i) in di.items()] for di in d]
+            nb: list[list[tuple[int, int]]] = [[] for _ in range(self.n)]
+            for (i, j), (o, r) in self.pair_bundles().items():
+                nb[i].append((j, _bundle_id((o, r))))
+                nb[j].append((i, _bundle_id((r, o))))
             self._nb = (nb, [tuple(sorted(b for _j, b in lst)) for lst in nb])
         return self._nb
 
@@ -853,6 +858,14 @@ def _max_matching(gain: dict[int, dict[int, float]], max_states: int) -> float |
             states = nxt
         total += max(states.values())
     return total
+
+
+def _goal_bundle_index(g2: PreparedGraph) -> list[dict[int, int]]:
+    """Per goal node v: {neighbour w: bundle id from v towards w}, kept on the goal."""
+    bd2 = g2.aux.get("bd")
+    if bd2 is None:
+        bd2 = g2.aux["bd"] = [dict(lst) for lst in g2.bundles()[0]]
+    return bd2
 
 
 def _by_gain(x: tuple[float, int]) -> tuple[float, int]:
@@ -1381,7 +1394,7 @@ class _Solver:
                     # the local improvement, not for a nearly embedded structure (a turned or moved
                     # block): its incumbent is usually optimal already, and the proof search is
                     # made for it
-                    if cap < math.inf and self._proof_order() is None:
+                    if _PAIR_STEPS and self._proof_order() is None:
                         self._improve()
                     if cap <= self.best_val + _EPS:
                         self.proved = True
@@ -1420,9 +1433,7 @@ class _Solver:
         that, so the pair bound can then prove the result. Deterministic (a fixed scan order)."""
         g1, g2, t = self.g1, self.g2, self.t
         nb1 = g1.bundles()[0]
-        bd2 = g2.aux.get("bd")
-        if bd2 is None:
-            bd2 = g2.aux["bd"] = [dict(lst) for lst in g2.bundles()[0]]
+        bd2 = _goal_bundle_index(g2)
         ls, l1, l2, bs = t.lab_sav, g1.l, g2.l, t.bundle_sav
         phi = list(self.best_phi)
         n1 = g1.n
@@ -1533,7 +1544,6 @@ class _Solver:
     def pair_bound(self) -> float:
         """Upper bound on the value (savings) of every mapping; inf where it is not computed."""
         g1, g2, t = self.g1, self.g2, self.t
-        node = _isolated_solve(sorted(g1.l), sorted(g2.l), t.lab_sav, t.full_n, t.iso_memo)[0]
         key = ("pairs", self.costs)
         goal = g2.aux.get(key)
         if goal is None:
@@ -1549,29 +1559,14 @@ class _Solver:
                     else:
                         one_ids.add(q)
                 per_node.append(k)
-            goal = g2.aux[key] = (sorted(pair_ids), sorted(one_ids), max(per_node, default=0), sum(per_node) // 2, {})
-        pair_ids, one_ids, cap, n_pairs, memo = goal
-        # the current bundles straight from the edges (PreparedGraph.bundles costs more, and a
-        # call the bound settles never needs it): (lower node, higher node) -> (attr + 1 of the
-        # edge from the lower, of the edge from the higher)
-        bund: dict[tuple[int, int], list[int]] = {}
-        for (i, j), k in g1.edges.items():
-            if i < j:
-                x = bund.get((i, j))
-                if x is None:
-                    bund[(i, j)] = [k + 1, 0]
-                else:
-                    x[0] = k + 1
-            else:
-                x = bund.get((j, i))
-                if x is None:
-                    bund[(j, i)] = [0, k + 1]
-                else:
-                    x[1] = k + 1
+            goal = g2.aux[key] = (sorted(pair_ids), sorted(one_ids), max(per_node, default=0), sum(per_node) // 2, {},
+                                  sorted(g2.l))
+        pair_ids, one_ids, cap, n_pairs, memo, labs2 = goal
+        node = _isolated_solve(sorted(g1.l), labs2, t.lab_sav, t.full_n, t.iso_memo)[0]
         bs = t.bundle_sav
         base = 0.0
         edges: list[tuple[int, int, float]] = []
-        for (u, v), (o, i) in bund.items():
+        for (u, v), (o, i) in g1.pair_bundles().items():
             s = memo.get((o, i))
             if s is None:
                 p = _bundle_id((o, i))
@@ -1870,9 +1865,7 @@ class _Solver:
         self.vec = vec
         self.nsav = t.lab_np[np.ix_(g1.l, g2.l)]
         self.order = g1.structure()[0] if order is None else order
-        bd2 = g2.aux.get("bd")
-        if bd2 is None:
-            bd2 = g2.aux["bd"] = [dict(lst) for lst in nb2]
+        bd2 = _goal_bundle_index(g2)
         self.bd2 = bd2
         self.sym_prev = _component_symmetry(g1)
         self.root_bound = float("inf")
