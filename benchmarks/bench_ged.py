@@ -1,7 +1,7 @@
 """Benchmark: the exact GED kernel (subta.scene.ged) against networkx.graph_edit_distance.
 
     .venv/bin/python benchmarks/bench_ged.py [--reps 20] [--nx-reps 5] [--nx-timeout 2] [--repeat 5] [--seed 0]
-        [--tasks stack-20] [--cases misplaced] [--per-case] [--pure]
+        [--tasks stack-20] [--cases misplaced] [--per-case] [--pure] [--budget N] [--enum-visits N]
 
 Per task size (horse: 5, wall-12: 12, stack-20: 20 blocks) and case type (states derived
 from the goal, see plugins/subta_planning/states.py) it prints the kernel's median, p99
@@ -67,6 +67,9 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--cases", nargs="*", default=None,
                     help="only these case types (the states are drawn as in a full run, so they are the same)")
+    ap.add_argument("--enum-visits", type=int, default=None,
+                    help="visit budget of the C path's enumeration before the search (ged's enumeration_visits; "
+                    "default: the kernel's)")
     ap.add_argument("--per-case", action="store_true",
                     help="also print each case's median time, distance and pair bound (the distance it guarantees)")
     ap.add_argument("--pure", action="store_true",
@@ -80,6 +83,8 @@ def main() -> int:
     print(f"GED kernel: {'C path' if fast_path() else 'pure Python'}", flush=True)
     if args.repeat < 1:
         ap.error("--repeat must be at least 1")
+    if args.enum_visits is not None and args.enum_visits < 0:
+        ap.error("--enum-visits must be at least 0")
     # the first search of a process imports scipy's assignment solver (0.5-0.8 s); the planner
     # does that when it is given a task of SEARCH_MIN_NODES or more blocks, so it is not timed here
     warm_up()
@@ -104,13 +109,15 @@ def main() -> int:
                 calls, off = [], []
                 for _ in range(args.repeat):
                     t0 = time.perf_counter()
-                    res = ged(g1, prepared, costs, cache=False, max_expansions=args.budget)
+                    res = ged(g1, prepared, costs, cache=False, max_expansions=args.budget,
+                              enumeration_visits=args.enum_visits)
                     calls.append(time.perf_counter() - t0)
                     if args.ab_pair:
                         pair_steps(False)
                         try:
                             t0 = time.perf_counter()
-                            res_off = ged(g1, prepared, costs, cache=False, max_expansions=args.budget)
+                            res_off = ged(g1, prepared, costs, cache=False, max_expansions=args.budget,
+                                          enumeration_visits=args.enum_visits)
                             off.append(time.perf_counter() - t0)
                         finally:
                             pair_steps(True)

@@ -14,7 +14,13 @@ call (all calls, and the calls that searched), the GED calls the search budget s
 write to a temporary folder. ``--ab-pair`` runs every GED call twice more without the result
 cache, with and without the pair bound and the local improvement, in turn first (their results
 unused, so the session is the normal one), and prints both versions' median and p99 per call and
-budget stops (the real-time factor then includes those calls).
+budget stops (the real-time factor then includes those calls). ``--ab-budget EXPANSIONS:VISITS``
+likewise runs every GED call once more, uncached, with that search budget and enumeration visit
+budget (``planner.large_task_max_expansions`` and ``planner.large_task_enumeration_visits``; on
+the calls that run with a budget, which are those of large goals by default) and prints its
+median and p99 time per call beside the same calls run uncached as the session runs them, and
+how many of its distances came out higher or lower (its result is not used, so the session is
+the normal one).
 """
 
 from __future__ import annotations
@@ -42,7 +48,20 @@ def main() -> int:
     ap.add_argument("--ab-pair", action="store_true",
                     help="also run every GED call again without the pair bound and local improvement "
                     "(docs/planner.md; its result is not used) and print both calls' times")
+    ap.add_argument("--ab-budget", default=None, metavar="EXPANSIONS:VISITS",
+                    help="also run every GED call with this search budget and enumeration visit budget "
+                    "(uncached; its result is not used) and compare time and distance")
     args = ap.parse_args()
+    alt: tuple[int, int] | None = None
+    if args.ab_budget is not None:
+        try:
+            e_s, v_s = args.ab_budget.split(":")
+            alt = (int(e_s), int(v_s))
+            if alt[0] < 1 or alt[1] < 0:
+                raise ValueError
+        except ValueError:
+            ap.error(f"--ab-budget: expected EXPANSIONS:VISITS (integers, expansions >= 1, visits >= 0), "
+                     f"got {args.ab_budget!r}")
     if args.seeds < 1 or args.timeout <= 0:
         ap.error("--seeds must be at least 1 and --timeout above 0")
 
@@ -59,6 +78,7 @@ def main() -> int:
     calls: list[tuple[float, bool]] = []  # (seconds, searched)
     ged_stats = {"calls": 0, "stopped": 0}
     ab: list[tuple[float, float, bool, bool]] = []  # (s with, s without, exact with, exact without)
+    abb: list[tuple[float, float, float, float]] = []  # (s as run, s alternative, distance as run, distance alt.)
     plan0, ged0 = planner_mod.GedPlanner.plan, planner_mod.ged
 
     def timed_plan(self, world):
@@ -84,6 +104,17 @@ def main() -> int:
                 finally:
                     pair_steps(True)
             ab.append((out[True][0], out[False][0], out[True][1], out[False][1]))
+        if alt is not None:  # as run and with the alternative budgets, both uncached, in turn first
+            large = k.get("max_expansions") is not None
+            variants = {"run": dict(k, cache=False),
+                        "alt": dict(k, cache=False, max_expansions=alt[0], enumeration_visits=alt[1]) if large
+                        else dict(k, cache=False)}
+            got = {}
+            for name in (("run", "alt") if len(abb) % 2 == 0 else ("alt", "run")):
+                t2 = time.perf_counter()
+                r = ged0(*a, **variants[name])
+                got[name] = (time.perf_counter() - t2, r.distance)
+            abb.append((got["run"][0], got["alt"][0], got["run"][1], got["alt"][1]))
         return res
 
     planner_mod.GedPlanner.plan, planner_mod.ged = timed_plan, counted_ged
@@ -98,6 +129,8 @@ def main() -> int:
               "ged_calls", "budget_stops", "rtf")
     if args.ab_pair:
         header += ("ged_med_ms", "ged_p99_ms", "ged_stops", "nopair_med_ms", "nopair_p99_ms", "nopair_stops")
+    if alt is not None:
+        header += ("run_med_ms", "run_p99_ms", "alt_med_ms", "alt_p99_ms", "alt_higher", "alt_lower", "alt_mean_diff")
     rows = [header]
     print(" | ".join(header), flush=True)
     with tempfile.TemporaryDirectory() as tmp:
@@ -107,6 +140,7 @@ def main() -> int:
             for seed in range(args.first_seed, args.first_seed + args.seeds):
                 calls.clear()
                 ab.clear()
+                abb.clear()
                 ged_stats.update(calls=0, stopped=0)
                 rc = load_config(cfg, sets + args.set, {"task": name, "seed": seed, "output": f"{tmp}/{name}-{seed}"})
                 t0 = time.perf_counter()
@@ -124,6 +158,16 @@ def main() -> int:
                     row += ((f"{np.median(on):.2f}", f"{np.percentile(on, 99):.2f}", str(sum(not x[2] for x in ab)),
                              f"{np.median(off):.2f}", f"{np.percentile(off, 99):.2f}", str(sum(not x[3] for x in ab)))
                             if len(ab) else ("-",) * 6)
+                if alt is not None:
+                    if abb:
+                        tr = np.array([x[0] for x in abb]) * 1e3
+                        ta = np.array([x[1] for x in abb]) * 1e3
+                        dd = np.array([x[3] - x[2] for x in abb])
+                        row += (f"{np.median(tr):.2f}", f"{np.percentile(tr, 99):.2f}", f"{np.median(ta):.2f}",
+                                f"{np.percentile(ta, 99):.2f}", str(int((dd > 1e-9).sum())), str(int((dd < -1e-9).sum())),
+                                f"{dd.mean():+.3f}")
+                    else:
+                        row += ("-",) * 7
                 rows.append(row)
                 print(" | ".join(row), flush=True)
     print()

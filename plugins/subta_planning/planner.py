@@ -59,6 +59,11 @@ class GedPlannerParams(BaseModel):
         500, ge=1, description="Search budget per goal of a large task (a planning call stops there with the best "
         "mapping found, and the plan's `exact` is false; some 50 ms at 20 blocks). None: exact, which at 20 blocks "
         "can take minutes a call (docs/planner.md).")
+    large_task_enumeration_visits: int | None = Field(
+        None, ge=0, description="Visit budget of the GED kernel's plain enumeration (C path) that runs before the "
+        "search in a large task's planning call; None: the kernel's default (60 000, some 8-10 ms at 20 blocks); 0: "
+        "not run. With large_task_max_expansions it sets how long a call may take: 50 and 10000 keep a 20-block call "
+        "under about 10 ms, with a somewhat higher distance on some calls (docs/planner.md, 'Planning latency').")
     reread_max_nodes: int = Field(
         6, ge=0, description="Identical blocks make some structures readable in several ways at the same edit cost "
         "(two blocks at right angles are a handle and its crossbar, or a crossbar and its prong): with at most this "
@@ -301,7 +306,8 @@ def plan_scene(cur_graph, cur_poses: dict[str, Pose], all_poses: dict[str, Pose]
             budget = params.max_expansions
             if budget is None and prepared.n >= params.large_task_blocks:
                 budget = params.large_task_max_expansions
-            res = ged(p1, prepared, params.costs, hint=hint, max_expansions=budget)
+            visits = params.large_task_enumeration_visits if prepared.n >= params.large_task_blocks else None
+            res = ged(p1, prepared, params.costs, hint=hint, max_expansions=budget, enumeration_visits=visits)
             p = probs.get(task_name, 1.0) if probs else 1.0
             score = res.distance + params.intention_weight * (1.0 - p)
             if best is None or score < best[0] - 1e-9:

@@ -926,9 +926,11 @@ def _component_symmetry(g: PreparedGraph, max_size: int = 5) -> dict[int, int]:
 
 
 class _Solver:
-    def __init__(self, g1: PreparedGraph, g2: PreparedGraph, costs: GedCosts, max_expansions: int | None = None):
+    def __init__(self, g1: PreparedGraph, g2: PreparedGraph, costs: GedCosts, max_expansions: int | None = None,
+                 enumeration_visits: int | None = None):
         self.g1, self.g2, self.costs = g1, g2, costs
         self.limit = max_expansions
+        self.enum_visits = _ENUM_VISITS if enumeration_visits is None else int(enumeration_visits)
         self.aborted = False
         t = self.t = _tables(costs)
         self.full_n, self.full_e = t.full_n, t.full_e
@@ -1412,17 +1414,17 @@ class _Solver:
         connected nodes, in C, with a budget of _ENUM_VISITS visits, from the incumbent. Its
         incumbent is kept. Returns (finished, visits): not finished, the search goes on from that
         incumbent; (False, 0) where it did not run (no C path, too big)."""
-        if _C is None or self.g1.structure()[1] > _ENUM_NODES:
+        if _C is None or self.g1.structure()[1] > _ENUM_NODES or self.enum_visits <= 0:
             return False, 0
         args = _c_args(self.g2, self.costs)
         r = None if args is None else _C.enumerate(self.g1.l, self.g1.edges, *args, list(self.best_phi),
-                                                   self.best_val, _ENUM_VISITS)
+                                                   self.best_val, self.enum_visits)
         if r is None:
             return False, 0
         done, phi, val, visits = r
         if val > self.best_val + _EPS:
             self.best_phi, self.best_val = phi, val
-        return done, min(visits, _ENUM_VISITS)
+        return done, min(visits, self.enum_visits)
 
     # --- local improvement of the incumbent ----------------------------------------------------------
 
@@ -2286,7 +2288,7 @@ def _edit_path(p1: PreparedGraph, p2: PreparedGraph, phi: list[int], costs: GedC
 
 def ged(current: nx.DiGraph | PreparedGraph, goal: nx.DiGraph | PreparedGraph, costs: GedCosts | None = None,
         *, hint: Mapping[Hashable, Hashable | None] | None = None, cache: bool = True,
-        max_expansions: int | None = None) -> GedResult:
+        max_expansions: int | None = None, enumeration_visits: int | None = None) -> GedResult:
     """Exact graph edit distance from ``current`` to ``goal`` with its optimal mapping and edit path.
 
     ``hint``: a mapping (current node -> goal node or None), e.g. the previous call's,
@@ -2295,7 +2297,13 @@ def ged(current: nx.DiGraph | PreparedGraph, goal: nx.DiGraph | PreparedGraph, c
     ``max_expansions``: optional search budget; None (default) always gives the exact
     distance. With a budget the best mapping found is returned and ``exact`` says
     whether it was proven optimal.
+    ``enumeration_visits``: the visit budget of the C path's plain enumeration that runs before
+    the search on 8-24 connected blocks (None: ``_ENUM_VISITS``, 60 000, some 8-10 ms at 20
+    blocks; 0: not run). It changes only speed, and, with ``max_expansions`` set, which mapping
+    the budget stops at; without a budget the distance stays exact.
     """
+    if enumeration_visits is not None and (isinstance(enumeration_visits, bool) or int(enumeration_visits) < 0):
+        raise ValueError(f"enumeration_visits must be None or >= 0, not {enumeration_visits!r}")
     costs = costs or _DEFAULT_COSTS
     p2 = goal if isinstance(goal, PreparedGraph) else PreparedGraph(goal)
     fast = _C
@@ -2331,7 +2339,7 @@ def ged(current: nx.DiGraph | PreparedGraph, goal: nx.DiGraph | PreparedGraph, c
                 if key is not None:
                     _remember(key, dist, r[1])
                 return GedResult._lazy(dist, p1, p2, r[1], costs, r[2], True)
-    solver = _Solver(p1, p2, costs, max_expansions)
+    solver = _Solver(p1, p2, costs, max_expansions, enumeration_visits)
     dist, phi = solver.solve(ihint)
     dist = float(round(dist, 12))
     exact = not solver.aborted

@@ -175,3 +175,38 @@ def test_pair_bound_is_the_same_on_both_paths():
                 finally:
                     kernel.fast_path(True)
             assert vals[0] == vals[1]
+
+
+def test_enumeration_visits_changes_speed_not_exactness():
+    """``ged(enumeration_visits=...)``: without a search budget the distance stays exact whatever the
+    enumeration's visits (wall-12 states with loose blocks, against the plain branch and bound);
+    with a budget every answer costs what it says and is never below a proved optimum; a
+    negative or boolean value is refused."""
+    task = LIB.get("wall-12")
+    goal = task.goals[0]
+    p2 = prepare(goal.graph)
+    rng = random.Random(5)
+    for _ in range(4):
+        g1 = scene_graph(with_loose_rest(goal.poses, rng, rng.randint(5, 9)), task.size_m, GOAL_GRAPH_PARAMS)
+        ref = _search_only(g1, goal.graph, GedCosts())
+        for visits in (0, 1, 500, None):
+            res = ged(g1, p2, cache=False, enumeration_visits=visits)
+            assert res.exact and res.distance == pytest.approx(ref, abs=1e-9)
+    task = LIB.get("stack-20")
+    goal = task.goals[0]
+    p2 = prepare(goal.graph)
+    rng = random.Random(1)
+    stopped = 0
+    for _ in range(6):
+        g1 = scene_graph(with_loose_rest(goal.poses, rng, rng.randint(0, 6)), task.size_m, GOAL_GRAPH_PARAMS)
+        full = ged(g1, p2, cache=False, max_expansions=500)
+        for visits in (0, 2000):
+            res = ged(g1, p2, cache=False, max_expansions=20, enumeration_visits=visits)
+            assert path_cost(g1, goal.graph, res.mapping, GedCosts()) == pytest.approx(res.distance)
+            if full.exact:
+                assert res.distance >= full.distance - 1e-9
+            stopped += not res.exact
+    assert stopped > 0  # the small budgets did stop some searches: the checks above saw budget-stopped answers
+    for bad in (-1, True):
+        with pytest.raises(ValueError, match="enumeration_visits"):
+            ged(g1, p2, cache=False, enumeration_visits=bad)

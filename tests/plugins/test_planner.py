@@ -359,7 +359,7 @@ def test_a_large_task_gets_the_search_budget_and_says_its_plan_is_not_exact():
     seen = []
 
     def spy(*a, **k):
-        seen.append(k.get("max_expansions"))
+        seen.append((k.get("max_expansions"), k.get("enumeration_visits")))
         return ged0(*a, **k)
 
     ged0 = mod.ged
@@ -368,13 +368,16 @@ def test_a_large_task_gets_the_search_budget_and_says_its_plan_is_not_exact():
     try:
         mod.ged = spy
         for prm in (GedPlannerParams(), GedPlannerParams(large_task_blocks=3, large_task_max_expansions=7),
-                    GedPlannerParams(max_expansions=9)):
+                    GedPlannerParams(max_expansions=9),
+                    GedPlannerParams(large_task_blocks=3, large_task_max_expansions=7, large_task_enumeration_visits=0),
+                    GedPlannerParams(large_task_enumeration_visits=0)):
             q = GedPlanner(prm)
             q.reset(SessionContext(task=LIB.get("arch"), mode="m3", seed=0, rate_hz=20.0, retarget=None))
             q.plan(world(loose))
     finally:
         mod.ged = ged0
-    assert seen == [None, 7, 9]
+    # the enumeration's visit budget too goes only to large goals (None: the kernel's default)
+    assert seen == [(None, None), (7, None), (9, None), (7, 0), (None, None)]
 
 
 def test_the_large_task_config_runs_a_12_block_session(tmp_path):
