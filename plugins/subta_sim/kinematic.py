@@ -36,6 +36,7 @@ more successful than with ``pybullet``.
 from __future__ import annotations
 
 import math
+import os
 from typing import Any
 
 import numpy as np
@@ -48,7 +49,7 @@ from subta_sim.limits import limit_ee_target
 from subta_sim.limits import solve as _solve
 from subta_sim.params import PybulletParams
 
-__all__ = ["KinematicRobot", "KinematicParams", "panda_fk", "PANDA_LIMITS"]
+__all__ = ["KinematicRobot", "KinematicParams", "fk_floats", "panda_fk", "panda_dls", "PANDA_LIMITS", "native"]
 
 _PB = PybulletParams.model_fields
 
@@ -137,6 +138,26 @@ def _rot_z(a: float) -> np.ndarray:
 _ORIGINS_F = tuple((*xyz, tuple(float(v) for v in _rpy_matrix(*rpy).ravel())) for xyz, rpy in _CHAIN)
 
 
+try:  # the C port of _fk_floats and of KinematicRobot._ik's loop (plugins/subta_sim/_pandakin.c)
+    from subta_sim import _pandakin as _PK_BUILT
+except ImportError:  # pragma: no cover - built without a C compiler
+    _PK_BUILT = None
+else:
+    _PK_BUILT.set_chain([(o[0], o[1], o[2], *o[3]) for o in _ORIGINS_F], _TOOL_XYZ[2], _TOOL_YAW)
+_PK = None if os.environ.get("SUBTA_KIN_PURE") == "1" else _PK_BUILT
+
+
+def native(enabled: bool | None = None) -> bool:
+    """Whether the Panda kinematics runs in C (``subta_sim._pandakin``); ``native(False)`` turns it
+    off for this process (as ``SUBTA_KIN_PURE=1`` does), ``native(True)`` on again where it is
+    built. Returns the state after the call. The forward kinematics is the same to the bit either
+    way; the IK's solve differs in the last bits (docs/robot.md)."""
+    global _PK
+    if enabled is not None:
+        _PK = _PK_BUILT if enabled else None
+    return _PK is not None
+
+
 def _fk_floats(q, base_p, base_r) -> tuple[list[float], list[float], list[tuple]]:
     """Forward kinematics in plain floats (a few times cheaper than 3x3 numpy products at this
     size): the EE position, its rotation (row-major, 9 floats), and each joint's (origin, z axis)."""
@@ -166,11 +187,113 @@ def _fk_floats(q, base_p, base_r) -> tuple[list[float], list[float], list[tuple]
     return [px, py, pz], r, axes
 
 
+def fk_floats(q: list[float], base_p: list[float], base_r: list[float]) -> tuple[list[float], list[float]]:
+    """The EE position and rotation (row-major, 9 floats) for arm joints ``q`` (plain floats, base
+    rotation row-major), in C where built; the same to the bit either way."""
+    if _PK is not None:
+        return _PK.fk(q, base_p, base_r)
+    p, r, _ = _fk_floats(q, base_p, base_r)
+    return p, r
+
+
 def panda_fk(q: np.ndarray, base_p: np.ndarray, base_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """World EE (grasp target) position and rotation matrix for arm joints ``q``."""
-    p, r, _ = _fk_floats([float(v) for v in q], [float(v) for v in base_p],
-                         [float(v) for v in np.asarray(base_r, dtype=float).ravel()])
+    ql = [float(v) for v in q]
+    bp = [float(v) for v in base_p]
+    br = [float(v) for v in np.asarray(base_r, dtype=float).ravel()]
+    if _PK is not None:
+        p, r = _PK.fk(ql, bp, br)
+    else:
+        p, r, _ = _fk_floats(ql, bp, br)
     return np.array(p), np.array(r).reshape(3, 3)
+
+
+def panda_dls(seed: np.ndarray, pos: np.ndarray, r_t: np.ndarray, base_p: np.ndarray, base_r: np.ndarray,
+              lo: np.ndarray, hi: np.ndarray, rest: np.ndarray, gain: np.ndarray, n_it: int, lam2: float,
+              tol_m: float, stall: float) -> tuple[np.ndarray, bool, float]:
+    """Joint-limited DLS IK of one Panda from ``seed`` toward the EE pose (``pos``, rotation ``r_t``),
+    in C where ``subta_sim._pandakin`` is built (the same steps; see :func:`native`).
+
+    Each iteration is one step ``dq = J^T (J J^T + l^2 I)^-1 (e - J n) + n`` (``e`` the pose error
+    with 0.1 m per radian, ``n = gain * (rest - q)`` the pull toward ``rest`` in the null space); a
+    joint held at its limit and pushed further out sits the step out and the others solve the
+    rest; a step is at most 0.3 rad; the joints stay in ``[lo, hi]``. It stops once the position
+    error is below ``tol_m`` and the angle below ``10 * tol_m`` rad, after ``n_it`` steps, or when
+    the residual stops falling by ``stall``. Returns the joints, whether a limit held one, and the
+    residual (m, plus 0.1 m per rad).
+    """
+    qj = np.clip(seed, lo, hi)
+    bp_f = [float(v) for v in base_p]
+    br_f = [float(v) for v in np.asarray(base_r, dtype=float).ravel()]
+    if _PK is not None:  # the same loop in C
+        ql, lim, res = _PK.dls(qj.tolist(), [float(v) for v in pos], [float(v) for v in np.asarray(r_t).ravel()],
+                               bp_f, br_f, lo.tolist(), hi.tolist(), rest.tolist(), gain.tolist(), n_it, lam2,
+                               tol_m, stall)
+        return np.array(ql), lim, res
+    t00, t01, t02, t10, t11, t12, t20, t21, t22 = (float(v) for v in np.asarray(r_t).ravel())
+    px, py, pz = (float(v) for v in pos)
+    damp = lam2 * np.eye(6)
+    at_limit = False
+    resid = math.inf
+    for it in range(n_it + 1):
+        (cx, cy, cz), rl, axes = _fk_floats(qj.tolist(), bp_f, br_f)
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rl
+        ex, ey, ez = px - cx, py - cy, pz - cz
+        # orientation error: the axis-angle of R_t R^T (its skew part and its trace), in floats
+        wx = 0.5 * ((t20 * r10 + t21 * r11 + t22 * r12) - (t10 * r20 + t11 * r21 + t12 * r22))
+        wy = 0.5 * ((t00 * r20 + t01 * r21 + t02 * r22) - (t20 * r00 + t21 * r01 + t22 * r02))
+        wz = 0.5 * ((t10 * r00 + t11 * r01 + t12 * r02) - (t00 * r10 + t01 * r11 + t02 * r12))
+        tr = (t00 * r00 + t01 * r01 + t02 * r02 + t10 * r10 + t11 * r11 + t12 * r12
+              + t20 * r20 + t21 * r21 + t22 * r22)
+        sn = math.sqrt(wx * wx + wy * wy + wz * wz)
+        ang = math.atan2(sn, (tr - 1.0) / 2.0)
+        k = ang / sn if sn > 1e-12 else 0.0
+        en = math.sqrt(ex * ex + ey * ey + ez * ez)
+        prev, resid = resid, en + 0.1 * ang
+        if (en < tol_m and ang < 10.0 * tol_m) or it == n_it:
+            break
+        if it >= 3 and resid > stall * prev:
+            break  # no more progress (a joint at its limit, a target out of reach)
+        rows: list[list[float]] = [[], [], [], [], [], []]
+        for (ox, oy, oz), (zx, zy, zz) in axes:  # z x (p - o), and z (0.1 m per rad)
+            dx, dy, dz = cx - ox, cy - oy, cz - oz
+            rows[0].append(zy * dz - zz * dy)
+            rows[1].append(zz * dx - zx * dz)
+            rows[2].append(zx * dy - zy * dx)
+            rows[3].append(0.1 * zx)
+            rows[4].append(0.1 * zy)
+            rows[5].append(0.1 * zz)
+        jac = np.array(rows)
+        err = np.array((ex, ey, ez, 0.1 * k * wx, 0.1 * k * wy, 0.1 * k * wz))
+        pull = gain * (rest - qj)
+        free = None
+        for _ in range(3):
+            # dq = J^T (J J^T + l^2 I)^-1 (e - J n) + n: the task step plus the pull n in the null
+            # space. A joint held at its limit, pushed further out, sits the step out and the
+            # others solve the rest.
+            jf, nf = (jac, pull) if free is None else (jac[:, free], pull[free])
+            y = _solve(jf @ jf.T + damp, (err - jf @ nf)[:, None])[:, 0]
+            d = jf.T @ y + nf
+            if free is None:
+                dq = d
+            else:
+                dq = np.zeros(7)
+                dq[free] = d
+            blocked = ((qj + dq < lo) & (dq < 0) & (qj <= lo + 1e-6)) | ((qj + dq > hi) & (dq > 0) & (qj >= hi - 1e-6))
+            if not blocked.any():
+                break
+            at_limit = True
+            free = ~blocked if free is None else free & ~blocked
+            if not free.any():
+                dq = np.zeros(7)
+                break
+        big = float(np.max(np.abs(dq)))
+        if big > 0.3:
+            dq *= 0.3 / big
+        raw = qj + dq
+        qj = np.clip(raw, lo, hi)
+        at_limit = at_limit or bool(np.any(qj != raw))
+    return qj, at_limit, resid
 
 
 def _box_extent(r: np.ndarray, size: np.ndarray, u: np.ndarray) -> float:
@@ -265,73 +388,8 @@ class KinematicRobot(Robot):
         for j in prm.ik_nullspace_joints:
             if 1 <= j <= 7:
                 gain[j - 1] = prm.ik_nullspace_gain
-        at_limit = False
-        resid = math.inf
-        bp_f = [float(v) for v in arm.base_p]
-        br_f = [float(v) for v in arm.base_r.ravel()]
-        t00, t01, t02, t10, t11, t12, t20, t21, t22 = (float(v) for v in r_t.ravel())
-        px, py, pz = (float(v) for v in pos)
-        damp = lam2 * np.eye(6)
-        lo, hi = self._lo, self._hi
-        for it in range(n_it + 1):
-            (cx, cy, cz), rl, axes = _fk_floats(qj.tolist(), bp_f, br_f)
-            r00, r01, r02, r10, r11, r12, r20, r21, r22 = rl
-            ex, ey, ez = px - cx, py - cy, pz - cz
-            # orientation error: the axis-angle of R_t R^T (its skew part and its trace), in floats
-            wx = 0.5 * ((t20 * r10 + t21 * r11 + t22 * r12) - (t10 * r20 + t11 * r21 + t12 * r22))
-            wy = 0.5 * ((t00 * r20 + t01 * r21 + t02 * r22) - (t20 * r00 + t21 * r01 + t22 * r02))
-            wz = 0.5 * ((t10 * r00 + t11 * r01 + t12 * r02) - (t00 * r10 + t01 * r11 + t02 * r12))
-            tr = (t00 * r00 + t01 * r01 + t02 * r02 + t10 * r10 + t11 * r11 + t12 * r12
-                  + t20 * r20 + t21 * r21 + t22 * r22)
-            sn = math.sqrt(wx * wx + wy * wy + wz * wz)
-            ang = math.atan2(sn, (tr - 1.0) / 2.0)
-            k = ang / sn if sn > 1e-12 else 0.0
-            en = math.sqrt(ex * ex + ey * ey + ez * ez)
-            prev, resid = resid, en + 0.1 * ang
-            if (en < prm.ik_residual_m and ang < 10.0 * prm.ik_residual_m) or it == n_it:
-                break
-            if it >= 3 and resid > prm.ik_stall_ratio * prev:
-                break  # no more progress (a joint at its limit, a target out of reach)
-            rows: list[list[float]] = [[], [], [], [], [], []]
-            for (ox, oy, oz), (zx, zy, zz) in axes:  # z x (p - o), and z (0.1 m per rad)
-                dx, dy, dz = cx - ox, cy - oy, cz - oz
-                rows[0].append(zy * dz - zz * dy)
-                rows[1].append(zz * dx - zx * dz)
-                rows[2].append(zx * dy - zy * dx)
-                rows[3].append(0.1 * zx)
-                rows[4].append(0.1 * zy)
-                rows[5].append(0.1 * zz)
-            jac = np.array(rows)
-            err = np.array((ex, ey, ez, 0.1 * k * wx, 0.1 * k * wy, 0.1 * k * wz))
-            pull = gain * (rest - qj)
-            free = None
-            for _ in range(3):
-                # dq = J^T (J J^T + l^2 I)^-1 (e - J n) + n: the task step plus the pull n in the null
-                # space. A joint held at its limit, pushed further out, sits the step out and the
-                # others solve the rest (as the pybullet backend's DLS does).
-                jf, nf = (jac, pull) if free is None else (jac[:, free], pull[free])
-                y = _solve(jf @ jf.T + damp, (err - jf @ nf)[:, None])[:, 0]
-                d = jf.T @ y + nf
-                if free is None:
-                    dq = d
-                else:
-                    dq = np.zeros(7)
-                    dq[free] = d
-                blocked = ((qj + dq < lo) & (dq < 0) & (qj <= lo + 1e-6)) | ((qj + dq > hi) & (dq > 0) & (qj >= hi - 1e-6))
-                if not blocked.any():
-                    break
-                at_limit = True
-                free = ~blocked if free is None else free & ~blocked
-                if not free.any():
-                    dq = np.zeros(7)
-                    break
-            big = float(np.max(np.abs(dq)))
-            if big > 0.3:
-                dq *= 0.3 / big
-            raw = qj + dq
-            qj = np.clip(raw, lo, hi)
-            at_limit = at_limit or bool(np.any(qj != raw))
-        return qj, at_limit, resid
+        return panda_dls(qj, pos, r_t, arm.base_p, arm.base_r, self._lo, self._hi, rest, gain, n_it, lam2,
+                         prm.ik_residual_m, prm.ik_stall_ratio)
 
     def command(self, cmd: RobotCommand) -> None:
         self._require()

@@ -91,10 +91,13 @@ class PybulletParams(BaseModel):
         "back to the rest posture each control period (0: plain warm start).")
     elbow_out_rad: float = Field(
         0.0, description="Rest posture of joint 3 turned by this much, mirrored per arm (+: elbows outward).")
-    ik_solver: Literal["dls", "pybullet"] = Field(
+    ik_solver: Literal["dls", "native", "pybullet"] = Field(
         "dls", description="dls: joint-limited damped least squares from the last joint command with a null-space "
-        "pull toward the rest posture (see ik_nullspace_gain, ik_azimuth_rest); pybullet: pybullet's "
-        "calculateInverseKinematics with null-space arrays, clipped, with a DLS fallback.")
+        "pull toward the rest posture (see ik_nullspace_gain, ik_azimuth_rest), on pybullet's forward kinematics "
+        "and Jacobians of a kinematics twin; native: the same steps on the Panda's own forward kinematics (the "
+        "kinematic backend's, in C where built; about 10x cheaper, and the sessions differ from dls's in the "
+        "last bits, then more: docs/robot.md); pybullet: pybullet's calculateInverseKinematics with null-space "
+        "arrays, clipped, with a DLS fallback.")
     ik_nullspace_gain: float = Field(
         0.3, ge=0, le=1, description="dls: share of the way toward the rest posture taken in the null space per "
         "iteration (keeps the redundant elbow rotation from drifting).")

@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 
 from subta.contracts import HANDS, DeviceNotConnectedError, Robot, RobotCommand, RobotObservation, SessionContext
-from subta.geometry import Pose, quat_angle_deg, quat_from_rpy, quat_multiply, vnorm
+from subta.geometry import Pose, quat_angle_deg, quat_from_matrix, quat_from_rpy, quat_multiply, quat_to_matrix, vnorm
+from subta_sim.kinematic import fk_floats, panda_dls
 from subta_sim.layout import place_blocks
 from subta_sim.limits import finite as _finite
 from subta_sim.limits import limit_ee_target
@@ -139,6 +140,7 @@ class PybulletRobot(Robot):
         self._twin_q = {}
         self._clear_memo = {}
         self._ee_memo = {}
+        self._arm_of_twin: dict[int, _Arm] = {}
         self._arms_last_over = None
         self._period = 1.0 / float(ctx.rate_hz) if ctx.rate_hz else 0.05
         self.safety_counts = {k: 0 for k in SAFETY_KEYS}
@@ -224,6 +226,7 @@ class PybulletRobot(Robot):
             arm.target_p = np.asarray(st[4], dtype=float)
             arm.target_q = np.asarray(st[5], dtype=float)
             self._arms[hand] = arm
+            self._arm_of_twin[arm.twin] = arm
             self._apply_arm(arm)
             self._apply_gripper(arm)
 
@@ -308,12 +311,12 @@ class PybulletRobot(Robot):
             self._ee_choice.pop(hand, None)
             if pose is not None:
                 alts = cmd.ee_equivalents.get(hand) if cmd.ee_equivalents else None
-                if alts and prm.ee_equivalents and prm.ik_solver == "dls":
+                if alts and prm.ee_equivalents and prm.ik_solver != "pybullet":
                     pose, self._ee_choice[hand] = self._choose_equivalent(arm, [pose, *alts])
                 pose = self._choose_flip(arm, pose)
                 pos, q = self._limit_target(arm, pose)
                 arm.target_p, arm.target_q = pos, q
-                if prm.ik_solver == "dls":
+                if prm.ik_solver != "pybullet":
                     q_lim, at_limit = self._dls_with_restart(arm, pos, q)
                     if at_limit:
                         self.safety_counts["joint_limit"] += 1
@@ -529,6 +532,13 @@ class PybulletRobot(Robot):
             c = arm.ik_consts = (lo, hi, lo.tolist(), hi.tolist(), gain, [float(v) for v in arm.ik_rest[7:9]],
                                  np.asarray(arm.ik_rest[:7], dtype=float), 0.03 ** 2 * _EYE[6])
         lo, hi, lo_l, hi_l, gain, fingers, rest0, damp = c
+        if prm.ik_solver == "native":  # the same steps on the Panda's own kinematics (subta_sim.kinematic)
+            q_n, lim_n, res_n = panda_dls(np.asarray(seed, dtype=float)[:7], np.asarray(pos, dtype=float),
+                                          quat_to_matrix(np.asarray(quat, dtype=float)), arm.base_pos, arm.base_rot,
+                                          lo, hi, rest0 if rest is None else np.asarray(rest, dtype=float), gain,
+                                          iterations or prm.ik_iterations, 0.03 ** 2, prm.ik_residual_m,
+                                          prm.ik_stall_ratio)
+            return q_n, res_n, lim_n
         qj = np.minimum(np.maximum(np.asarray(seed, dtype=float)[:7], lo), hi)
         px, py, pz = (float(v) for v in pos)
         tx, ty, tz, tw = (float(v) for v in quat)
@@ -927,6 +937,11 @@ class PybulletRobot(Robot):
         if hit is None:
             if len(memo) > 4096:
                 memo.clear()
+            if self.params.ik_solver == "native":  # the Panda's own forward kinematics, no twin
+                arm = self._arm_of_twin[twin]
+                p_n, r_n = fk_floats([float(v) for v in q[:7]], arm.base_pos.tolist(), arm.base_rot.ravel().tolist())
+                hit = memo[(twin, key)] = (tuple(p_n), tuple(quat_from_matrix(np.array(r_n).reshape(3, 3)).tolist()))
+                return hit
             self._set_twin(twin, q, key)
             st = self._p.getLinkState(twin, EE_LINK, computeForwardKinematics=True, physicsClientId=self._kin_cid)
             hit = memo[(twin, key)] = (st[4], st[5])

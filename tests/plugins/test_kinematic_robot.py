@@ -10,6 +10,7 @@ import sys
 import numpy as np
 import pytest
 
+import subta_sim.kinematic as kin
 from subta.contracts import HANDS, RobotCommand, SessionContext
 from subta.geometry import Pose, quat_angle_deg, quat_from_matrix, quat_from_rpy
 from subta.tasks.library import TaskLibrary
@@ -216,3 +217,50 @@ def test_a_task_too_big_for_the_pick_up_band_is_a_clear_user_error(tmp_path):
     assert r.returncode == 2, r.stderr
     assert "robot.block_x_range_m" in r.stderr and "could not place 12 blocks" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+@pytest.mark.skipif(kin._PK_BUILT is None, reason="the C extension subta_sim._pandakin is not built")
+def test_forward_kinematics_in_c_is_the_python_one_to_the_bit():
+    """plugins/subta_sim/_pandakin.c runs _fk_floats' operations in the same order (no fused
+    multiply-adds), so the EE pose is equal to the last bit, for any base pose."""
+    rng = np.random.default_rng(7)
+    for _ in range(3000):
+        q = rng.uniform(PANDA_LIMITS[0] - 0.5, PANDA_LIMITS[1] + 0.5).tolist()
+        bp = rng.uniform(-1.0, 1.0, 3).tolist()
+        br = Pose((0, 0, 0), tuple(quat_from_rpy(*rng.uniform(-math.pi, math.pi, 3)))).rotation.ravel().tolist()
+        p_py, r_py, _axes = kin._fk_floats(q, bp, br)
+        p_c, r_c = kin._PK_BUILT.fk(q, bp, br)
+        assert p_c == p_py and r_c == r_py
+
+
+@pytest.mark.skipif(kin._PK_BUILT is None, reason="the C extension subta_sim._pandakin is not built")
+def test_ik_in_c_takes_the_python_loops_steps():
+    """The C DLS against the Python loop on the same seeds and targets (near, far, out of reach,
+    beyond the limits): the same joints to 1e-9 rad (the 6x6 solve differs in the last bits),
+    the same limit flag and residual; the switch and SUBTA_KIN_PURE choose the path."""
+    r = _robot()
+    arm = r._arms["left"]
+    rng = np.random.default_rng(11)
+    worst = 0.0
+    for k in range(400):
+        q0 = rng.uniform(r._lo, r._hi)
+        qt = q0 + rng.normal(0.0, (0.05, 0.3, 1.0)[k % 3], 7)  # may lie past the limits: unreachable poses too
+        pos, rot = panda_fk(qt, arm.base_p, arm.base_r)
+        if k % 10 == 0:
+            pos = pos + np.array([0.0, 0.0, 1.5])  # out of reach
+        quat = quat_from_matrix(rot)
+        try:
+            assert kin.native(False) is False
+            q_py, lim_py, res_py = r._ik(arm, pos, quat, q0)
+        finally:
+            assert kin.native(True) is True
+        q_c, lim_c, res_c = r._ik(arm, pos, quat, q0)
+        worst = max(worst, float(np.max(np.abs(q_c - q_py))))
+        assert lim_c == lim_py
+        assert res_c == pytest.approx(res_py, abs=1e-9)
+        assert np.all(q_c >= r._lo) and np.all(q_c <= r._hi)
+    assert worst < 1e-9, worst
+    env = dict(os.environ, SUBTA_KIN_PURE="1")
+    out = subprocess.run([sys.executable, "-c", "import subta_sim.kinematic as k; print(k.native())"], env=env,
+                         capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

@@ -118,8 +118,9 @@ def test_reaching_both_arms(robot):
         assert len(obs.joints[hand]) == 7
 
 
-def test_safety_limits_hold_under_wild_targets(task):
-    prm = PybulletParams()
+@pytest.mark.parametrize("ik_solver", ["dls", "native"])
+def test_safety_limits_hold_under_wild_targets(task, ik_solver):
+    prm = PybulletParams(ik_solver=ik_solver)
     robot = PybulletRobot(prm)
     robot.connect(_ctx(task, seed=3))
     rng = np.random.default_rng(12345)
@@ -676,3 +677,40 @@ def test_remembered_ee_pose_equals_pybullets_forward_kinematics(robot):
         robot._twin_q.pop(arm.twin, None)
         st = p.getLinkState(arm.twin, EE_LINK, computeForwardKinematics=True, physicsClientId=kc)
         assert (st[4], st[5]) == hit
+
+
+def test_native_ik_solves_as_the_pybullet_kinematics_dls_does(task):
+    """``ik_solver: native``: the EE pose from the Panda's own forward kinematics is pybullet's to
+    a micrometre, and the DLS on it lands where the DLS on pybullet's kinematics does (the same
+    steps; the two forward kinematics differ by about 5e-7), with the same limit flags."""
+    robot = PybulletRobot(PybulletParams())
+    robot.connect(_ctx(task))
+    try:
+        rng = np.random.default_rng(5)
+        arm = robot._arms["left"]
+        m = robot.params.joint_limit_margin_rad
+        lo, hi = arm.lower + m, arm.upper - m
+        diffs, flags = [], 0
+        for _ in range(300):
+            q0 = rng.uniform(lo, hi)
+            qt = np.clip(q0 + rng.normal(0.0, 0.15, 7), lo, hi)
+            robot.params.ik_solver = "dls"
+            robot._ee_memo.clear()
+            pos, quat = robot._twin_pose(arm, qt)
+            robot.params.ik_solver = "native"
+            robot._ee_memo.clear()
+            pos_n, quat_n = robot._twin_pose(arm, qt)
+            assert np.linalg.norm(pos_n - pos) < 1e-6 and quat_angle_deg(quat_n, quat) < 1e-3
+            rest = robot._rest_for(arm, pos)
+            out = {}
+            for solver in ("dls", "native"):
+                robot.params.ik_solver = solver
+                robot._ee_memo.clear()
+                out[solver] = robot._solve_ik(arm, pos, quat, q0, rest=rest)
+            diffs.append(float(np.max(np.abs(out["dls"][0] - out["native"][0]))))
+            flags += out["dls"][2] != out["native"][2]
+            assert np.all(out["native"][0] >= lo - 1e-12) and np.all(out["native"][0] <= hi + 1e-12)
+        assert float(np.median(diffs)) < 1e-6 and float(np.percentile(diffs, 95)) < 1e-5, (np.median(diffs), max(diffs))
+        assert flags <= 3
+    finally:
+        robot.close()
