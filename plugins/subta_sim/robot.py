@@ -505,6 +505,21 @@ class PybulletRobot(Robot):
         return vnorm(p_ee - pos) + 0.1 * math.radians(
             quat_angle_deg(q_ee, np.asarray(quat, dtype=float)))
 
+    def _ik_consts(self, arm: _Arm) -> tuple:
+        """The DLS IK's per-arm arrays, built once: limits less the margin (arrays and lists), the
+        null-space gains, the rest posture's finger joints, its arm joints, and l^2 I."""
+        c = arm.ik_consts
+        if c is None:
+            prm = self.params
+            m = prm.joint_limit_margin_rad
+            lo, hi = arm.lower + m, arm.upper - m
+            gain = np.zeros(7)
+            for j in prm.ik_nullspace_joints:
+                gain[j - 1] = prm.ik_nullspace_gain
+            c = arm.ik_consts = (lo, hi, lo.tolist(), hi.tolist(), gain, [float(v) for v in arm.ik_rest[7:9]],
+                                 np.asarray(arm.ik_rest[:7], dtype=float), 0.03 ** 2 * _EYE[6])
+        return c
+
     def _solve_ik(self, arm: _Arm, pos: Any, quat: Any, seed: np.ndarray,
                   rest: np.ndarray | None = None, iterations: int | None = None) -> tuple[np.ndarray, float, bool]:
         """Joint-limited damped-least-squares IK from ``seed`` on the kinematics twin.
@@ -522,16 +537,7 @@ class PybulletRobot(Robot):
         comes from quaternions in plain floats, and one linear solve gives both terms.
         """
         p, kc, prm = self._p, self._kin_cid, self.params
-        c = arm.ik_consts
-        if c is None:
-            m = prm.joint_limit_margin_rad
-            lo, hi = arm.lower + m, arm.upper - m
-            gain = np.zeros(7)
-            for j in prm.ik_nullspace_joints:
-                gain[j - 1] = prm.ik_nullspace_gain
-            c = arm.ik_consts = (lo, hi, lo.tolist(), hi.tolist(), gain, [float(v) for v in arm.ik_rest[7:9]],
-                                 np.asarray(arm.ik_rest[:7], dtype=float), 0.03 ** 2 * _EYE[6])
-        lo, hi, lo_l, hi_l, gain, fingers, rest0, damp = c
+        lo, hi, lo_l, hi_l, gain, fingers, rest0, damp = self._ik_consts(arm)
         if prm.ik_solver == "native":  # the same steps on the Panda's own kinematics (subta_sim.kinematic)
             q_n, lim_n, res_n = panda_dls(np.asarray(seed, dtype=float)[:7], np.asarray(pos, dtype=float),
                                           quat_to_matrix(np.asarray(quat, dtype=float)), arm.base_pos, arm.base_rot,
@@ -625,6 +631,21 @@ class PybulletRobot(Robot):
             physicsClientId=self._cid)
         return np.asarray(sol[:7], dtype=float)
 
+    def _free_ik(self, arm: _Arm, pos: Any, q: Any) -> np.ndarray:
+        """``ik_solver: native``'s stand-in for :meth:`_ik` in the wrist-flip check: the DLS on the
+        Panda's own kinematics without joint limits, from the same warm start (``ik_seed``) and
+        with the same null-space pull toward the rest posture, so its joints say how far past
+        its limits an IK that ignores them would take the arm."""
+        c = self._ik_consts(arm)
+        gain, rest0 = c[4], c[6]
+        unbounded = np.full(7, 1e9)
+        prm = self.params
+        sol, _lim, _res = panda_dls(np.asarray(arm.ik_seed[:7], dtype=float), np.asarray(pos, dtype=float),
+                                    quat_to_matrix(np.asarray(q, dtype=float)), arm.base_pos, arm.base_rot,
+                                    -unbounded, unbounded, rest0, gain, prm.ik_iterations, 0.03 ** 2,
+                                    prm.ik_residual_m, prm.ik_stall_ratio)
+        return sol
+
     def _choose_flip(self, arm: _Arm, pose: Pose) -> Pose:
         """Drive the commanded orientation or its 180-degree twin, whichever the wrist can reach.
 
@@ -640,7 +661,8 @@ class PybulletRobot(Robot):
         m = self.params.joint_limit_margin_rad
 
         def violation(qq: np.ndarray) -> float:
-            sol = self._ik(arm, pose.position, qq)
+            sol = self._free_ik(arm, pose.position, qq) if self.params.ik_solver == "native" else \
+                self._ik(arm, pose.position, qq)
             if not np.all(np.isfinite(sol)):
                 return math.inf
             return float(np.sum(np.clip(arm.lower + m - sol, 0, None) + np.clip(sol - arm.upper + m, 0, None)))

@@ -260,11 +260,12 @@ def _yawed_top_down(yaw_deg: float) -> tuple[float, float, float, float]:
     return tuple(float(v) for v in quat_from_matrix(rz @ np.diag([1.0, -1.0, -1.0])))
 
 
-@pytest.mark.parametrize("closed", [False, True])
-def test_wrist_twin_only_with_open_gripper(task, closed):
+@pytest.mark.parametrize(("closed", "ik_solver"), [(False, "dls"), (True, "dls"), (False, "native"), (True, "native")])
+def test_wrist_twin_only_with_open_gripper(task, closed, ik_solver):
     """Past the last joint's limit the open gripper is driven as its 180-degree twin; a closed
-    gripper is not (a held block would swing to the other side of the approach axis)."""
-    r = PybulletRobot(PybulletParams())
+    gripper is not (a held block would swing to the other side of the approach axis). With
+    ``ik_solver: native`` the check runs on the Panda's own kinematics (``_free_ik``)."""
+    r = PybulletRobot(PybulletParams(ik_solver=ik_solver))
     r.connect(_ctx(task))
     try:
         obs = r.observe()
