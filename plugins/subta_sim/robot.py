@@ -522,7 +522,8 @@ class PybulletRobot(Robot):
 
     def _solve_ik(self, arm: _Arm, pos: Any, quat: Any, seed: np.ndarray,
                   rest: np.ndarray | None = None, iterations: int | None = None) -> tuple[np.ndarray, float, bool]:
-        """Joint-limited damped-least-squares IK from ``seed`` on the kinematics twin.
+        """Joint-limited damped-least-squares IK from ``seed`` on the kinematics twin (with
+        ``ik_solver: native``, the same steps on the Panda's own kinematics: ``panda_dls``).
 
         Returns the joints, the residual (position error in m plus 0.1 m per radian of
         orientation error) and whether a joint limit stopped the solution. Joints are kept
