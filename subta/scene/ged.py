@@ -63,7 +63,7 @@ import math
 import os
 from array import array
 from collections import OrderedDict
-from collections.abc import Hashable, Mapping
+from collections.abc import Callable, Hashable, Mapping
 from typing import Any, Literal
 
 import networkx as nx
@@ -201,6 +201,7 @@ _SMALL_VISITS = 3000  # its budget in visited nodes
 # _ENUM_NODES connected nodes too, with this budget (about 10 ms there), before the search.
 _ENUM_NODES = 24
 _ENUM_VISITS = 60000
+_POLISH = True  # the local improvement once more after a budget-stopped search (off only for comparisons)
 _PROOF_ODD = 8  # a proof search (see _Solver._search_or_prove) where at most this many blocks are foreign
 _PROOF_FIRST = 24  # the search's own nodes before it
 _PROOF_NODES = 80  # the proof search's node budget
@@ -1396,13 +1397,22 @@ class _Solver:
                     # the local improvement, not for a nearly embedded structure (a turned or moved
                     # block): its incumbent is usually optimal already, and the proof search is
                     # made for it
-                    if _PAIR_STEPS and self._proof_order() is None:
+                    local = _PAIR_STEPS and self._proof_order() is None
+                    if local:
                         self._improve()
                     if cap <= self.best_val + _EPS:
                         self.proved = True
                     else:
                         self.stop_at = min(self.stop_at, cap)  # a mapping reaching the bound ends it
+                        before = self.best_val
                         self._search_or_prove()
+                        if local and _POLISH and self.aborted and self.best_val > before + _EPS:
+                            # the budget stopped the search on a mapping it found: polish that one too,
+                            # and if it then meets the bound it is optimal after all
+                            self._improve()
+                            if cap <= self.best_val + _EPS:
+                                self.aborted = False
+                                self.proved = True
                 # counted after the search, whose root and budget go by its own count
                 self.expanded += visits
             elif not self._small_search():
@@ -1484,6 +1494,28 @@ class _Solver:
                 for x, _p in nb1[u]:
                     bad[x] = short(x)
 
+        def part_of(nodes: tuple[int, ...]) -> float:
+            """Value of the labels of ``nodes`` and of every bundle with an end among them (a
+            bundle between two of them once): all of the savings that their images decide."""
+            v = 0.0
+            for u in nodes:
+                pu = phi[u]
+                if pu < 0:
+                    continue
+                v += ls[l1[u]][l2[pu]]
+                row = bd2[pu]
+                for x, p in nb1[u]:
+                    if x in nodes and x < u:
+                        continue  # counted from x's side
+                    px = phi[x]
+                    if px >= 0:
+                        q = row.get(px)
+                        if q is not None:
+                            v += bs(p, q)
+            return v
+
+        pairs2 = list(g2.pair_bundles())
+
         gained = 0.0
         improved = True
         while improved:
@@ -1521,10 +1553,63 @@ class _Solver:
                     else:
                         phi[a] = old
                 free = [v for v in free if v >= 0]
+            if not improved and pairs2:
+                d = self._pair_moves(phi, part_of, bad, touched)
+                if d > _EPS:
+                    gained += d
+                    improved = True
         if gained > _EPS:
             val = self._value(phi)
             if val > self.best_val + _EPS:
                 self.best_phi, self.best_val = phi, val
+
+    def _pair_moves(self, phi: list[int], part_of: Callable[[tuple[int, ...]], float], bad: list[bool],
+                    touched: Callable[..., None]) -> float:
+        """One pass of the local improvement's pair moves, in place on ``phi``: two linked current
+        blocks move together onto two linked goal nodes (either way round), and the blocks that
+        held those take the two images left free. A move of single blocks cannot carry a loose
+        pair from one layer to another (half way, both lose their shared bundle), and those are
+        the moves that a loose band still needs after the single moves (docs/planner.md). Tried
+        only for a pair with a block that does not save in full, and only onto goal nodes where
+        the pair's own bundle saves more than where it is (the rest is the single moves' work),
+        so this is a heuristic neighbourhood, not a full scan. Returns the savings gained."""
+        holder = {v: u for u, v in enumerate(phi) if v >= 0}
+        gained = 0.0
+        bd2, bs = _goal_bundle_index(self.g2), self.t.bundle_sav
+        targets = [(x, y, bd2[x][y]) for a, b in self.g2.pair_bundles() for x, y in ((a, b), (b, a))]
+        nb1 = self.g1.bundles()[0]
+        for u, v in self.g1.pair_bundles():
+            p = next(b for w, b in nb1[u] if w == v)  # their bundle, from u's side
+            for x, y, q in targets:
+                if not (bad[u] or bad[v]):
+                    break  # both save in full where they are now: moving them together cannot gain
+                ou, ov = phi[u], phi[v]
+                # the point of the move is the pair's own bundle: only targets where it saves more
+                q0 = bd2[ou].get(ov) if ou >= 0 and ov >= 0 else None
+                if bs(p, q) <= (bs(p, q0) if q0 is not None else 0.0) + _EPS:
+                    continue
+                moved = [h for h in (holder.get(x), holder.get(y)) if h is not None and h != u and h != v]
+                freed = [o for o in (ou, ov) if o != x and o != y]
+                nodes = (u, v, *moved)
+                before = part_of(nodes)
+                old = [phi[w] for w in nodes]
+                phi[u], phi[v] = x, y
+                for h, o in zip(moved, freed, strict=False):  # len(moved) <= len(freed) always
+                    phi[h] = o
+                d = part_of(nodes) - before
+                if d > _EPS:
+                    gained += d
+                    for w, o in zip(nodes, old, strict=True):
+                        if o >= 0 and holder.get(o) == w:
+                            del holder[o]
+                    for w in nodes:
+                        if phi[w] >= 0:
+                            holder[phi[w]] = w
+                    touched(*nodes)
+                else:
+                    for w, o in zip(nodes, old, strict=True):
+                        phi[w] = o
+        return gained
 
     # --- the pair bound: a root bound on the savings of any mapping ----------------------------------
     #

@@ -210,3 +210,35 @@ def test_enumeration_visits_changes_speed_not_exactness():
     for bad in (-1, True):
         with pytest.raises(ValueError, match="enumeration_visits"):
             ged(g1, p2, cache=False, enumeration_visits=bad)
+
+
+def test_pair_moves_and_polish_better_budget_stopped_answers(monkeypatch):
+    """The local improvement's pair moves (two linked blocks moved together onto two linked goal
+    nodes) and its second round after a budget-stopped search (``_POLISH``): on bench_ged.py's
+    stack-20 partial+loose states (seed 0) under a 500-expansion budget, no answer is worse than
+    without them, several are better, one more is proved optimal, and every answer costs what it
+    says."""
+    task = LIB.get("stack-20")
+    goal = task.goals[0]
+    p2 = prepare(goal.graph)
+    rng = random.Random(0)
+    states = []
+    for kind in CASE_TYPES:
+        for _ in range(20):
+            poses = make_case(kind, goal.poses, rng)
+            if kind == "partial+loose":
+                states.append(scene_graph(poses, task.size_m, GOAL_GRAPH_PARAMS))
+    now = [ged(g1, p2, cache=False, max_expansions=500) for g1 in states]
+    with monkeypatch.context() as m:
+        m.setattr(_Solver, "_pair_moves", lambda self, *a: 0.0)
+        m.setattr(kernel, "_POLISH", False)
+        before = [ged(g1, p2, cache=False, max_expansions=500) for g1 in states]
+    better = 0
+    for g1, a, b in zip(states, now, before, strict=True):
+        assert path_cost(g1, goal.graph, a.mapping, GedCosts()) == pytest.approx(a.distance)
+        assert a.distance <= b.distance + 1e-9
+        if b.exact:
+            assert a.exact and a.distance == pytest.approx(b.distance)
+        better += a.distance < b.distance - 1e-9
+    assert better >= 3
+    assert sum(r.exact for r in now) >= sum(r.exact for r in before) + 1
