@@ -62,8 +62,9 @@ class GedPlannerParams(BaseModel):
     large_task_enumeration_visits: int | None = Field(
         None, ge=0, description="Visit budget of the GED kernel's plain enumeration (C path) that runs before the "
         "search in a large task's planning call; None: the kernel's default (60 000, some 8-10 ms at 20 blocks); 0: "
-        "not run. With large_task_max_expansions it sets how long a call may take: 50 and 10000 keep a 20-block call "
-        "under about 10 ms, with a somewhat higher distance on some calls (docs/planner.md, 'Planning latency').")
+        "not run. With large_task_max_expansions it sets how long a call may take: 50 and 10000 take a 20-block call "
+        "from some 55 ms to some 14 ms, with a higher distance on about one call in ten (docs/planner.md, "
+        "'Planning latency').")
     reread_max_nodes: int = Field(
         6, ge=0, description="Identical blocks make some structures readable in several ways at the same edit cost "
         "(two blocks at right angles are a handle and its crossbar, or a crossbar and its prong): with at most this "
