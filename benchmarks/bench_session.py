@@ -2,6 +2,7 @@
 
     python benchmarks/bench_session.py [--seeds 3] [--mode m1] [--tasks arch,horse] [--set k=v]
     python benchmarks/bench_session.py --seeds 2 --against REF       # beside a reference commit
+    python benchmarks/bench_session.py --seeds 2 --against-set robot.ik_solver=native   # beside a setting
 
 Pins itself to one CPU core, runs one full session per task and seed (until the
 operator is done or the timeout), and prints the median real-time factor per task
@@ -13,7 +14,8 @@ the same run: with two cores or more, this checkout on one core and the referenc
 another at the same time, then the cores swapped; with one core, one after the other in
 the order this, reference, reference, this. Each task's figure is then the median over both
 passes. The machine's speed drifts by 10-20 % within an hour here, so only figures from
-the same run compare.
+the same run compare. ``--against-set KEY=VALUE`` (repeatable) does the same with this
+checkout on both sides, the reference side with those config overrides.
 """
 
 from __future__ import annotations
@@ -41,6 +43,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--set", action="append", default=[], help="config override key=value (repeatable)")
     ap.add_argument("--against", metavar="REF", default=None,
                     help="also run the code of this git commit, side by side in the same run")
+    ap.add_argument("--against-set", metavar="KEY=VALUE", action="append", default=[],
+                    help="also run this checkout with these config overrides (repeatable), side by side in "
+                    "the same run, as --against does for a commit")
     ap.add_argument("--code", type=Path, default=None, help=argparse.SUPPRESS)  # worker: the tree to import
     ap.add_argument("--core", type=int, default=None, help=argparse.SUPPRESS)  # worker: the core to pin to
     ap.add_argument("--json", type=Path, default=None, help="also write the per-session figures to this file")
@@ -108,8 +113,16 @@ def _export(ref: str, dest: Path) -> str:
 def _compare(args: argparse.Namespace) -> int:
     cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else [0]
     with tempfile.TemporaryDirectory() as tmp:
-        ref_dir = Path(tmp) / "ref"
-        sha = _export(args.against, ref_dir)
+        extra: dict[str, list[str]] = {"this": [], "ref": []}
+        if args.against is not None:
+            ref_dir = Path(tmp) / "ref"
+            sha = _export(args.against, ref_dir)
+            label = args.against
+        else:  # --against-set: this checkout beside itself with the overrides
+            ref_dir, sha = ROOT, "this checkout with " + " ".join(args.against_set)
+            label = " ".join(args.against_set)
+            for kv in args.against_set:
+                extra["ref"] += ["--set", kv]
         trees = {"this": ROOT, "ref": ref_dir}
         common = ["--seeds", str(args.seeds), "--mode", args.mode]
         if args.tasks:
@@ -122,7 +135,8 @@ def _compare(args: argparse.Namespace) -> int:
             passes = [[("this", cores[0])], [("ref", cores[0])], [("ref", cores[0])], [("this", cores[0])]]
         results: dict[str, dict[str, list]] = {"this": {}, "ref": {}}
         per_pass: list[tuple[str, int, float]] = []
-        print(f"this checkout ({ROOT}) against {args.against} ({sha[:12]}), {len(passes)} passes", flush=True)
+        what = f"{args.against} ({sha[:12]})" if args.against is not None else sha
+        print(f"this checkout ({ROOT}) against {what}, {len(passes)} passes", flush=True)
         for k, group in enumerate(passes, 1):
             t0 = time.time()
             procs = []
@@ -130,7 +144,7 @@ def _compare(args: argparse.Namespace) -> int:
                 jf = Path(tmp) / f"pass{k}-{name}.json"
                 log = (Path(tmp) / f"pass{k}-{name}.log").open("w")
                 env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(trees[name]), str(trees[name] / "plugins")]))
-                cmd = [sys.executable, str(Path(__file__).resolve()), *common, "--code", str(trees[name]),
+                cmd = [sys.executable, str(Path(__file__).resolve()), *common, *extra[name], "--code", str(trees[name]),
                        "--core", str(core), "--json", str(jf)]
                 procs.append((name, core, jf, log, subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)))
             for name, core, jf, log, proc in procs:
@@ -148,7 +162,7 @@ def _compare(args: argparse.Namespace) -> int:
             print(f"pass {k}/{len(passes)} done in {time.time() - t0:.0f} s: "
                   + ", ".join(f"{n} on core {c}" for n, c in group), flush=True)
     print()
-    print(f"| task | this: median RTF (min-max) | {args.against}: median RTF (min-max) | sim s this / ref |")
+    print(f"| task | this: median RTF (min-max) | {label}: median RTF (min-max) | sim s this / ref |")
     print("|---|---|---|---|")
     every: dict[str, list[float]] = {"this": [], "ref": []}
     for task in results["this"]:
@@ -177,9 +191,14 @@ def main() -> int:
     args = ap.parse_args()
     if args.seeds < 1:
         ap.error("--seeds must be at least 1")
-    if args.against is not None and args.code is not None:
-        ap.error("--against runs its own workers; give it without --code")
-    if args.against is not None:
+    if (args.against is not None or args.against_set) and args.code is not None:
+        ap.error("--against and --against-set run their own workers; give them without --code")
+    if args.against is not None and args.against_set:
+        ap.error("give --against or --against-set, not both")
+    for kv in args.against_set:
+        if "=" not in kv:
+            ap.error(f"--against-set: expected KEY=VALUE, got {kv!r}")
+    if args.against is not None or args.against_set:
         return _compare(args)
     out = _run(args)
     if args.json:

@@ -360,6 +360,28 @@ def test_bench_session_runs_a_reference_commit_beside_this_checkout_and_names_a_
     assert all(rtf > 0 and sim == 0.5 for rtf, sim in got["this"]["snake"] + got["against"]["snake"])
 
 
+def test_bench_session_runs_a_setting_beside_the_default_and_names_a_bad_one(tmp_path):
+    """``--against-set KEY=VALUE``: this checkout on both sides, the reference side with the override
+    (here a shorter timeout, so the two sides' simulated lengths differ as the override says)."""
+    import json
+
+    r = _run("bench_session.py", "--seeds", "1", "--against-set", "no-equals-sign")
+    assert r.returncode == 2 and "--against-set: expected KEY=VALUE" in r.stderr
+    r = _run("bench_session.py", "--seeds", "1", "--against", "HEAD", "--against-set", "timeout_s=1")
+    assert r.returncode == 2 and "not both" in r.stderr
+    out = tmp_path / "rtf.json"
+    r = _run("bench_session.py", "--tasks", "snake", "--seeds", "1", "--set", "timeout_s=0.5",
+             "--against-set", "timeout_s=0.25", "--json", str(out))
+    assert r.returncode == 0, r.stderr[-2000:]
+    row = next(line for line in r.stdout.splitlines() if line.startswith("| snake |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[3] == "0.5 / 0.2" or cells[3] == "0.5 / 0.3"  # the override took the reference side only
+    got = json.loads(out.read_text())
+    assert len(got["this"]["snake"]) == 2 and len(got["against"]["snake"]) == 2
+    assert all(sim == 0.5 for _r, sim in got["this"]["snake"])
+    assert all(sim == 0.25 for _r, sim in got["against"]["snake"])
+
+
 def test_scan_grasp_offsets_scores_the_grasp_reading_and_the_carry_mean_and_names_bad_input(tmp_path):
     import json
 
