@@ -304,10 +304,11 @@ def plan_scene(cur_graph, cur_poses: dict[str, Pose], all_poses: dict[str, Pose]
         best = None
         for task_name, variant, prepared in goals:
             hint = (hints or {}).get((task_name, variant.name))
+            large = prepared.n >= params.large_task_blocks
             budget = params.max_expansions
-            if budget is None and prepared.n >= params.large_task_blocks:
+            if budget is None and large:
                 budget = params.large_task_max_expansions
-            visits = params.large_task_enumeration_visits if prepared.n >= params.large_task_blocks else None
+            visits = params.large_task_enumeration_visits if large else None
             res = ged(p1, prepared, params.costs, hint=hint, max_expansions=budget, enumeration_visits=visits)
             p = probs.get(task_name, 1.0) if probs else 1.0
             score = res.distance + params.intention_weight * (1.0 - p)

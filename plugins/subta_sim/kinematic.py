@@ -380,7 +380,6 @@ class KinematicRobot(Robot):
         limit held one, and the miss (m, plus 0.1 m per rad)."""
         prm = self.params
         r_t = quat_to_matrix(quat)
-        qj = np.clip(arm.q_cmd if seed is None else seed, self._lo, self._hi)
         rest = self._rest(arm, pos)
         n_it = iterations or prm.ik_iterations
         lam2 = prm.ik_damping ** 2
@@ -388,8 +387,8 @@ class KinematicRobot(Robot):
         for j in prm.ik_nullspace_joints:
             if 1 <= j <= 7:
                 gain[j - 1] = prm.ik_nullspace_gain
-        return panda_dls(qj, pos, r_t, arm.base_p, arm.base_r, self._lo, self._hi, rest, gain, n_it, lam2,
-                         prm.ik_residual_m, prm.ik_stall_ratio)
+        return panda_dls(arm.q_cmd if seed is None else seed, pos, r_t, arm.base_p, arm.base_r, self._lo, self._hi,
+                         rest, gain, n_it, lam2, prm.ik_residual_m, prm.ik_stall_ratio)
 
     def command(self, cmd: RobotCommand) -> None:
         self._require()

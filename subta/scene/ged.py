@@ -1450,17 +1450,19 @@ class _Solver:
         phi = list(self.best_phi)
         n1 = g1.n
 
-        def part(a: int, b: int) -> float:  # value of a's and b's labels and bundles (a's alone if a == b)
+        def part_of(nodes: tuple[int, ...]) -> float:
+            """Value of the labels of ``nodes`` and of every bundle with an end among them (a
+            bundle between two of them once): all of the savings that their images decide."""
             v = 0.0
-            for u in ((a,) if a == b else (a, b)):
+            for u in nodes:
                 pu = phi[u]
                 if pu < 0:
                     continue
                 v += ls[l1[u]][l2[pu]]
                 row = bd2[pu]
                 for x, p in nb1[u]:
-                    if u == b and x == a:
-                        continue
+                    if x in nodes and x < u:
+                        continue  # counted from x's side
                     px = phi[x]
                     if px >= 0:
                         q = row.get(px)
@@ -1494,27 +1496,6 @@ class _Solver:
                 for x, _p in nb1[u]:
                     bad[x] = short(x)
 
-        def part_of(nodes: tuple[int, ...]) -> float:
-            """Value of the labels of ``nodes`` and of every bundle with an end among them (a
-            bundle between two of them once): all of the savings that their images decide."""
-            v = 0.0
-            for u in nodes:
-                pu = phi[u]
-                if pu < 0:
-                    continue
-                v += ls[l1[u]][l2[pu]]
-                row = bd2[pu]
-                for x, p in nb1[u]:
-                    if x in nodes and x < u:
-                        continue  # counted from x's side
-                    px = phi[x]
-                    if px >= 0:
-                        q = row.get(px)
-                        if q is not None:
-                            v += bs(p, q)
-            return v
-
-        pairs2 = list(g2.pair_bundles())
 
         gained = 0.0
         improved = True
@@ -1524,9 +1505,9 @@ class _Solver:
                 for b in range(a + 1, n1):
                     if phi[a] == phi[b] or not (bad[a] or bad[b]):
                         continue
-                    before = part(a, b)
+                    before = part_of((a, b))
                     phi[a], phi[b] = phi[b], phi[a]
-                    d = part(a, b) - before
+                    d = part_of((a, b)) - before
                     if d > _EPS:
                         gained += d
                         improved = True
@@ -1539,10 +1520,10 @@ class _Solver:
                 if not bad[a]:
                     continue
                 for k, w in enumerate(free):
-                    before = part(a, a)
+                    before = part_of((a,))
                     old = phi[a]
                     phi[a] = w
-                    d = part(a, a) - before
+                    d = part_of((a,)) - before
                     if d > _EPS:
                         gained += d
                         improved = True
@@ -1553,7 +1534,7 @@ class _Solver:
                     else:
                         phi[a] = old
                 free = [v for v in free if v >= 0]
-            if not improved and pairs2:
+            if not improved and g2.pair_bundles():
                 d = self._pair_moves(phi, part_of, bad, touched)
                 if d > _EPS:
                     gained += d

@@ -84,15 +84,12 @@ def test_pair_bound_is_below_the_distance_on_every_task(ti, kind, seed, ci):
     assert _lower_bound(g1, goal.graph, COSTS[ci]) <= exact.distance + 1e-9
 
 
-def test_pair_bound_proves_loose_band_states_the_search_could_not():
-    """bench_ged.py's stack-20 partial+loose states (seed 0): on several of them the search
-    alone stops at 500 expansions unproven; with the local improvement and the pair bound the
-    kernel proves its answer, and the answer costs what it says. (A budget-stopped search's
-    answer can depend on the order labels and attributes were first seen in the process, so
-    the counts below leave a margin.)"""
+
+def _stack20_loose_band_states():
+    """bench_ged.py's stack-20 partial+loose states (seed 0, drawn as a full run draws them):
+    (the goal variant, its prepared graph, the 20 current graphs)."""
     task = LIB.get("stack-20")
     goal = task.goals[0]
-    p2 = prepare(goal.graph)
     rng = random.Random(0)
     states = []
     for kind in CASE_TYPES:
@@ -100,6 +97,15 @@ def test_pair_bound_proves_loose_band_states_the_search_could_not():
             poses = make_case(kind, goal.poses, rng)
             if kind == "partial+loose":
                 states.append(scene_graph(poses, task.size_m, GOAL_GRAPH_PARAMS))
+    return goal, prepare(goal.graph), states
+
+def test_pair_bound_proves_loose_band_states_the_search_could_not():
+    """bench_ged.py's stack-20 partial+loose states (seed 0): on several of them the search
+    alone stops at 500 expansions unproven; with the local improvement and the pair bound the
+    kernel proves its answer, and the answer costs what it says. (A budget-stopped search's
+    answer can depend on the order labels and attributes were first seen in the process, so
+    the counts below leave a margin.)"""
+    goal, p2, states = _stack20_loose_band_states()
     proved_now = proved_before = spent_now = spent_before = 0
     for g1 in states:
         res = ged(g1, p2, cache=False, max_expansions=500)
@@ -218,16 +224,7 @@ def test_pair_moves_and_polish_better_budget_stopped_answers(monkeypatch):
     stack-20 partial+loose states (seed 0) under a 500-expansion budget, no answer is worse than
     without them, several are better, one more is proved optimal, and every answer costs what it
     says."""
-    task = LIB.get("stack-20")
-    goal = task.goals[0]
-    p2 = prepare(goal.graph)
-    rng = random.Random(0)
-    states = []
-    for kind in CASE_TYPES:
-        for _ in range(20):
-            poses = make_case(kind, goal.poses, rng)
-            if kind == "partial+loose":
-                states.append(scene_graph(poses, task.size_m, GOAL_GRAPH_PARAMS))
+    goal, p2, states = _stack20_loose_band_states()
     now = [ged(g1, p2, cache=False, max_expansions=500) for g1 in states]
     with monkeypatch.context() as m:
         m.setattr(_Solver, "_pair_moves", lambda self, *a: 0.0)

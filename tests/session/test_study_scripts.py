@@ -435,5 +435,9 @@ def test_bench_planner_session_times_the_planning_calls_of_a_short_session_and_n
     assert r.returncode == 0, r.stderr
     row = [ln for ln in r.stdout.splitlines() if ln.startswith("arch ")][-1].split()
     assert row[1] == "0" and row[2] == "40"  # 2 s at 20 Hz: one planning call a tick
+    r = _run("bench_planner_session.py", "--ab-budget", "50")
+    assert r.returncode == 2 and "--ab-budget: expected EXPANSIONS:VISITS" in r.stderr
+    r = _run("bench_ged.py", "--enum-visits", "-1")
+    assert r.returncode == 2 and "--enum-visits must be at least 0" in r.stderr
     r = _run("bench_planner_session.py", "--tasks", "no-such-task")
     assert r.returncode == 2 and "unknown task 'no-such-task'" in r.stderr
