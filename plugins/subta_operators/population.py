@@ -39,12 +39,13 @@ class PopulationParams(BaseModel):
     tremor_mean_mm: float = Field(1.0, ge=0, description="Mean RMS hand tremor per axis, mm.")
     tremor_sd_mm: float = Field(0.4, ge=0, description="Between-subject sd of the RMS tremor, mm.")
     # Placement precision: calibrated against the paper's M1 errors (Table III Overall) in
-    # session 12, from 0.012 m and 4.0 deg (docs/operator.md, Calibration).
+    # session 12 (0.012 m / 4.0 deg -> 0.016 / 2.5), and again in session 25 for the native IK
+    # (0.016 / 2.5 -> 0.014 / 2.0; docs/operator.md, Calibration).
     pos_sd_mean_m: float = Field(
-        0.016, ge=0, description="Mean per-axis horizontal placement sd (before noise_scale), m.")
-    pos_sd_sd_m: float = Field(0.0053, ge=0, description="Between-subject sd of the placement sd, m.")
-    yaw_sd_mean_deg: float = Field(2.5, ge=0, description="Mean placement yaw sd (before noise_scale), deg.")
-    yaw_sd_sd_deg: float = Field(0.94, ge=0, description="Between-subject sd of the placement yaw sd, deg.")
+        0.014, ge=0, description="Mean per-axis horizontal placement sd (before noise_scale), m.")
+    pos_sd_sd_m: float = Field(0.0046, ge=0, description="Between-subject sd of the placement sd, m.")
+    yaw_sd_mean_deg: float = Field(2.0, ge=0, description="Mean placement yaw sd (before noise_scale), deg.")
+    yaw_sd_sd_deg: float = Field(0.75, ge=0, description="Between-subject sd of the placement yaw sd, deg.")
     depth_bias_mean_m: float = Field(
         0.0, description="Mean constant depth-perception bias along world y (+: too far away), m.")
     depth_bias_sd_m: float = Field(0.012, ge=0, description="Between-subject sd of the constant depth bias, m.")

@@ -92,7 +92,7 @@ class PybulletParams(BaseModel):
     elbow_out_rad: float = Field(
         0.0, description="Rest posture of joint 3 turned by this much, mirrored per arm (+: elbows outward).")
     ik_solver: Literal["dls", "native", "pybullet"] = Field(
-        "dls", description="dls: joint-limited damped least squares from the last joint command with a null-space "
+        "native", description="dls: joint-limited damped least squares from the last joint command with a null-space "
         "pull toward the rest posture (see ik_nullspace_gain, ik_azimuth_rest), on pybullet's forward kinematics "
         "and Jacobians of a kinematics twin; native: the same steps on the Panda's own forward kinematics (the "
         "kinematic backend's, in C where built; about 10x cheaper, and the sessions differ from dls's in the "

@@ -295,6 +295,24 @@ def cmd_replay(args) -> int:
     return 0
 
 
+def _seed_set(spec: str) -> set[int]:
+    """Seeds from ``--only-seeds``: comma-separated seeds and inclusive ranges, e.g. ``0-19,25``."""
+    seeds: set[int] = set()
+    for part in (x.strip() for x in spec.split(",")):
+        lo, sep, hi = part.partition("-")
+        try:
+            a = int(lo)
+            b = int(hi) if sep else a
+        except ValueError:
+            raise UserError(f"--only-seeds: {part!r} is not a seed or a range A-B", field="--only-seeds",
+                            hint="e.g. --only-seeds 0-19 or --only-seeds 0-9,15") from None
+        if a < 0 or b < a:
+            raise UserError(f"--only-seeds: {part!r} is not a range of seeds >= 0 (A-B with A <= B)",
+                            field="--only-seeds", hint="e.g. --only-seeds 20-39")
+        seeds.update(range(a, b + 1))
+    return seeds
+
+
 def cmd_study(args) -> int:
     from subta.study import (
         StudySpec,
@@ -305,8 +323,17 @@ def cmd_study(args) -> int:
         summarise,
     )
 
+    if args.only_seeds is not None and not args.summarise:
+        raise UserError("--only-seeds filters the sessions of --summarise; give it with --summarise DIR",
+                        field="--only-seeds", hint="to run other seeds, use --seeds N --first-seed K")
     if args.summarise:  # re-make the tables of an earlier study, run nothing
         results = [r for d in args.summarise for r in load_results(Path(d))]
+        if args.only_seeds is not None:
+            keep = _seed_set(args.only_seeds)
+            results = [r for r in results if r.get("seed") in keep]
+            if not results:
+                raise UserError(f"no session of {' '.join(args.summarise)} has a seed in {args.only_seeds}",
+                                field="--only-seeds", hint="the seeds are those of the studies' session folders")
         print(study_markdown(results))
         if args.plot:
             plot_summary(results, Path(args.plot))
@@ -437,6 +464,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--summarise", metavar="DIR", nargs="+",
                    help="print the tables of earlier studies from DIR/results.jsonl, one or more DIRs pooled "
                    "(runs nothing)")
+    r.add_argument("--only-seeds", metavar="SEEDS", default=None,
+                   help="with --summarise: only the sessions with these seeds, e.g. 0-19 or 0-9,15")
     r.add_argument("--plot", metavar="PNG", help="also draw success rate and precision per task and mode")
     r.set_defaults(fn=cmd_study)
 

@@ -664,9 +664,20 @@ def test_clear_only_answers_as_the_full_check_and_stops_at_a_pair_too_close(robo
     assert over >= 5  # the check saw postures that break the clearance, not only clear ones
 
 
-def test_remembered_ee_pose_equals_pybullets_forward_kinematics(robot):
-    """``_twin_ee`` remembers the twin's EE pose per posture; a posture asked again, after
-    others, gives exactly what pybullet's forward kinematics gives for it."""
+@pytest.fixture
+def dls_robot(task):
+    r = PybulletRobot(PybulletParams(ik_solver="dls"))
+    r.connect(_ctx(task))
+    yield r
+    r.close()
+
+
+def test_remembered_ee_pose_equals_pybullets_forward_kinematics(dls_robot):
+    """``ik_solver: dls``: ``_twin_ee`` remembers the twin's EE pose per posture; a posture asked
+    again, after others, gives exactly what pybullet's forward kinematics gives for it. (With
+    ``native``, the default, the EE pose is the Panda's own forward kinematics instead:
+    ``test_native_ik_solves_as_the_pybullet_kinematics_dls_does``.)"""
+    robot = dls_robot
     rng = np.random.default_rng(3)
     arm = robot._arms["left"]
     p, kc = robot._p, robot._kin_cid

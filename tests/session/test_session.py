@@ -77,14 +77,15 @@ def test_same_config_and_seed_give_identical_logs(tmp_path):
     assert ta.equals(tb)
     c = run_session(_rc(tmp_path / "c", "seed=1", timeout=5.0), get_manager())
     assert not read_log(c.output_dir).equals(ta)
-    # the native IK too (robot.ik_solver=native): its own session, the same on a second run
-    n1 = run_session(_rc(tmp_path / "n1", "robot.ik_solver=native", timeout=5.0), get_manager())
-    n2 = run_session(_rc(tmp_path / "n2", "robot.ik_solver=native", timeout=5.0), get_manager())
+    # the earlier IK too (robot.ik_solver=dls, on pybullet's kinematics; native is the default):
+    # its own session, the same on a second run
+    n1 = run_session(_rc(tmp_path / "n1", "robot.ik_solver=dls", timeout=5.0), get_manager())
+    n2 = run_session(_rc(tmp_path / "n2", "robot.ik_solver=dls", timeout=5.0), get_manager())
     assert read_log(n1.output_dir).equals(read_log(n2.output_dir))
 
 
 @pytest.mark.parametrize("mode_sets", [("mode=m1",), ("mode=m2", "behaviors.type=snap"),
-                                       ("mode=m1", "robot.ik_solver=native")])
+                                       ("mode=m1", "robot.ik_solver=dls")])
 def test_speed_limit_holds_under_random_operator_input(tmp_path, mode_sets):
     rc = _rc(tmp_path, *mode_sets, "robot.max_ee_speed_m_s=0.4", timeout=8.0)
     res = run_session(rc, get_manager(), operator_override=RandomOperator(3))

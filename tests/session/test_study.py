@@ -114,3 +114,24 @@ def test_paper_comparison_over_all_and_over_successful_sessions():
     # a mode the paper has no figures for, or a study without the paper's tasks, gives no rows
     assert paper_rows([{**res("arch", True, 1.0, 0.01), "mode": "m9"}]) == []
     assert paper_rows([res("horse", True, 1.0, 0.01)]) == []
+
+
+def test_summarise_only_seeds_filters_the_sessions(tmp_path, capsys):
+    """``subta study --summarise DIR --only-seeds A-B`` tabulates only those seeds' sessions; a bad
+    range, a range that matches nothing, or the option without --summarise is exit code 2."""
+    from subta.cli.main import main
+
+    lines = [{"task": "arch", "mode": "m1", "seed": s, "success": s < 2, "progress": 1.0 if s < 2 else 0.5,
+              "time_s": 10.0, "pos_err_m": 0.01, "ori_err_deg": 1.0, "per_block": []} for s in range(4)]
+    (tmp_path / "results.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines))
+    assert main(["study", "--summarise", str(tmp_path), "--only-seeds", "0-1"]) == 0
+    out = capsys.readouterr().out
+    assert "| arch | M1 | 2 |" in out and "100.0%" in out
+    assert main(["study", "--summarise", str(tmp_path), "--only-seeds", "1,3"]) == 0
+    out = capsys.readouterr().out
+    assert "| arch | M1 | 2 |" in out and "50.0%" in out
+    for bad in ("0-x", "5-2", "9"):
+        assert main(["study", "--summarise", str(tmp_path), "--only-seeds", bad]) == 2
+        assert "--only-seeds" in capsys.readouterr().err
+    assert main(["study", "--only-seeds", "0-1", "--output", str(tmp_path / "new")]) == 2
+    assert not (tmp_path / "new").exists()
