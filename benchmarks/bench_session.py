@@ -2,7 +2,7 @@
 
     python benchmarks/bench_session.py [--seeds 3] [--mode m1] [--tasks arch,horse] [--set k=v]
     python benchmarks/bench_session.py --seeds 2 --against REF       # beside a reference commit
-    python benchmarks/bench_session.py --seeds 2 --against-set robot.ik_solver=native   # beside a setting
+    python benchmarks/bench_session.py --seeds 2 --against-set robot.ik_solver=dls   # beside a setting
 
 Pins itself to one CPU core, runs one full session per task and seed (until the
 operator is done or the timeout), and prints the median real-time factor per task
