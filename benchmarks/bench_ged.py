@@ -43,6 +43,16 @@ from subta_planning.states import CASE_TYPES, make_case  # noqa: E402
 TASKS = ("horse", "wall-12", "stack-20")
 
 
+
+def print_aligned(rows: list[tuple[str, ...]]) -> None:
+    """Print ``rows`` (the first is the header) as columns padded to their widest cell, with a rule
+    under the header (the benchmark scripts' plain-text table)."""
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    for k, r in enumerate(rows):
+        print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)))
+        if k == 0:
+            print("  ".join("-" * w for w in widths))
+
 def pair_lower_bound(g1, prepared, costs) -> float | str:
     """The distance the pair bound guarantees (docs/planner.md), for --per-case; '-' where the
     kernel does not use it (up to 7 connected blocks)."""
@@ -162,11 +172,7 @@ def main() -> int:
                             f"{1e3 * max(t_off):.2f}" + ("*" if off_not_exact else "")) if args.ab_pair else ()))
             print(" | ".join(rows[-1]), flush=True)
     print()
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    for k, r in enumerate(rows):
-        print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)))
-        if k == 0:
-            print("  ".join("-" * w for w in widths))
+    print_aligned(rows)
     if any(r[6].endswith("*") for r in rows[1:]):
         print("\n* the max_expansions safety net stopped at least one case (its time is a lower bound)")
     return 0

@@ -42,7 +42,7 @@ from subta.tasks.library import GOAL_GRAPH_PARAMS, TaskLibrary  # noqa: E402
 from subta_planning.states import CASE_TYPES, make_case  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from bench_ged import pair_lower_bound  # noqa: E402
+from bench_ged import pair_lower_bound, print_aligned  # noqa: E402
 
 
 def relaxation(g1, g2, c: GedCosts):
@@ -172,11 +172,7 @@ def main() -> int:
                 out.append(r)
                 print(" | ".join(r), flush=True)
     print()
-    widths = [max(len(r[i]) for r in out) for i in range(len(header))]
-    for k, r in enumerate(out):
-        print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)))
-        if k == 0:
-            print("  ".join("-" * w for w in widths))
+    print_aligned(out)
     s = summary
     print(f"\n{s['states']} states, {s['proved']} proved by the kernel; the LP bound is below the pair bound on "
           f"{s['lp_below_pair']}, and proves {s['lp_closes']} of the kernel's unproved answers. Integer programme: "

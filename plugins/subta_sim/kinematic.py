@@ -208,7 +208,7 @@ def panda_fk(q: np.ndarray, base_p: np.ndarray, base_r: np.ndarray) -> tuple[np.
     return np.array(p), np.array(r).reshape(3, 3)
 
 
-def panda_dls(seed: np.ndarray, pos: np.ndarray, r_t: np.ndarray, base_p: np.ndarray, base_r: np.ndarray,
+def panda_dls(seed: np.ndarray, pos: np.ndarray, r_t: np.ndarray, base_p: Any, base_r: Any,
               lo: np.ndarray, hi: np.ndarray, rest: np.ndarray, gain: np.ndarray, n_it: int, lam2: float,
               tol_m: float, stall: float) -> tuple[np.ndarray, bool, float]:
     """Joint-limited DLS IK of one Panda from ``seed`` toward the EE pose (``pos``, rotation ``r_t``),

@@ -42,6 +42,7 @@ SAFETY_KEYS = ("invalid_target", "workspace", "ee_speed", "ee_angular_speed", "j
 _EYE = [np.eye(k) for k in range(8)]
 _ZERO3 = [0.0, 0.0, 0.0]
 _ZEROS9 = [0.0] * 9
+_UNBOUNDED = np.full(7, 1e9)  # joint "limits" of the wrist-flip check's IK, which ignores them
 
 
 def _box_gaps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -82,6 +83,7 @@ class _Arm:
         self.base_inv_q: Any = (0.0, 0.0, 0.0, 1.0)
         self.base_rot = np.eye(3)  # pybullet's Jacobians are in the base (COM) frame
         self.base_pos = np.zeros(3)
+        self.base_floats: tuple[list[float], list[float]] = ([], [])  # base_pos and base_rot (row-major) as floats
         # The parallel gripper looks the same turned 180 degrees about its approach axis.
         # When the commanded orientation is only reachable turned, the arm drives the turned
         # one and reports the EE in the commanded representative (see _choose_flip).
@@ -190,6 +192,7 @@ class PybulletRobot(Robot):
             arm.base_inv_p, arm.base_inv_q = p.invertTransform(com_p, com_q)
             arm.base_rot = np.asarray(p.getMatrixFromQuaternion(com_q, **kw), dtype=float).reshape(3, 3)
             arm.base_pos = np.asarray(base, dtype=float)
+            arm.base_floats = (arm.base_pos.tolist(), arm.base_rot.ravel().tolist())  # for the native kinematics
             for i, j in enumerate(ARM_JOINTS):
                 info = p.getJointInfo(body, j, **kw)
                 arm.lower[i], arm.upper[i] = info[8], info[9]
@@ -540,11 +543,9 @@ class PybulletRobot(Robot):
         p, kc, prm = self._p, self._kin_cid, self.params
         lo, hi, lo_l, hi_l, gain, fingers, rest0, damp = self._ik_consts(arm)
         if prm.ik_solver == "native":  # the same steps on the Panda's own kinematics (subta_sim.kinematic)
-            q_n, lim_n, res_n = panda_dls(np.asarray(seed, dtype=float)[:7], np.asarray(pos, dtype=float),
-                                          quat_to_matrix(np.asarray(quat, dtype=float)), arm.base_pos, arm.base_rot,
-                                          lo, hi, rest0 if rest is None else np.asarray(rest, dtype=float), gain,
-                                          iterations or prm.ik_iterations, 0.03 ** 2, prm.ik_residual_m,
-                                          prm.ik_stall_ratio)
+            q_n, lim_n, res_n = self._native_dls(arm, seed, pos, quat, lo, hi,
+                                                 rest0 if rest is None else np.asarray(rest, dtype=float),
+                                                 iterations or prm.ik_iterations)
             return q_n, res_n, lim_n
         qj = np.minimum(np.maximum(np.asarray(seed, dtype=float)[:7], lo), hi)
         px, py, pz = (float(v) for v in pos)
@@ -637,15 +638,19 @@ class PybulletRobot(Robot):
         Panda's own kinematics without joint limits, from the same warm start (``ik_seed``) and
         with the same null-space pull toward the rest posture, so its joints say how far past
         its limits an IK that ignores them would take the arm."""
-        c = self._ik_consts(arm)
-        gain, rest0 = c[4], c[6]
-        unbounded = np.full(7, 1e9)
-        prm = self.params
-        sol, _lim, _res = panda_dls(np.asarray(arm.ik_seed[:7], dtype=float), np.asarray(pos, dtype=float),
-                                    quat_to_matrix(np.asarray(q, dtype=float)), arm.base_pos, arm.base_rot,
-                                    -unbounded, unbounded, rest0, gain, prm.ik_iterations, 0.03 ** 2,
-                                    prm.ik_residual_m, prm.ik_stall_ratio)
+        sol, _lim, _res = self._native_dls(arm, arm.ik_seed, pos, q, -_UNBOUNDED, _UNBOUNDED, self._ik_consts(arm)[6],
+                                           self.params.ik_iterations)
         return sol
+
+    def _native_dls(self, arm: _Arm, seed: Any, pos: Any, quat: Any, lo: np.ndarray, hi: np.ndarray,
+                    rest: np.ndarray, iterations: int) -> tuple[np.ndarray, bool, float]:
+        """``panda_dls`` for ``arm`` from ``seed`` toward (``pos``, ``quat``) within ``[lo, hi]``, with the
+        arm's null-space gains and the session's damping, tolerance and stall ratio."""
+        prm = self.params
+        bp, br = arm.base_floats
+        return panda_dls(np.asarray(seed, dtype=float)[:7], np.asarray(pos, dtype=float),
+                         quat_to_matrix(np.asarray(quat, dtype=float)), bp, br, lo, hi, rest, self._ik_consts(arm)[4],
+                         iterations, 0.03 ** 2, prm.ik_residual_m, prm.ik_stall_ratio)
 
     def _choose_flip(self, arm: _Arm, pose: Pose) -> Pose:
         """Drive the commanded orientation or its 180-degree twin, whichever the wrist can reach.
@@ -962,7 +967,7 @@ class PybulletRobot(Robot):
                 memo.clear()
             if self.params.ik_solver == "native":  # the Panda's own forward kinematics, no twin
                 arm = self._arm_of_twin[twin]
-                p_n, r_n = fk_floats([float(v) for v in q[:7]], arm.base_pos.tolist(), arm.base_rot.ravel().tolist())
+                p_n, r_n = fk_floats([float(v) for v in q[:7]], *arm.base_floats)
                 hit = memo[(twin, key)] = (tuple(p_n), tuple(quat_from_matrix(np.array(r_n).reshape(3, 3)).tolist()))
                 return hit
             self._set_twin(twin, q, key)

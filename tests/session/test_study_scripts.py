@@ -342,6 +342,12 @@ def test_scan_settling_splits_a_hand_made_error_into_the_blocks_and_the_anchors_
     assert r.returncode == 2 and "recomputed error" in r.stderr and "metrics.json" in r.stderr
 
 
+def _task_row(stdout: str, task: str) -> list[str]:
+    """The cells of ``task``'s row in bench_session.py's side-by-side table."""
+    row = next(line for line in stdout.splitlines() if line.startswith(f"| {task} |"))
+    return [c.strip() for c in row.strip("|").split("|")]
+
+
 def test_bench_session_runs_a_reference_commit_beside_this_checkout_and_names_a_bad_one(tmp_path):
     import json
 
@@ -351,8 +357,7 @@ def test_bench_session_runs_a_reference_commit_beside_this_checkout_and_names_a_
     r = _run("bench_session.py", "--tasks", "snake", "--seeds", "1", "--set", "timeout_s=0.5",
              "--against", "HEAD", "--json", str(out))
     assert r.returncode == 0, r.stderr[-2000:]
-    row = next(line for line in r.stdout.splitlines() if line.startswith("| snake |"))
-    cells = [c.strip() for c in row.strip("|").split("|")]
+    cells = _task_row(r.stdout, "snake")
     assert len(cells) == 4 and cells[3] == "0.5 / 0.5"  # both codes ran the same 0.5 s session
     got = json.loads(out.read_text())
     # two passes (cores swapped, or this-ref-ref-this on one core): every session twice per code
@@ -373,8 +378,7 @@ def test_bench_session_runs_a_setting_beside_the_default_and_names_a_bad_one(tmp
     r = _run("bench_session.py", "--tasks", "snake", "--seeds", "1", "--set", "timeout_s=0.5",
              "--against-set", "timeout_s=0.25", "--json", str(out))
     assert r.returncode == 0, r.stderr[-2000:]
-    row = next(line for line in r.stdout.splitlines() if line.startswith("| snake |"))
-    cells = [c.strip() for c in row.strip("|").split("|")]
+    cells = _task_row(r.stdout, "snake")
     assert cells[3] == "0.5 / 0.2" or cells[3] == "0.5 / 0.3"  # the override took the reference side only
     got = json.loads(out.read_text())
     assert len(got["this"]["snake"]) == 2 and len(got["against"]["snake"]) == 2
