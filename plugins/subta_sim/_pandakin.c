@@ -308,11 +308,74 @@ static PyObject *py_dls(PyObject *self, PyObject *args) {
     return Py_BuildValue("NOd", lq, at_limit ? Py_True : Py_False, resid);
 }
 
+/* box_near(a, b, reach, by_gap) -> [[i, j], ...]: the pairs of boxes, one of ``a`` and one of ``b``
+ * (flat sequences of 6 floats a box: lower corner, upper corner), whose distance is at most
+ * ``reach``; row-major (i, then j), or, with ``by_gap``, closest first (ties row-major). The
+ * clearance guard's prefilter (PybulletRobot._arms_part): the distance is that of
+ * robot._box_gaps, and only the pairs within ``reach`` are kept. */
+#define BOX_MAX 64
+static PyObject *py_box_near(PyObject *self, PyObject *args) {
+    PyObject *oa, *ob;
+    double reach;
+    int by_gap;
+    if (!PyArg_ParseTuple(args, "OOdp", &oa, &ob, &reach, &by_gap)) return NULL;
+    PyObject *fa = PySequence_Fast(oa, "box_near: a"), *fb = NULL;
+    if (!fa) return NULL;
+    fb = PySequence_Fast(ob, "box_near: b");
+    if (!fb) { Py_DECREF(fa); return NULL; }
+    Py_ssize_t la = PySequence_Fast_GET_SIZE(fa), lb = PySequence_Fast_GET_SIZE(fb);
+    if (la % 6 || lb % 6 || la / 6 > BOX_MAX || lb / 6 > BOX_MAX) {
+        Py_DECREF(fa); Py_DECREF(fb);
+        PyErr_SetString(PyExc_ValueError, "box_near: 6 floats a box, at most 64 boxes a side");
+        return NULL;
+    }
+    double A[BOX_MAX * 6], B[BOX_MAX * 6];
+    PyObject **ia = PySequence_Fast_ITEMS(fa), **ib = PySequence_Fast_ITEMS(fb);
+    for (Py_ssize_t k = 0; k < la; k++) A[k] = PyFloat_AsDouble(ia[k]);
+    for (Py_ssize_t k = 0; k < lb; k++) B[k] = PyFloat_AsDouble(ib[k]);
+    Py_DECREF(fa); Py_DECREF(fb);
+    if (PyErr_Occurred()) return NULL;
+    int na = (int)(la / 6), nb = (int)(lb / 6), n = 0;
+    static int pi[BOX_MAX * BOX_MAX], pj[BOX_MAX * BOX_MAX];
+    static double pg[BOX_MAX * BOX_MAX];
+    for (int i = 0; i < na; i++) {
+        const double *a = A + 6 * i;
+        for (int j = 0; j < nb; j++) {
+            const double *b = B + 6 * j;
+            double ss = 0.0;
+            for (int d = 0; d < 3; d++) {
+                double g = fmax(fmax(b[d] - a[3 + d], a[d] - b[3 + d]), 0.0);
+                ss += g * g;
+            }
+            double gap = sqrt(ss);
+            if (gap <= reach) { pi[n] = i; pj[n] = j; pg[n] = gap; n++; }
+        }
+    }
+    if (by_gap) {  /* insertion sort, stable: few pairs */
+        for (int x = 1; x < n; x++) {
+            int i0 = pi[x], j0 = pj[x], y = x - 1;
+            double g0 = pg[x];
+            while (y >= 0 && pg[y] > g0) { pi[y + 1] = pi[y]; pj[y + 1] = pj[y]; pg[y + 1] = pg[y]; y--; }
+            pi[y + 1] = i0; pj[y + 1] = j0; pg[y + 1] = g0;
+        }
+    }
+    PyObject *out = PyList_New(n);
+    if (!out) return NULL;
+    for (int x = 0; x < n; x++) {
+        PyObject *pair = Py_BuildValue("[ii]", pi[x], pj[x]);
+        if (!pair) { Py_DECREF(out); return NULL; }
+        PyList_SET_ITEM(out, x, pair);
+    }
+    return out;
+}
+
 static PyMethodDef METHODS[] = {
     {"set_chain", set_chain, METH_VARARGS, "set_chain(origins, tool_z, tool_yaw): the Panda chain's constants"},
     {"fk", py_fk, METH_VARARGS, "fk(q, base_p, base_r) -> (position [3], rotation row-major [9])"},
     {"dls", py_dls, METH_VARARGS,
      "dls(seed, pos, rot, base_p, base_r, lo, hi, rest, gain, iterations, lam2, tol_m, stall) -> (q, at_limit, resid)"},
+    {"box_near", py_box_near, METH_VARARGS,
+     "box_near(a, b, reach, by_gap) -> the [i, j] pairs of boxes (6 floats each, flat) at most reach apart"},
     {NULL, NULL, 0, NULL},
 };
 

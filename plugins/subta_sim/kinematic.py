@@ -49,7 +49,7 @@ from subta_sim.limits import limit_ee_target
 from subta_sim.limits import solve as _solve
 from subta_sim.params import PybulletParams
 
-__all__ = ["KinematicRobot", "KinematicParams", "fk_floats", "panda_fk", "panda_dls", "PANDA_LIMITS", "native"]
+__all__ = ["KinematicRobot", "KinematicParams", "box_near", "fk_floats", "panda_fk", "panda_dls", "PANDA_LIMITS", "native"]
 
 _PB = PybulletParams.model_fields
 
@@ -156,6 +156,28 @@ def native(enabled: bool | None = None) -> bool:
     if enabled is not None:
         _PK = _PK_BUILT if enabled else None
     return _PK is not None
+
+
+def box_near(a: Any, b: Any, reach: float, by_gap: bool) -> list[list[int]]:
+    """The pairs ``[i, j]`` of box ``i`` of ``a`` and box ``j`` of ``b`` at most ``reach`` apart.
+
+    ``a`` and ``b`` are flat sequences of 6 floats a box (its lower corner, then its upper one).
+    The pairs come row-major (by ``i``, then ``j``), or with ``by_gap`` closest first (ties stay
+    row-major). In C where ``subta_sim._pandakin`` is built, in numpy otherwise; the two compute
+    the same distances (the robot's clearance guard only prefilters with them: docs/robot.md).
+    """
+    if _PK is not None:
+        return _PK.box_near(a, b, float(reach), bool(by_gap))
+    ba = np.asarray(a, dtype=float).reshape(-1, 2, 3)
+    bb = np.asarray(b, dtype=float).reshape(-1, 2, 3)
+    lo_a, hi_a = ba[:, None, 0, :], ba[:, None, 1, :]
+    lo_b, hi_b = bb[None, :, 0, :], bb[None, :, 1, :]
+    gap = np.maximum(np.maximum(lo_b - hi_a, lo_a - hi_b), 0.0)
+    gaps = np.sqrt(np.sum(gap * gap, axis=-1))
+    near = np.argwhere(gaps <= reach)
+    if by_gap and len(near) > 1:
+        near = near[np.argsort(gaps[near[:, 0], near[:, 1]], kind="stable")]
+    return near.tolist()
 
 
 def _fk_floats(q, base_p, base_r) -> tuple[list[float], list[float], list[tuple]]:

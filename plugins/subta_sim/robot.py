@@ -22,7 +22,7 @@ import numpy as np
 
 from subta.contracts import HANDS, DeviceNotConnectedError, Robot, RobotCommand, RobotObservation, SessionContext
 from subta.geometry import Pose, quat_angle_deg, quat_from_matrix, quat_from_rpy, quat_multiply, quat_to_matrix, vnorm
-from subta_sim.kinematic import fk_floats, panda_dls
+from subta_sim.kinematic import box_near, fk_floats, panda_dls
 from subta_sim.layout import place_blocks
 from subta_sim.limits import finite as _finite
 from subta_sim.limits import limit_ee_target
@@ -42,15 +42,8 @@ SAFETY_KEYS = ("invalid_target", "workspace", "ee_speed", "ee_angular_speed", "j
 _EYE = [np.eye(k) for k in range(8)]
 _ZERO3 = [0.0, 0.0, 0.0]
 _ZEROS9 = [0.0] * 9
+_TABLE_LOW_Z = slice(6 * 3 + 2, 6 * (HAND_LINK + 2), 6)  # the lower z of links 2 to the hand in _link_boxes' list
 _UNBOUNDED = np.full(7, 1e9)  # joint "limits" of the wrist-flip check's IK, which ignores them
-
-
-def _box_gaps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distances (n, m) between the boxes of ``a`` (n, 2, 3: lower and upper corners) and those of ``b``."""
-    lo_a, hi_a = a[:, None, 0, :], a[:, None, 1, :]
-    lo_b, hi_b = b[None, :, 0, :], b[None, :, 1, :]
-    gap = np.maximum(np.maximum(lo_b - hi_a, lo_a - hi_b), 0.0)
-    return np.sqrt(np.sum(gap * gap, axis=-1))
 
 
 class _Arm:
@@ -746,7 +739,7 @@ class PybulletRobot(Robot):
             # A link whose bounding box is above need_t cannot come within need_t of the
             # table top (z = 0; the table is below it), so when links 2 to the hand all are,
             # the query would find nothing. Box rows are links -1, 0, 1, ...
-            if float(np.min(self._link_boxes(hand, qs, keys)[3:HAND_LINK + 2, 0, 2])) > need_t:
+            if min(self._link_boxes(hand, qs, keys)[_TABLE_LOW_Z]) > need_t:
                 self._clear_memo[k] = 0.0
                 return 0.0
             twin = self._arms[hand].twin
@@ -781,14 +774,11 @@ class PybulletRobot(Robot):
         part = self._clear_memo.get(k)
         if part is not None:
             return part
-        boxes = [self._link_boxes(h, qs, keys) for h in ("left", "right")]
-        gaps = _box_gaps(boxes[0], boxes[1])
-        near = np.argwhere(gaps <= need + 0.01)
+        pairs = box_near(self._link_boxes("left", qs, keys), self._link_boxes("right", qs, keys), need + 0.01,
+                         first_over)
         part = 0.0
-        if len(near):
-            pairs = near.tolist()
+        if pairs:
             if first_over and len(pairs) > 1:
-                pairs = near[np.argsort(gaps[near[:, 0], near[:, 1]], kind="stable")].tolist()
                 last = self._arms_last_over  # the guard's postures come in runs (its bisection)
                 if last in pairs:
                     pairs.remove(last)
@@ -806,15 +796,20 @@ class PybulletRobot(Robot):
         self._clear_memo[k] = part
         return part
 
-    def _link_boxes(self, hand: str, qs: dict[str, np.ndarray], keys: dict[str, bytes]) -> np.ndarray:
-        """World bounding boxes (n, 2, 3) of the kinematics twin's links at ``qs[hand]``."""
+    def _link_boxes(self, hand: str, qs: dict[str, np.ndarray], keys: dict[str, bytes]) -> list[float]:
+        """World bounding boxes of the kinematics twin's links at ``qs[hand]``, flat: 6 floats a
+        box (lower corner, upper corner), links -1, 0, 1, ... in turn."""
         k = ("boxes", hand, keys[hand])
         boxes = self._clear_memo.get(k)
         if boxes is None:
             twin = self._arms[hand].twin
             self._set_twin(twin, qs[hand])
-            p, kc = self._p, self._kin_cid
-            boxes = np.array([p.getAABB(twin, link, physicsClientId=kc) for link in range(-1, self._n_links)])
+            aabb, kc = self._p.getAABB, self._kin_cid
+            boxes = []
+            for link in range(-1, self._n_links):
+                lo, hi = aabb(twin, link, physicsClientId=kc)
+                boxes += lo
+                boxes += hi
             self._clear_memo[k] = boxes
         return boxes
 
