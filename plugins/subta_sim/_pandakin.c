@@ -308,6 +308,120 @@ static PyObject *py_dls(PyObject *self, PyObject *args) {
     return Py_BuildValue("NOd", lq, at_limit ? Py_True : Py_False, resid);
 }
 
+/* The links' bounding boxes for the clearance guard (PybulletRobot._link_boxes): each link's
+ * collision geometry as a box (centre, half extents) in the frame of one joint (the frame after
+ * its rotation; -1: the base; 7: fk()'s tool frame), set once from pybullet's own meshes (set_link_boxes). */
+#define LB_MAX 16
+static int LB_N = 0, LB_FRAME[LB_MAX], LB_HAS[LB_MAX];
+static double LB_C[LB_MAX][3], LB_H[LB_MAX][3];
+
+/* set_link_boxes(rows): one row a link, None (no geometry) or (frame, cx, cy, cz, hx, hy, hz). */
+static PyObject *set_link_boxes(PyObject *self, PyObject *args) {
+    PyObject *rows;
+    if (!PyArg_ParseTuple(args, "O", &rows)) return NULL;
+    PyObject *fast = PySequence_Fast(rows, "rows");
+    if (!fast) return NULL;
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(fast);
+    if (n > LB_MAX) {
+        Py_DECREF(fast);
+        PyErr_SetString(PyExc_ValueError, "set_link_boxes: at most 16 links");
+        return NULL;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *row = PySequence_Fast_GET_ITEM(fast, i);
+        if (row == Py_None) { LB_HAS[i] = 0; continue; }
+        double buf[7];
+        if (read_doubles(row, buf, 7, "link box") < 0) { Py_DECREF(fast); LB_N = 0; return NULL; }
+        int fr = (int)buf[0];
+        if (fr < -1 || fr > 7) { Py_DECREF(fast); LB_N = 0; PyErr_SetString(PyExc_ValueError, "frame: -1 to 7"); return NULL; }
+        LB_HAS[i] = 1;
+        LB_FRAME[i] = fr;
+        memcpy(LB_C[i], buf + 1, 3 * sizeof(double));
+        memcpy(LB_H[i], buf + 4, 3 * sizeof(double));
+    }
+    Py_DECREF(fast);
+    LB_N = (int)n;
+    Py_RETURN_NONE;
+}
+
+/* link_boxes(q, base_p, base_r, pad) -> flat [lo x, y, z, hi x, y, z] a link, in set_link_boxes'
+ * order: the box of the link's box in the world (centre R c + t, half extents |R| h) grown by pad;
+ * a link without geometry gets an empty box (lower corner +1e9, upper -1e9: never near anything). */
+static PyObject *py_link_boxes(PyObject *self, PyObject *args) {
+    PyObject *oq, *obp, *obr;
+    double pad;
+    if (!PyArg_ParseTuple(args, "OOOd", &oq, &obp, &obr, &pad)) return NULL;
+    if (!CHAIN_SET || !LB_N) {
+        PyErr_SetString(PyExc_RuntimeError, "set_chain() and set_link_boxes() first");
+        return NULL;
+    }
+    double q[7], bp[3], br[9];
+    if (read_doubles(oq, q, 7, "q") < 0 || read_doubles(obp, bp, 3, "base_p") < 0 || read_doubles(obr, br, 9, "base_r") < 0)
+        return NULL;
+    /* the frames after each joint's rotation, as in fk(), and (7) the tool frame of fk() */
+    double FP[8][3], FR[8][9];
+    double px = bp[0], py = bp[1], pz = bp[2], r[9];
+    memcpy(r, br, sizeof r);
+    for (int j = 0; j < 7; j++) {
+        const double ox = ORG[j][0], oy = ORG[j][1], oz = ORG[j][2];
+        const double *a = ROT[j];
+        double r0 = r[0], r1 = r[1], r2 = r[2], r3 = r[3], r4 = r[4], r5 = r[5], r6 = r[6], r7 = r[7], r8 = r[8];
+        double nx = px + r0 * ox + r1 * oy + r2 * oz;
+        double ny = py + r3 * ox + r4 * oy + r5 * oz;
+        double nz = pz + r6 * ox + r7 * oy + r8 * oz;
+        px = nx; py = ny; pz = nz;
+        r[0] = r0 * a[0] + r1 * a[3] + r2 * a[6];
+        r[1] = r0 * a[1] + r1 * a[4] + r2 * a[7];
+        r[2] = r0 * a[2] + r1 * a[5] + r2 * a[8];
+        r[3] = r3 * a[0] + r4 * a[3] + r5 * a[6];
+        r[4] = r3 * a[1] + r4 * a[4] + r5 * a[7];
+        r[5] = r3 * a[2] + r4 * a[5] + r5 * a[8];
+        r[6] = r6 * a[0] + r7 * a[3] + r8 * a[6];
+        r[7] = r6 * a[1] + r7 * a[4] + r8 * a[7];
+        r[8] = r6 * a[2] + r7 * a[5] + r8 * a[8];
+        double c = cos(q[j]), sn = sin(q[j]);
+        r0 = r[0]; r1 = r[1]; r3 = r[3]; r4 = r[4]; r6 = r[6]; r7 = r[7];
+        r[0] = c * r0 + sn * r1; r[1] = c * r1 - sn * r0;
+        r[3] = c * r3 + sn * r4; r[4] = c * r4 - sn * r3;
+        r[6] = c * r6 + sn * r7; r[7] = c * r7 - sn * r6;
+        FP[j][0] = px; FP[j][1] = py; FP[j][2] = pz;
+        memcpy(FR[j], r, sizeof r);
+    }
+    {
+        double tz = TOOL_Z, c = cos(TOOL_YAW), sn = sin(TOOL_YAW);
+        FP[7][0] = px + r[2] * tz; FP[7][1] = py + r[5] * tz; FP[7][2] = pz + r[8] * tz;
+        double *t = FR[7];
+        memcpy(t, r, sizeof r);
+        t[0] = c * r[0] + sn * r[1]; t[1] = c * r[1] - sn * r[0];
+        t[3] = c * r[3] + sn * r[4]; t[4] = c * r[4] - sn * r[3];
+        t[6] = c * r[6] + sn * r[7]; t[7] = c * r[7] - sn * r[6];
+    }
+    PyObject *out = PyList_New(6 * LB_N);
+    if (!out) return NULL;
+    for (int i = 0; i < LB_N; i++) {
+        double v[6];
+        if (!LB_HAS[i]) {
+            for (int d = 0; d < 3; d++) { v[d] = 1e9; v[3 + d] = -1e9; }  /* empty: 2e9 from any box, itself too */
+        } else {
+            const double *R = LB_FRAME[i] < 0 ? br : FR[LB_FRAME[i]];
+            const double *T = LB_FRAME[i] < 0 ? bp : FP[LB_FRAME[i]];
+            for (int d = 0; d < 3; d++) {
+                const double *row = R + 3 * d;
+                double c = T[d] + row[0] * LB_C[i][0] + row[1] * LB_C[i][1] + row[2] * LB_C[i][2];
+                double h = fabs(row[0]) * LB_H[i][0] + fabs(row[1]) * LB_H[i][1] + fabs(row[2]) * LB_H[i][2] + pad;
+                v[d] = c - h;
+                v[3 + d] = c + h;
+            }
+        }
+        for (int d = 0; d < 6; d++) {
+            PyObject *f = PyFloat_FromDouble(v[d]);
+            if (!f) { Py_DECREF(out); return NULL; }
+            PyList_SET_ITEM(out, 6 * i + d, f);
+        }
+    }
+    return out;
+}
+
 /* box_near(a, b, reach, by_gap) -> [[i, j], ...]: the pairs of boxes, one of ``a`` and one of ``b``
  * (flat sequences of 6 floats a box: lower corner, upper corner), whose distance is at most
  * ``reach``; row-major (i, then j), or, with ``by_gap``, closest first (ties row-major). The
@@ -374,6 +488,10 @@ static PyMethodDef METHODS[] = {
     {"fk", py_fk, METH_VARARGS, "fk(q, base_p, base_r) -> (position [3], rotation row-major [9])"},
     {"dls", py_dls, METH_VARARGS,
      "dls(seed, pos, rot, base_p, base_r, lo, hi, rest, gain, iterations, lam2, tol_m, stall) -> (q, at_limit, resid)"},
+    {"set_link_boxes", set_link_boxes, METH_VARARGS,
+     "set_link_boxes(rows): each link's box, None or (frame, cx, cy, cz, hx, hy, hz) in a joint's frame"},
+    {"link_boxes", py_link_boxes, METH_VARARGS,
+     "link_boxes(q, base_p, base_r, pad) -> the links' world boxes, flat (6 floats a link)"},
     {"box_near", py_box_near, METH_VARARGS,
      "box_near(a, b, reach, by_gap) -> the [i, j] pairs of boxes (6 floats each, flat) at most reach apart"},
     {NULL, NULL, 0, NULL},

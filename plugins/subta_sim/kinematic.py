@@ -49,7 +49,8 @@ from subta_sim.limits import limit_ee_target
 from subta_sim.limits import solve as _solve
 from subta_sim.params import PybulletParams
 
-__all__ = ["KinematicRobot", "KinematicParams", "box_near", "fk_floats", "panda_fk", "panda_dls", "PANDA_LIMITS", "native"]
+__all__ = ["KinematicRobot", "KinematicParams", "box_near", "fk_floats", "joint_frames", "link_boxes", "set_link_boxes",
+           "panda_fk", "panda_dls", "PANDA_LIMITS", "native"]
 
 _PB = PybulletParams.model_fields
 
@@ -156,6 +157,49 @@ def native(enabled: bool | None = None) -> bool:
     if enabled is not None:
         _PK = _PK_BUILT if enabled else None
     return _PK is not None
+
+
+def joint_frames(q: Any, base_p: Any, base_r: Any) -> list[tuple[list[float], list[float]]]:
+    """Each arm joint's frame after its rotation (the frame of the link it moves), then the EE frame
+    of :func:`fk_floats`, as (origin, rotation row-major): the chain of :func:`fk_floats` in plain
+    floats."""
+    px, py, pz = base_p
+    r = list(base_r)
+    out = []
+    for (ox, oy, oz, ro), qi in zip(_ORIGINS_F, q, strict=True):
+        r0, r1, r2, r3, r4, r5, r6, r7, r8 = r
+        px, py, pz = px + r0 * ox + r1 * oy + r2 * oz, py + r3 * ox + r4 * oy + r5 * oz, pz + r6 * ox + r7 * oy + r8 * oz
+        a0, a1, a2, a3, a4, a5, a6, a7, a8 = ro
+        r = [r0 * a0 + r1 * a3 + r2 * a6, r0 * a1 + r1 * a4 + r2 * a7, r0 * a2 + r1 * a5 + r2 * a8,
+             r3 * a0 + r4 * a3 + r5 * a6, r3 * a1 + r4 * a4 + r5 * a7, r3 * a2 + r4 * a5 + r5 * a8,
+             r6 * a0 + r7 * a3 + r8 * a6, r6 * a1 + r7 * a4 + r8 * a7, r6 * a2 + r7 * a5 + r8 * a8]
+        c, sn = math.cos(qi), math.sin(qi)
+        r0, r1, r3, r4, r6, r7 = r[0], r[1], r[3], r[4], r[6], r[7]
+        r[0], r[1] = c * r0 + sn * r1, c * r1 - sn * r0
+        r[3], r[4] = c * r3 + sn * r4, c * r4 - sn * r3
+        r[6], r[7] = c * r6 + sn * r7, c * r7 - sn * r6
+        out.append(([px, py, pz], list(r)))
+    ee_p, ee_r, _ = _fk_floats(q, base_p, base_r)
+    out.append((ee_p, ee_r))
+    return out
+
+
+def set_link_boxes(rows: list) -> bool:
+    """Give the C kinematics each link's box (``None``, or ``(frame, cx, cy, cz, hx, hy, hz)``: centre
+    and half extents in the frame of arm joint ``frame``, 0-6, -1 for the base, 7 for the EE frame of
+    :func:`fk_floats`). Returns whether
+    :func:`link_boxes` can run (the extension is built and on)."""
+    if _PK is None:
+        return False
+    _PK.set_link_boxes(rows)
+    return True
+
+
+def link_boxes(q: Any, base_p: Any, base_r: Any, pad: float) -> list[float]:
+    """The world boxes of the links given to :func:`set_link_boxes` at arm joints ``q``, each grown
+    by ``pad``, flat (lower corner, upper corner: 6 floats a link; a link without geometry gets an
+    empty box, lower corner 1e9 and upper -1e9, which is 2e9 from any box). C only: call :func:`set_link_boxes` first."""
+    return _PK.link_boxes(q, base_p, base_r, float(pad))
 
 
 def box_near(a: Any, b: Any, reach: float, by_gap: bool) -> list[list[int]]:

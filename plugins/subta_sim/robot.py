@@ -22,7 +22,7 @@ import numpy as np
 
 from subta.contracts import HANDS, DeviceNotConnectedError, Robot, RobotCommand, RobotObservation, SessionContext
 from subta.geometry import Pose, quat_angle_deg, quat_from_matrix, quat_from_rpy, quat_multiply, quat_to_matrix, vnorm
-from subta_sim.kinematic import box_near, fk_floats, panda_dls
+from subta_sim.kinematic import box_near, fk_floats, joint_frames, link_boxes, panda_dls, set_link_boxes
 from subta_sim.layout import place_blocks
 from subta_sim.limits import finite as _finite
 from subta_sim.limits import limit_ee_target
@@ -42,6 +42,11 @@ SAFETY_KEYS = ("invalid_target", "workspace", "ee_speed", "ee_angular_speed", "j
 _EYE = [np.eye(k) for k in range(8)]
 _ZERO3 = [0.0, 0.0, 0.0]
 _ZEROS9 = [0.0] * 9
+# The links' boxes of the clearance guard from the Panda's own kinematics are grown by this much
+# (m) around the collision meshes' vertices: three times the meshes' collision margin (1 mm: the
+# closest-point queries measure from the vertices' hull grown by it), so they hold whatever those
+# queries can find (pybullet's own boxes are grown by 4 mm).
+_LINK_BOX_PAD = 0.003
 _TABLE_LOW_Z = slice(6 * 3 + 2, 6 * (HAND_LINK + 2), 6)  # the lower z of links 2 to the hand in _link_boxes' list
 _UNBOUNDED = np.full(7, 1e9)  # joint "limits" of the wrist-flip check's IK, which ignores them
 
@@ -109,6 +114,7 @@ class PybulletRobot(Robot):
         self._ee_memo: dict[tuple, tuple] = {}  # (twin, posture) -> EE pose (see _twin_ee)
         self._arms_last_over: list[int] | None = None  # the link pair last found too close (see _arms_part)
         self._n_links = 0
+        self._native_boxes = False  # the guard's link boxes from the Panda's own kinematics (_fit_link_boxes)
         self._kin_blocks: dict[str, int] = {}  # block copies in the kinematics client (block clearance)
         self.sim_time_s = 0.0
         self.initial_block_poses: dict[str, Pose] = {}
@@ -222,6 +228,8 @@ class PybulletRobot(Robot):
             arm.target_p = np.asarray(st[4], dtype=float)
             arm.target_q = np.asarray(st[5], dtype=float)
             self._arms[hand] = arm
+            if hand == "left":
+                self._native_boxes = self._fit_link_boxes(arm)
             self._arm_of_twin[arm.twin] = arm
             self._apply_arm(arm)
             self._apply_gripper(arm)
@@ -796,11 +804,60 @@ class PybulletRobot(Robot):
         self._clear_memo[k] = part
         return part
 
+    def _fit_link_boxes(self, arm: _Arm) -> bool:
+        """Give the C kinematics each link's collision mesh as a box in the frame of the joint that
+        carries it, so :meth:`_link_boxes` needs neither the twin's joints set nor pybullet's boxes.
+
+        The vertices come from pybullet (``getMeshData``, in the link's inertial frame), are put
+        in the world at the twin's current posture and taken back into the joint's frame by the
+        same kinematics. The links after joint 7 (the hand and the fingers, which the twin never
+        moves) ride on the EE frame (turned with the hand, so their boxes fit as closely as the
+        hand's own). Returns False, and the guard keeps pybullet's boxes,
+        where the extension is not built or a link's mesh cannot be read.
+        """
+        p, kc, twin = self._p, self._kin_cid, arm.twin
+        q0 = [s[0] for s in p.getJointStates(twin, ARM_JOINTS, physicsClientId=kc)]
+        frames = joint_frames(q0, *arm.base_floats)
+        rows: list = []
+        for link in range(-1, self._n_links):
+            try:
+                n, verts = p.getMeshData(twin, link, physicsClientId=kc)
+            except Exception:  # noqa: BLE001 - an old pybullet without it: keep pybullet's boxes
+                return False
+            if not p.getCollisionShapeData(twin, link, physicsClientId=kc):
+                rows.append(None)  # no geometry: never near anything
+                continue
+            if n <= 0:
+                return False
+            if link < 0:
+                com_p, com_q = p.getBasePositionAndOrientation(twin, physicsClientId=kc)
+            else:
+                st = p.getLinkState(twin, link, computeForwardKinematics=True, physicsClientId=kc)
+                com_p, com_q = st[0], st[1]
+            world = np.asarray(verts, dtype=float) @ quat_to_matrix(np.asarray(com_q, dtype=float)).T + com_p
+            j = -1 if link < 0 else (link if link <= 6 else 7)
+            fp, fr = (arm.base_floats if j < 0 else frames[j])
+            local = (world - np.asarray(fp)) @ np.asarray(fr).reshape(3, 3)  # R^T (w - t), row by row
+            lo, hi = local.min(axis=0), local.max(axis=0)
+            rows.append((float(j), *((lo + hi) / 2).tolist(), *((hi - lo) / 2).tolist()))
+        return set_link_boxes(rows)
+
     def _link_boxes(self, hand: str, qs: dict[str, np.ndarray], keys: dict[str, bytes]) -> list[float]:
         """World bounding boxes of the kinematics twin's links at ``qs[hand]``, flat: 6 floats a
-        box (lower corner, upper corner), links -1, 0, 1, ... in turn."""
+        box (lower corner, upper corner), links -1, 0, 1, ... in turn.
+
+        From the Panda's own kinematics where :meth:`_fit_link_boxes` could set them up (boxes
+        around the collision meshes grown by ``_LINK_BOX_PAD``; a link without geometry far away),
+        else pybullet's boxes of the twin's links. Both hold the links' geometry, and the guard
+        only uses them to skip closest-point queries that could find nothing, so its answers are
+        the same with either.
+        """
         k = ("boxes", hand, keys[hand])
         boxes = self._clear_memo.get(k)
+        if boxes is None and self._native_boxes:
+            arm = self._arms[hand]
+            boxes = self._clear_memo[k] = link_boxes([float(v) for v in qs[hand][:7]], *arm.base_floats,
+                                                     _LINK_BOX_PAD)
         if boxes is None:
             twin = self._arms[hand].twin
             self._set_twin(twin, qs[hand])
