@@ -664,6 +664,98 @@ def test_clear_only_answers_as_the_full_check_and_stops_at_a_pair_too_close(robo
     assert over >= 5  # the check saw postures that break the clearance, not only clear ones
 
 
+def _low_postures(robot, n, seed=2):
+    """Random postures of both arms with the hand and forearm often near or under the table top."""
+    rng = np.random.default_rng(seed)
+    left, right = robot._arms["left"], robot._arms["right"]
+    for _ in range(n):
+        qs = {h: a.lower + (a.upper - a.lower) * rng.uniform(0.05, 0.95, size=7)
+              for h, a in (("left", left), ("right", right))}
+        for q in qs.values():
+            q[1] = rng.uniform(0.8, 1.7)  # the shoulder leaned forward: the arm reaches down
+        yield qs
+
+
+def test_kinematics_link_boxes_hold_what_the_guards_queries_find_and_give_the_same_answers(robot):
+    """Where the C kinematics is built, the guard's link boxes come from it (``_fit_link_boxes``)
+    instead of pybullet's. Over random postures (arms crossing, arms reaching down to the table):
+    every link that pybullet's closest-point query finds within the table clearance has its box's
+    lower face at most that high, every link pair found within the arm clearance has boxes within
+    the prefilter's reach, and the guard's values (table parts, arm part, the whole check and its
+    yes/no form) are the same as with pybullet's own boxes."""
+    if not robot._native_boxes:
+        pytest.skip("subta_sim._pandakin is not built")
+    from subta_sim.kinematic import box_near
+    from subta_sim.robot import HAND_LINK
+
+    p, kc = robot._p, robot._kin_cid
+    need_t, need = robot.params.table_clearance_m, robot.params.arm_min_distance_m
+    left, right = robot._arms["left"], robot._arms["right"]
+    low = pairs = 0
+    postures = [*_crossing_postures(robot, 12), *_low_postures(robot, 12)]
+    for qs in postures:
+        keys = {h: q.tobytes() for h, q in qs.items()}
+        boxes = {h: robot._link_boxes(h, qs, keys) for h in qs}
+        for hand, arm in robot._arms.items():
+            robot._set_twin(arm.twin, qs[hand])
+            for link in range(2, HAND_LINK + 1):
+                if p.getClosestPoints(arm.twin, robot._kin_table, need_t, linkIndexA=link, physicsClientId=kc):
+                    low += 1
+                    assert boxes[hand][6 * (link + 1) + 2] <= need_t
+        near = {tuple(ij) for ij in box_near(boxes["left"], boxes["right"], need + 0.01, False)}
+        for i in range(-1, robot._n_links):
+            for j in range(-1, robot._n_links):
+                if p.getClosestPoints(left.twin, right.twin, need, linkIndexA=i, linkIndexB=j, physicsClientId=kc):
+                    pairs += 1
+                    assert (i + 1, j + 1) in near
+    assert low >= 10 and pairs >= 10  # the postures came close to the table and to the other arm
+
+    def answers():
+        robot._clear_memo.clear()
+        out = []
+        for qs in postures:
+            keys = {h: q.tobytes() for h, q in qs.items()}
+            out.append((robot._violation(qs, clear_only=True) <= 1e-9, robot._violation(qs),
+                        robot._arms_part(qs, keys), *(robot._table_part(h, qs, keys) for h in qs)))
+        return out
+
+    with_kinematics = answers()
+    robot._native_boxes = False
+    try:
+        with_pybullet = answers()
+    finally:
+        robot._native_boxes = True
+    assert with_kinematics == with_pybullet
+    assert any(not a[0] for a in with_kinematics) and any(a[0] for a in with_kinematics)
+
+
+def test_box_near_in_c_equals_numpy():
+    """``box_near`` (the guard's arm-arm prefilter) gives the same pairs, in the same order, in C and
+    in numpy: row-major, or closest first with ties row-major."""
+    from subta_sim import kinematic
+
+    if kinematic._PK_BUILT is None:
+        pytest.skip("subta_sim._pandakin is not built")
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        na, nb = rng.integers(1, 14, size=2)
+        a = np.sort(rng.uniform(0, 1, size=(na, 2, 3)), axis=1).ravel().tolist()
+        b = np.sort(rng.uniform(0, 1, size=(nb, 2, 3)), axis=1).ravel().tolist()
+        if rng.random() < 0.3:
+            b[:6] = a[:6]  # a tie at distance 0
+        reach = float(rng.uniform(0, 0.3))
+        for by_gap in (False, True):
+            was = kinematic.native()
+            try:
+                kinematic.native(True)
+                c = kinematic.box_near(a, b, reach, by_gap)
+                kinematic.native(False)
+                py = kinematic.box_near(a, b, reach, by_gap)
+            finally:
+                kinematic.native(was)
+            assert c == py
+
+
 @pytest.fixture
 def dls_robot(task):
     r = PybulletRobot(PybulletParams(ik_solver="dls"))
