@@ -1037,11 +1037,20 @@ class PybulletRobot(Robot):
         js = self._p.getJointStates(arm.body, ARM_JOINTS, physicsClientId=self._cid)
         q_act = np.array([s[0] for s in js], dtype=float)
         dmax = self.params.max_ee_speed_m_s * self._period
-        twin_ee = self._twin_ee
-        x0, y0, z0 = twin_ee(arm.twin, q_act)[0]
+        if self.params.ik_solver == "native":  # the position alone, from the Panda's own kinematics
+            base = arm.base_floats
+
+            def ee_at(q: np.ndarray) -> list[float]:
+                return fk_floats(q[:7].tolist(), *base)[0]
+        else:
+            twin_ee = self._twin_ee
+
+            def ee_at(q: np.ndarray) -> tuple:
+                return twin_ee(arm.twin, q)[0]
+        x0, y0, z0 = ee_at(q_act)
 
         def moved(q: np.ndarray) -> float:  # EE distance from where it is now
-            x, y, z = twin_ee(arm.twin, q)[0]
+            x, y, z = ee_at(q)
             return math.sqrt((x - x0) ** 2 + (y - y0) ** 2 + (z - z0) ** 2)
 
         if moved(q_new) <= dmax:
