@@ -812,8 +812,8 @@ class PybulletRobot(Robot):
         in the world at the twin's current posture and taken back into the joint's frame by the
         same kinematics. The links after joint 7 (the hand and the fingers, which the twin never
         moves) ride on the EE frame (turned with the hand, so their boxes fit as closely as the
-        hand's own). Returns False, and the guard keeps pybullet's boxes,
-        where the extension is not built or a link's mesh cannot be read.
+        hand's own). Returns False, and the guard keeps pybullet's boxes, where the extension is
+        not built or a link's mesh cannot be read.
         """
         p, kc, twin = self._p, self._kin_cid, arm.twin
         q0 = [s[0] for s in p.getJointStates(twin, ARM_JOINTS, physicsClientId=kc)]
@@ -847,7 +847,8 @@ class PybulletRobot(Robot):
         box (lower corner, upper corner), links -1, 0, 1, ... in turn.
 
         From the Panda's own kinematics where :meth:`_fit_link_boxes` could set them up (boxes
-        around the collision meshes grown by ``_LINK_BOX_PAD``; a link without geometry far away),
+        around the collision meshes grown by ``_LINK_BOX_PAD``; a link without geometry gets an empty
+        box, far from every other),
         else pybullet's boxes of the twin's links. Both hold the links' geometry, and the guard
         only uses them to skip closest-point queries that could find nothing, so its answers are
         the same with either.
