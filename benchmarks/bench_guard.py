@@ -4,7 +4,11 @@
 
 Part 1 times, in a fresh DIRECT client holding two Pandas and a table, a Panda's loadURDF
 with and without visual meshes, and the queries the guard makes: an arm-arm and an
-arm-table closest-point query, and one link's bounding box. Part 2 runs one session and
+arm-table closest-point query, and one link's bounding box. Then, on a connected robot, an
+arm posture's 13 link boxes from pybullet (the twin's joints set, 13 boxes read) against those
+from the Panda's own kinematics (session 26, docs/robot.md), and, over random postures, how far
+below the distance of the collision meshes' own vertices pybullet's arm-table query reports
+(the meshes' collision margin, which the kinematics' boxes must cover). Part 2 runs one session and
 times ``PybulletRobot._keep_clear`` (the guard) and ``_violation`` (its checks) per tick,
 and counts the ticks in which the guard made at least 10 checks (it bisected the move).
 To compare with another commit, copy this script into a worktree of it and run it there.
@@ -66,6 +70,55 @@ def queries() -> None:
     for name, f in timings:
         print(f"{name:32s} {_per_call_us(f):7.1f} us")
     p.disconnect(c)
+    link_boxes()
+
+
+def link_boxes() -> None:
+    import numpy as np
+
+    from subta.contracts import SessionContext
+    from subta.geometry import quat_to_matrix
+    from subta.tasks.library import TaskLibrary
+    from subta_sim.params import PybulletParams
+
+    robot = PybulletRobot(PybulletParams())
+    robot.connect(SessionContext(task=TaskLibrary().get("arch"), mode="m1", seed=0, rate_hz=20.0, retarget=None))
+    try:
+        arm = robot._arms["left"]
+        rng = np.random.default_rng(0)
+        postures = [arm.lower + (arm.upper - arm.lower) * rng.uniform(0.05, 0.95, size=7) for _ in range(200)]
+        native = robot._native_boxes
+        for label, use_native in (("pybullet's (twin set, 13 boxes)", False), ("the kinematics' (C)", True)):
+            if use_native and not native:
+                print(f"link boxes of a posture, {label}: not built")
+                continue
+            robot._native_boxes = use_native
+            def one(it=iter(range(10**9))):
+                q = postures[next(it) % len(postures)]
+                robot._clear_memo.clear()
+                robot._link_boxes("left", {"left": q}, {"left": q.tobytes()})
+
+            print(f"link boxes of a posture, {label:30s} {_per_call_us(one, 1000):7.1f} us")
+        robot._native_boxes = native
+        p, kc = robot._p, robot._kin_cid
+        below = []
+        for q in postures * 5:
+            q = q.copy()
+            q[1] = rng.uniform(0.8, 1.7)  # lean forward: the arm reaches down to the table
+            robot._set_twin(arm.twin, q)
+            for link in range(2, robot._n_links):
+                pts = p.getClosestPoints(arm.twin, robot._kin_table, 0.05, linkIndexA=link, physicsClientId=kc)
+                if not pts:
+                    continue
+                _n, verts = p.getMeshData(arm.twin, link, physicsClientId=kc)
+                st = p.getLinkState(arm.twin, link, computeForwardKinematics=True, physicsClientId=kc)
+                z = (np.asarray(verts) @ quat_to_matrix(np.asarray(st[1])).T + st[0])[:, 2].min()
+                if z > 0:  # above the table top: the query's distance is measured downward, as z
+                    below.append(z - min(c[8] for c in pts))
+        print(f"arm-table query below the mesh vertices' distance: at most {1e3 * max(below):.2f} mm "
+              f"({len(below)} link postures within 5 cm)")
+    finally:
+        robot.close()
 
 
 def session(task: str, mode: str, seed: int) -> None:
