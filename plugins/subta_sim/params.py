@@ -28,6 +28,10 @@ class PybulletParams(BaseModel):
     block_sleeping: bool = Field(
         False, description="Let Bullet put a block to sleep once it (and all it touches) has been nearly still "
         "for 2 s; anything moving that touches it wakes it. A resting block then costs no solver time.")
+    cone_friction: bool = Field(
+        True, description="Bullet's friction cone for contacts (pybullet's enableConeFriction, its default); "
+        "False: two friction directions per contact point instead, which costs less solver time and gives "
+        "other sessions.")
 
     # --- cell layout ---------------------------------------------------------------------
     left_base_m: Vec3 = Field((-0.40, 0.0, 0.0), description="World position of the left Panda's base.")
