@@ -26,10 +26,10 @@ class PybulletParams(BaseModel):
     solver_iterations: int = Field(
         20, ge=1, le=500, description="Bullet constraint-solver iterations per sub-step (speed vs. contact stiffness).")
     block_sleeping: bool = Field(
-        False, description="Let Bullet put a block to sleep once it (and all it touches) has been nearly still "
+        True, description="Let Bullet put a block to sleep once it (and all it touches) has been nearly still "
         "for 2 s; anything moving that touches it wakes it. A resting block then costs no solver time.")
     cone_friction: bool = Field(
-        True, description="Bullet's friction cone for contacts (pybullet's enableConeFriction, its default); "
+        False, description="Bullet's friction cone for contacts (pybullet's enableConeFriction, its default); "
         "False: two friction directions per contact point instead, which costs less solver time and gives "
         "other sessions.")
 
