@@ -6,7 +6,9 @@
 
 Pins itself to one CPU core, runs one full session per task and seed (until the
 operator is done or the timeout), and prints the median real-time factor per task
-beside the 10x target. Sessions write to a temporary folder.
+beside the 10x target. Sessions write to a temporary folder. One untimed 1 s session of the first
+task runs first (``--no-warm-up`` skips it), so that no timed session pays the process's one-time
+costs.
 
 ``--against REF`` also runs the same sessions on the code of git commit ``REF`` (``git
 archive`` of it in a temporary folder, imported through ``PYTHONPATH``), side by side in
@@ -49,6 +51,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--code", type=Path, default=None, help=argparse.SUPPRESS)  # worker: the tree to import
     ap.add_argument("--core", type=int, default=None, help=argparse.SUPPRESS)  # worker: the core to pin to
     ap.add_argument("--json", type=Path, default=None, help="also write the per-session figures to this file")
+    ap.add_argument("--no-warm-up", action="store_true",
+                    help="time the process's first session too (by default one 1 s session of the first task runs "
+                    "untimed first, so that no timed session pays the process's one-time costs)")
     return ap
 
 
@@ -73,6 +78,12 @@ def _run(args: argparse.Namespace) -> dict[str, list[tuple[float, float]]]:
     out: dict[str, list[tuple[float, float]]] = {}
     all_rtf = []
     with tempfile.TemporaryDirectory() as tmp:
+        if not args.no_warm_up and tasks:
+            # The first session of a process pays one-time costs (imports on first use, pybullet's
+            # file caches, the first Parquet part), which weigh most in a short session. It runs
+            # untimed, so every timed session is measured alike.
+            rc = load_config(cfg, [*args.set, "timeout_s=1"], {"task": tasks[0], "seed": 0, "output": f"{tmp}/warm-up"})
+            run_session(rc, get_manager())
         for task in tasks:
             rtfs, sims = [], []
             for seed in range(args.seeds):
@@ -124,7 +135,7 @@ def _compare(args: argparse.Namespace) -> int:
             for kv in args.against_set:
                 extra["ref"] += ["--set", kv]
         trees = {"this": ROOT, "ref": ref_dir}
-        common = ["--seeds", str(args.seeds), "--mode", args.mode]
+        common = ["--seeds", str(args.seeds), "--mode", args.mode] + (["--no-warm-up"] if args.no_warm_up else [])
         if args.tasks:
             common += ["--tasks", args.tasks]
         for s in args.set:
