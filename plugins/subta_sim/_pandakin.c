@@ -85,9 +85,10 @@ static PyObject *set_chain(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
-/* _fk_floats, operation for operation. ax_o / ax_z: each joint's origin and z axis (may be NULL). */
+/* _fk_floats, operation for operation. ax_o / ax_z: each joint's origin and z axis (may be NULL);
+ * fr_p / fr_r: each joint's frame after its rotation, origin and rotation (may be NULL). */
 static void fk(const double q[7], const double bp[3], const double br[9], double p_out[3], double r_out[9],
-               double ax_o[7][3], double ax_z[7][3]) {
+               double ax_o[7][3], double ax_z[7][3], double fr_p[][3], double fr_r[][9]) {
     double px = bp[0], py = bp[1], pz = bp[2];
     double r[9];
     memcpy(r, br, sizeof r);
@@ -123,6 +124,12 @@ static void fk(const double q[7], const double bp[3], const double br[9], double
         r[0] = c * r0 + sn * r1; r[1] = c * r1 - sn * r0;
         r[3] = c * r3 + sn * r4; r[4] = c * r4 - sn * r3;
         r[6] = c * r6 + sn * r7; r[7] = c * r7 - sn * r6;
+        if (fr_p) {
+            fr_p[j][0] = px;
+            fr_p[j][1] = py;
+            fr_p[j][2] = pz;
+            memcpy(fr_r[j], r, sizeof r);
+        }
     }
     double tz = TOOL_Z;
     double nx = px + r[2] * tz, ny = py + r[5] * tz, nz = pz + r[8] * tz;
@@ -147,7 +154,7 @@ static PyObject *py_fk(PyObject *self, PyObject *args) {
     double q[7], bp[3], br[9], p[3], r[9];
     if (read_doubles(oq, q, 7, "q") < 0 || read_doubles(obp, bp, 3, "base_p") < 0 || read_doubles(obr, br, 9, "base_r") < 0)
         return NULL;
-    fk(q, bp, br, p, r, NULL, NULL);
+    fk(q, bp, br, p, r, NULL, NULL, NULL, NULL);
     PyObject *lp = list_of(p, 3), *lr = list_of(r, 9);
     if (!lp || !lr) {
         Py_XDECREF(lp);
@@ -210,7 +217,7 @@ static PyObject *py_dls(PyObject *self, PyObject *args) {
     double resid = INFINITY;
     for (int it = 0; it <= n_it; it++) {
         double c[3], rl[9], ao[7][3], az[7][3];
-        fk(q, bp, br, c, rl, ao, az);
+        fk(q, bp, br, c, rl, ao, az, NULL, NULL);
         const double ex = pos[0] - c[0], ey = pos[1] - c[1], ez = pos[2] - c[2];
         const double r00 = rl[0], r01 = rl[1], r02 = rl[2], r10 = rl[3], r11 = rl[4], r12 = rl[5];
         const double r20 = rl[6], r21 = rl[7], r22 = rl[8];
@@ -358,44 +365,9 @@ static PyObject *py_link_boxes(PyObject *self, PyObject *args) {
     double q[7], bp[3], br[9];
     if (read_doubles(oq, q, 7, "q") < 0 || read_doubles(obp, bp, 3, "base_p") < 0 || read_doubles(obr, br, 9, "base_r") < 0)
         return NULL;
-    /* the frames after each joint's rotation, as in fk(), and (7) the tool frame of fk() */
+    /* the frames after each joint's rotation, and (7) the tool frame of fk() */
     double FP[8][3], FR[8][9];
-    double px = bp[0], py = bp[1], pz = bp[2], r[9];
-    memcpy(r, br, sizeof r);
-    for (int j = 0; j < 7; j++) {
-        const double ox = ORG[j][0], oy = ORG[j][1], oz = ORG[j][2];
-        const double *a = ROT[j];
-        double r0 = r[0], r1 = r[1], r2 = r[2], r3 = r[3], r4 = r[4], r5 = r[5], r6 = r[6], r7 = r[7], r8 = r[8];
-        double nx = px + r0 * ox + r1 * oy + r2 * oz;
-        double ny = py + r3 * ox + r4 * oy + r5 * oz;
-        double nz = pz + r6 * ox + r7 * oy + r8 * oz;
-        px = nx; py = ny; pz = nz;
-        r[0] = r0 * a[0] + r1 * a[3] + r2 * a[6];
-        r[1] = r0 * a[1] + r1 * a[4] + r2 * a[7];
-        r[2] = r0 * a[2] + r1 * a[5] + r2 * a[8];
-        r[3] = r3 * a[0] + r4 * a[3] + r5 * a[6];
-        r[4] = r3 * a[1] + r4 * a[4] + r5 * a[7];
-        r[5] = r3 * a[2] + r4 * a[5] + r5 * a[8];
-        r[6] = r6 * a[0] + r7 * a[3] + r8 * a[6];
-        r[7] = r6 * a[1] + r7 * a[4] + r8 * a[7];
-        r[8] = r6 * a[2] + r7 * a[5] + r8 * a[8];
-        double c = cos(q[j]), sn = sin(q[j]);
-        r0 = r[0]; r1 = r[1]; r3 = r[3]; r4 = r[4]; r6 = r[6]; r7 = r[7];
-        r[0] = c * r0 + sn * r1; r[1] = c * r1 - sn * r0;
-        r[3] = c * r3 + sn * r4; r[4] = c * r4 - sn * r3;
-        r[6] = c * r6 + sn * r7; r[7] = c * r7 - sn * r6;
-        FP[j][0] = px; FP[j][1] = py; FP[j][2] = pz;
-        memcpy(FR[j], r, sizeof r);
-    }
-    {
-        double tz = TOOL_Z, c = cos(TOOL_YAW), sn = sin(TOOL_YAW);
-        FP[7][0] = px + r[2] * tz; FP[7][1] = py + r[5] * tz; FP[7][2] = pz + r[8] * tz;
-        double *t = FR[7];
-        memcpy(t, r, sizeof r);
-        t[0] = c * r[0] + sn * r[1]; t[1] = c * r[1] - sn * r[0];
-        t[3] = c * r[3] + sn * r[4]; t[4] = c * r[4] - sn * r[3];
-        t[6] = c * r[6] + sn * r[7]; t[7] = c * r[7] - sn * r[6];
-    }
+    fk(q, bp, br, FP[7], FR[7], NULL, NULL, FP, FR);
     PyObject *out = PyList_New(6 * LB_N);
     if (!out) return NULL;
     for (int i = 0; i < LB_N; i++) {

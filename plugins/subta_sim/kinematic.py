@@ -163,25 +163,10 @@ def joint_frames(q: Any, base_p: Any, base_r: Any) -> list[tuple[list[float], li
     """Each arm joint's frame after its rotation (the frame of the link it moves), then the EE frame
     of :func:`fk_floats`, as (origin, rotation row-major): the chain of :func:`fk_floats` in plain
     floats."""
-    px, py, pz = base_p
-    r = list(base_r)
-    out = []
-    for (ox, oy, oz, ro), qi in zip(_ORIGINS_F, q, strict=True):
-        r0, r1, r2, r3, r4, r5, r6, r7, r8 = r
-        px, py, pz = px + r0 * ox + r1 * oy + r2 * oz, py + r3 * ox + r4 * oy + r5 * oz, pz + r6 * ox + r7 * oy + r8 * oz
-        a0, a1, a2, a3, a4, a5, a6, a7, a8 = ro
-        r = [r0 * a0 + r1 * a3 + r2 * a6, r0 * a1 + r1 * a4 + r2 * a7, r0 * a2 + r1 * a5 + r2 * a8,
-             r3 * a0 + r4 * a3 + r5 * a6, r3 * a1 + r4 * a4 + r5 * a7, r3 * a2 + r4 * a5 + r5 * a8,
-             r6 * a0 + r7 * a3 + r8 * a6, r6 * a1 + r7 * a4 + r8 * a7, r6 * a2 + r7 * a5 + r8 * a8]
-        c, sn = math.cos(qi), math.sin(qi)
-        r0, r1, r3, r4, r6, r7 = r[0], r[1], r[3], r[4], r[6], r[7]
-        r[0], r[1] = c * r0 + sn * r1, c * r1 - sn * r0
-        r[3], r[4] = c * r3 + sn * r4, c * r4 - sn * r3
-        r[6], r[7] = c * r6 + sn * r7, c * r7 - sn * r6
-        out.append(([px, py, pz], list(r)))
-    ee_p, ee_r, _ = _fk_floats(q, base_p, base_r)
-    out.append((ee_p, ee_r))
-    return out
+    frames: list[tuple[list[float], list[float]]] = []
+    ee_p, ee_r, _ = _fk_floats(q, base_p, base_r, frames)
+    frames.append((ee_p, ee_r))
+    return frames
 
 
 def set_link_boxes(rows: list) -> bool:
@@ -224,9 +209,10 @@ def box_near(a: Any, b: Any, reach: float, by_gap: bool) -> list[list[int]]:
     return near.tolist()
 
 
-def _fk_floats(q, base_p, base_r) -> tuple[list[float], list[float], list[tuple]]:
+def _fk_floats(q, base_p, base_r, frames: list | None = None) -> tuple[list[float], list[float], list[tuple]]:
     """Forward kinematics in plain floats (a few times cheaper than 3x3 numpy products at this
-    size): the EE position, its rotation (row-major, 9 floats), and each joint's (origin, z axis)."""
+    size): the EE position, its rotation (row-major, 9 floats), and each joint's (origin, z axis).
+    ``frames``, if given, gets each joint's frame after its rotation as (origin, rotation)."""
     px, py, pz = base_p
     r = list(base_r)
     axes = []
@@ -243,6 +229,8 @@ def _fk_floats(q, base_p, base_r) -> tuple[list[float], list[float], list[tuple]
         r[0], r[1] = c * r0 + sn * r1, c * r1 - sn * r0
         r[3], r[4] = c * r3 + sn * r4, c * r4 - sn * r3
         r[6], r[7] = c * r6 + sn * r7, c * r7 - sn * r6
+        if frames is not None:
+            frames.append(([px, py, pz], list(r)))
     tz = _TOOL_XYZ[2]
     px, py, pz = px + r[2] * tz, py + r[5] * tz, pz + r[8] * tz
     c, sn = math.cos(_TOOL_YAW), math.sin(_TOOL_YAW)

@@ -820,13 +820,13 @@ class PybulletRobot(Robot):
         frames = joint_frames(q0, *arm.base_floats)
         rows: list = []
         for link in range(-1, self._n_links):
+            if not p.getCollisionShapeData(twin, link, physicsClientId=kc):
+                rows.append(None)  # no geometry: never near anything
+                continue
             try:
                 n, verts = p.getMeshData(twin, link, physicsClientId=kc)
             except Exception:  # noqa: BLE001 - an old pybullet without it: keep pybullet's boxes
                 return False
-            if not p.getCollisionShapeData(twin, link, physicsClientId=kc):
-                rows.append(None)  # no geometry: never near anything
-                continue
             if n <= 0:
                 return False
             if link < 0:
