@@ -28,6 +28,11 @@ class PybulletParams(BaseModel):
     block_sleeping: bool = Field(
         True, description="Let Bullet put a block to sleep once it (and all it touches) has been nearly still "
         "for 2 s; anything moving that touches it wakes it. A resting block then costs no solver time.")
+    rigid_blocks: bool = Field(
+        True, description="The blocks, the table and the floor are Bullet rigid bodies (pybullet's "
+        "useMaximalCoordinates) instead of multibodies without links. Their contacts with each other then take "
+        "Bullet's plain rigid-body solver rows, which cost less than multibody rows; False gives other sessions "
+        "(session 26's physics, with the two settings above as they were then).")
     cone_friction: bool = Field(
         False, description="Bullet's friction cone for contacts (pybullet's enableConeFriction, its default); "
         "False: two friction directions per contact point instead, which costs less solver time and gives "

@@ -159,13 +159,17 @@ class PybulletRobot(Robot):
         half = [(x1 - x0) / 2, (y1 - y0) / 2, prm.table_thickness_m / 2]
         col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, **kw)
         vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[0.55, 0.45, 0.35, 1.0], **kw)
-        self._table = p.createMultiBody(0.0, col, vis, [(x0 + x1) / 2, (y0 + y1) / 2, -half[2]], **kw)
+        # Rigid bodies (useMaximalCoordinates) or links-free multibodies for the table, floor and blocks.
+        rigid = bool(prm.rigid_blocks)
+        self._table = p.createMultiBody(0.0, col, vis, [(x0 + x1) / 2, (y0 + y1) / 2, -half[2]],
+                                        useMaximalCoordinates=rigid, **kw)
         p.changeDynamics(self._table, -1, lateralFriction=prm.table_friction, **kw)
 
         # A floor under the table, so a block pushed off the table lies there (lost) instead
         # of falling for ever.
         fcol = p.createCollisionShape(p.GEOM_PLANE, **kw)
-        self._floor = p.createMultiBody(0.0, fcol, -1, [0.0, 0.0, -prm.table_height_m], **kw)
+        self._floor = p.createMultiBody(0.0, fcol, -1, [0.0, 0.0, -prm.table_height_m], useMaximalCoordinates=rigid,
+                                        **kw)
 
         # The kinematics twin gets the same table, for the arm-table clearance check.
         kcol = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=self._kin_cid)
@@ -249,7 +253,8 @@ class PybulletRobot(Robot):
         bvis = p.createVisualShape(p.GEOM_BOX, halfExtents=bhalf, rgbaColor=list(prof.color_rgba), **kw)
         self._blocks, self._block_names = {}, {}
         for name, pose in poses.items():
-            bid = p.createMultiBody(float(prof.mass_kg), bcol, bvis, list(pose.position), list(pose.quaternion), **kw)
+            bid = p.createMultiBody(float(prof.mass_kg), bcol, bvis, list(pose.position), list(pose.quaternion),
+                                    useMaximalCoordinates=rigid, **kw)
             p.changeDynamics(bid, -1, lateralFriction=float(prof.friction), spinningFriction=0.001,
                              rollingFriction=0.0, **kw)
             if prm.block_sleeping:

@@ -162,11 +162,12 @@ def test_safety_limits_hold_under_wild_targets(task, ik_solver):
         robot.close()
 
 
-@pytest.mark.parametrize("sleeping", [False, True])
-def test_grasp_lift_and_release(task, sleeping):
+@pytest.mark.parametrize(("sleeping", "rigid"), [(False, False), (True, False), (True, True)])
+def test_grasp_lift_and_release(task, sleeping, rigid):
     """With ``block_sleeping`` the resting blocks fall asleep (their velocity is exactly zero)
-    and the fingers' touch wakes the one they grasp."""
-    robot = PybulletRobot(PybulletParams(block_sleeping=sleeping))
+    and the fingers' touch wakes the one they grasp. The same with the blocks, table and floor
+    as rigid bodies (``rigid_blocks``) or as multibodies without links."""
+    robot = PybulletRobot(PybulletParams(block_sleeping=sleeping, rigid_blocks=rigid))
     obs = robot.connect(_ctx(task, seed=0))
     try:
         # The block nearest the right arm's base.
