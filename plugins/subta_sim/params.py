@@ -31,8 +31,8 @@ class PybulletParams(BaseModel):
     rigid_blocks: bool = Field(
         True, description="The blocks, the table and the floor are Bullet rigid bodies (pybullet's "
         "useMaximalCoordinates) instead of multibodies without links. Their contacts with each other then take "
-        "Bullet's plain rigid-body solver rows, which cost less than multibody rows; False gives other sessions "
-        "(session 26's physics, with the two settings above as they were then).")
+        "Bullet's plain rigid-body solver rows, which cost less than multibody rows. False: session 26's "
+        "physics (with block_sleeping and cone_friction at their defaults), and its sessions.")
     cone_friction: bool = Field(
         False, description="Bullet's friction cone for contacts (pybullet's enableConeFriction, its default); "
         "False: two friction directions per contact point instead, which costs less solver time and gives "
