@@ -29,10 +29,15 @@ class PybulletParams(BaseModel):
         True, description="Let Bullet put a block to sleep once it (and all it touches) has been nearly still "
         "for 2 s; anything moving that touches it wakes it. A resting block then costs no solver time.")
     rigid_blocks: bool = Field(
-        True, description="The blocks, the table and the floor are Bullet rigid bodies (pybullet's "
+        False, description="The blocks, the table and the floor are Bullet rigid bodies (pybullet's "
         "useMaximalCoordinates) instead of multibodies without links. Their contacts with each other then take "
-        "Bullet's plain rigid-body solver rows, which cost less than multibody rows. False: session 26's "
-        "physics (with block_sleeping and cone_friction at their defaults), and its sessions.")
+        "Bullet's plain rigid-body solver rows, which cost less than multibody rows (session 27: M1 about 14 % "
+        "faster, but M3 succeeded less often on pyramid and horse; docs/robot.md). Off: the physics of session "
+        "26 and its sessions.")
+    split_impulse: bool = Field(
+        True, description="Bullet's split impulse for contacts between rigid bodies (pybullet's useSplitImpulse, "
+        "its default): penetration is corrected by a separate position step instead of by extra velocity. "
+        "Multibody contacts never use it, so it matters only with rigid_blocks.")
     cone_friction: bool = Field(
         False, description="Bullet's friction cone for contacts (pybullet's enableConeFriction, its default); "
         "False: two friction directions per contact point instead, which costs less solver time and gives "

@@ -152,7 +152,8 @@ class PybulletRobot(Robot):
         p.setGravity(0.0, 0.0, prm.gravity_m_s2, **kw)
         p.setTimeStep(1.0 / prm.physics_hz, **kw)
         p.setPhysicsEngineParameter(numSolverIterations=prm.solver_iterations, numSubSteps=0,
-                                    deterministicOverlappingPairs=1, enableConeFriction=int(prm.cone_friction), **kw)
+                                    deterministicOverlappingPairs=1, enableConeFriction=int(prm.cone_friction),
+                                    useSplitImpulse=int(prm.split_impulse), **kw)
 
         # Table: a static box whose top face is z = 0.
         (x0, y0), (x1, y1) = prm.table_min_m, prm.table_max_m
