@@ -2,12 +2,15 @@
 arms tested against the floor under the table and without (the default), side by side.
 
     python benchmarks/bench_physics.py [--task pyramid] [--seeds 0,1] [--mode m1] [--repeat 2]
+    python benchmarks/bench_physics.py --task horse --against-set robot.rigid_blocks=true
 
 Pins itself to one CPU core. For each seed it runs the session twice per repeat, once as
 shipped (the arms are not collision-tested against the floor, docs/robot.md) and once with
 those pairs switched back on, alternating, and prints the median microseconds per physics
 step of each. The sessions differ a little (the pair order changes the contacts' order), so
-compare the per-step times, not the session lengths.
+compare the per-step times, not the session lengths. With ``--against-set KEY=VALUE``
+(repeatable) the second run of each pair is the shipped config with those overrides instead
+(the floor as shipped), e.g. another body type for the blocks.
 """
 
 from __future__ import annotations
@@ -37,6 +40,8 @@ def main() -> int:
     ap.add_argument("--seeds", default="0,1")
     ap.add_argument("--mode", default="m1")
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--against-set", metavar="KEY=VALUE", action="append", default=[],
+                    help="compare with these config overrides instead of the arms tested against the floor")
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
@@ -63,16 +68,18 @@ def main() -> int:
     p.stepSimulation = timed_step
     PybulletRobot.connect = connect_with_floor
     cfg = Path(__file__).resolve().parents[1] / "configs" / f"{args.mode}.yaml"
-    per_step: dict[str, list[float]] = {"as shipped": [], "arms vs floor on": []}
+    other = " ".join(args.against_set) if args.against_set else "arms vs floor on"
+    per_step: dict[str, list[float]] = {"as shipped": [], other: []}
     mgr = get_manager()
     print(f"one core, {args.task} {args.mode}, seeds {args.seeds}, {args.repeat} repeats")
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(args.repeat):
             for seed in (int(s) for s in args.seeds.split(",")):
                 for name in per_step:
-                    floor_on["v"] = name != "as shipped"
+                    floor_on["v"] = name != "as shipped" and not args.against_set
+                    sets = args.against_set if name != "as shipped" else []
                     stats.update(t=0.0, n=0)
-                    rc = load_config(cfg, [], {"task": args.task, "seed": seed, "output": f"{tmp}/{name}-{seed}"})
+                    rc = load_config(cfg, sets, {"task": args.task, "seed": seed, "output": f"{tmp}/{len(sets)}-{seed}"})
                     run_session(rc, mgr)
                     per_step[name].append(1e6 * stats["t"] / max(1, stats["n"]))
     for name, v in per_step.items():
