@@ -54,6 +54,12 @@ class PybulletParams(BaseModel):
     table_height_m: float = Field(0.75, gt=0, description="Height of the table top above the floor (a block "
                                   "pushed off the table lands there and counts as lost).")
     table_friction: float = Field(0.6, ge=0, description="Lateral friction of the table top.")
+    table_contact_stiffness: float | None = Field(
+        None, gt=0, description="(session 27 pilot) Contact stiffness of the table top, N/m (pybullet's "
+        "changeDynamics contactStiffness): contacts with the table become a stiff spring-damper instead of "
+        "Bullet's rigid contact, so a finger pressing a block down sinks it less. None: Bullet's rigid contact.")
+    table_contact_damping: float = Field(
+        600.0, gt=0, description="... its damping, N s/m (used only with table_contact_stiffness).")
     home_joints: tuple[float, float, float, float, float, float, float] = Field(
         PANDA_HOME, description="Initial arm joints (rad) and the null-space rest posture of the IK.")
 

@@ -165,6 +165,9 @@ class PybulletRobot(Robot):
         self._table = p.createMultiBody(0.0, col, vis, [(x0 + x1) / 2, (y0 + y1) / 2, -half[2]],
                                         useMaximalCoordinates=rigid, **kw)
         p.changeDynamics(self._table, -1, lateralFriction=prm.table_friction, **kw)
+        if prm.table_contact_stiffness is not None:
+            p.changeDynamics(self._table, -1, contactStiffness=float(prm.table_contact_stiffness),
+                             contactDamping=float(prm.table_contact_damping), **kw)
 
         # A floor under the table, so a block pushed off the table lies there (lost) instead
         # of falling for ever.

@@ -819,3 +819,20 @@ def test_native_ik_solves_as_the_pybullet_kinematics_dls_does(task):
         assert flags <= 3
     finally:
         robot.close()
+
+
+@pytest.mark.parametrize("stiffness", [None, 1e6])
+def test_table_contact_stiffness_reaches_bullet(task, stiffness):
+    """``table_contact_stiffness`` sets the table's contact stiffness and damping in pybullet;
+    unset, the table keeps Bullet's rigid contact (pybullet reports -1 for both)."""
+    robot = PybulletRobot(PybulletParams(table_contact_stiffness=stiffness, table_contact_damping=500.0))
+    robot.connect(_ctx(task, seed=0))
+    try:
+        info = robot._p.getDynamicsInfo(robot._table, -1, physicsClientId=robot._cid)
+        damping, stiff = info[8], info[9]
+        if stiffness is None:
+            assert (damping, stiff) == (-1.0, -1.0)
+        else:
+            assert (damping, stiff) == (500.0, stiffness)
+    finally:
+        robot.close()
