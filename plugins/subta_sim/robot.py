@@ -161,13 +161,12 @@ class PybulletRobot(Robot):
         col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, **kw)
         vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[0.55, 0.45, 0.35, 1.0], **kw)
         # Rigid bodies (useMaximalCoordinates) or links-free multibodies for the table, floor and blocks.
-        rigid = bool(prm.rigid_blocks)
+        rigid = prm.rigid_blocks
         self._table = p.createMultiBody(0.0, col, vis, [(x0 + x1) / 2, (y0 + y1) / 2, -half[2]],
                                         useMaximalCoordinates=rigid, **kw)
-        p.changeDynamics(self._table, -1, lateralFriction=prm.table_friction, **kw)
-        if prm.table_contact_stiffness is not None:
-            p.changeDynamics(self._table, -1, contactStiffness=float(prm.table_contact_stiffness),
-                             contactDamping=float(prm.table_contact_damping), **kw)
+        soft = {} if prm.table_contact_stiffness is None else {
+            "contactStiffness": float(prm.table_contact_stiffness), "contactDamping": float(prm.table_contact_damping)}
+        p.changeDynamics(self._table, -1, lateralFriction=prm.table_friction, **soft, **kw)
 
         # A floor under the table, so a block pushed off the table lies there (lost) instead
         # of falling for ever.
