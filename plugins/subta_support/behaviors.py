@@ -86,11 +86,12 @@ class SnapParams(BaseModel):
         "for the second or so until the person lets go turns the blocks under it, the anchor too). 0: presses until "
         "let go, s.")
     seat_clearance_m: float = Field(
-        0.0, ge=0, le=0.01, description="(opt-in, session 17) once seated (target_seat_s), the hold rises this much more "
-        "than the press: the held block waits just clear of what it will rest on instead of on contact, and drops "
-        "that far when let go (0: on contact).")
+        0.003, ge=0, le=0.01, description="(session 17; the default since session 28) once seated (target_seat_s), the "
+        "hold rises this much more than the press: the held block waits just clear of what it will rest on instead of "
+        "on contact, and drops that far when let go. On contact, a held lintel tapping the tops of two standing legs "
+        "turned them for as long as the person held it (docs/support.md). 0: on contact (sessions up to 27), m.")
     seat_clearance_table: bool = Field(
-        True, description="(opt-in, session 17) seat_clearance_m also where the block is set onto the table (off: only "
+        True, description="(session 17) seat_clearance_m also where the block is set onto the table (off: only "
         "onto other blocks, which the held block turns; the table does not turn).")
     seat_plane_snaps: bool = Field(
         False, description="(opt-in, session 15) target_seat_s also for the plane snaps (M2, and M3 where there is "
@@ -209,10 +210,10 @@ class SnapParams(BaseModel):
         "(like a clutch) instead of jumping back to the hand, so the held block moves with the hand as it was "
         "grasped and does not turn or shift when the snap lets go.")
     offset_average_ticks: int = Field(
-        0, ge=0, description="(session 20) The held block's pose in the gripper, which every surface and target snap "
-        "relies on, is the mean of up to this many tracked readings while the block is carried (each paired with the "
-        "EE pose at the time the tracker measured it, TrackedBlock.t_s), instead of the one reading at the grasp "
-        "(0: the grasp reading only).")
+        40, ge=0, description="(session 20; the default since session 28) The held block's pose in the gripper, which "
+        "every surface and target snap relies on, is the mean of up to this many tracked readings while the block is "
+        "carried (each paired with the EE pose at the time the tracker measured it, TrackedBlock.t_s), instead of the "
+        "one reading at the grasp (0: the grasp reading only, sessions up to 27).")
     offset_settle_ticks: int = Field(
         3, ge=0, description="... readings from the first this many ticks after the grasp are not used (the fingers "
         "are still squaring the block up).")
