@@ -20,6 +20,10 @@ class Rig:
     """A world with one block on the table and a perfect robot: the EE goes where commanded."""
 
     def __init__(self, mode="m2", plan=None, extra=None, **params):
+        # The rig moves its tracked block by hand (it jumps between ticks), which a held block in a
+        # real gripper does not: the held block's pose in the gripper is the grasp's reading here
+        # unless a test asks for the carry's mean (offset_average_ticks, the default since session 28).
+        params.setdefault("offset_average_ticks", 0)
         self.b = SnapBehaviors(SnapParams(**params))
         self.b.reset(SessionContext(task=TASK, mode=mode, seed=0, rate_hz=20.0, retarget=None))
         self.block = Pose((0.0, 0.5, 0.015))
@@ -757,8 +761,9 @@ def test_seat_clearance_table_off_keeps_a_block_set_on_the_table_on_contact(on_t
 
 
 def test_seat_plane_snaps_lets_off_a_plane_snaps_press_too():
-    for seat_plane, final_z in ((False, 0.013), (True, 0.015)):
-        rig = Rig(seat_plane_snaps=seat_plane)
+    # with seat_clearance_m (3 mm by default) a seated plane snap waits that much above the table
+    for seat_plane, clear, final_z in ((False, 0.003, 0.013), (True, 0.0, 0.015), (True, 0.003, 0.018)):
+        rig = Rig(seat_plane_snaps=seat_plane, seat_clearance_m=clear)
         out = _carry_to_snap(rig)  # onto the table
         off = rig.b.hands["right"].grasp_offset
         assert abs(out.ee_target["right"].compose(off).p[2] - 0.013) < 1e-6  # pressed 2 mm at first
