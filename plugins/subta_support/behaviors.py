@@ -80,11 +80,11 @@ class SnapParams(BaseModel):
         "snap_done_m of its hold pose), each tick the hold pose moves by this share of the tracked block's horizontal "
         "offset from its target, closing the loop on the block instead of trusting the grasp-time offset (0: off).")
     target_seat_s: float = Field(
-        0.25, ge=0, description="M3 (session 15): a target snap presses the block into its surface (contact_press_m, "
-        "block_press_m) only until the EE has been within snap_done_m of its hold pose this long; then it holds the block "
-        "at the target's own height, on contact instead of pushing (an arm pushing a held block into the structure "
-        "for the second or so until the person lets go turns the blocks under it, the anchor too). 0: presses until "
-        "let go, s.")
+        0.05, ge=0, description="M3 (session 15; 0.25 until session 27): a target snap presses the block into its "
+        "surface (contact_press_m, block_press_m) only until the EE has been within snap_done_m of its hold pose this "
+        "long; then it holds the block at the target's own height (plus seat_clearance_m) instead of pushing (an arm "
+        "pushing a held block into the structure turns the blocks under it, the anchor too: two standing legs turned "
+        "1-2 deg in the 0.25 s press of a lintel, docs/support.md). 0: presses until let go, s.")
     seat_clearance_m: float = Field(
         0.003, ge=0, le=0.01, description="(session 17; the default since session 28) once seated (target_seat_s), the "
         "hold rises this much more than the press: the held block waits just clear of what it will rest on instead of "
