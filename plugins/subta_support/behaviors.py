@@ -80,7 +80,7 @@ class SnapParams(BaseModel):
         "snap_done_m of its hold pose), each tick the hold pose moves by this share of the tracked block's horizontal "
         "offset from its target, closing the loop on the block instead of trusting the grasp-time offset (0: off).")
     target_seat_s: float = Field(
-        0.05, ge=0, description="M3 (session 15; 0.25 until session 27): a target snap presses the block into its "
+        0.05, ge=0, description="M3 (session 15; 0.25 in sessions up to 27): a target snap presses the block into its "
         "surface (contact_press_m, block_press_m) only until the EE has been within snap_done_m of its hold pose this "
         "long; then it holds the block at the target's own height (plus seat_clearance_m) instead of pushing (an arm "
         "pushing a held block into the structure turns the blocks under it, the anchor too: two standing legs turned "

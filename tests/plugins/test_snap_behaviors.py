@@ -731,8 +731,10 @@ def test_block_press_applies_to_a_plane_snap_onto_a_block_and_not_onto_the_table
 
 def test_target_seat_lets_off_the_press_once_the_block_has_been_held_down():
     target = [0.25, 0.55, 0.045, *quat_from_rpy(0, 0, math.radians(95))]  # on a lying block
-    for seat, clear, final_z in ((0.0, 0.0, 0.043), (0.25, 0.0, 0.045), (0.25, 0.003, 0.048)):
-        rig, b, hand = _m3_carrying(target, ee_z=0.3, target_seat_s=seat, seat_clearance_m=clear)
+    # None: the defaults (since session 28: pressed for one tick, then held 3 mm clear)
+    for seat, clear, final_z in ((0.0, 0.0, 0.043), (0.25, 0.0, 0.045), (0.25, 0.003, 0.048), (None, None, 0.048)):
+        given = {} if seat is None else {"target_seat_s": seat, "seat_clearance_m": clear}
+        rig, b, hand = _m3_carrying(target, ee_z=0.3, **given)
         heights = []
         for _ in range(12):  # the perfect robot: the EE is where it was commanded
             out, st = rig.tick(hand, grip=True)
@@ -740,7 +742,9 @@ def test_target_seat_lets_off_the_press_once_the_block_has_been_held_down():
             heights.append(round(float(out.ee_target["right"].compose(b.grasp_offset).p[2]), 6))
         assert heights[1] == 0.043  # pressed 2 mm into the block below at first
         assert heights[-1] == final_z
-        if seat:
+        if seat is None:
+            assert heights.index(final_z) == 2 + 1  # 0.05 s: one tick pressed at its hold pose
+        elif seat:
             # the EE is at its hold pose from the third tick on (it was commanded there on the
             # second); 0.25 s (5 ticks) after that, at the target's own height (with
             # seat_clearance_m, that much above it: clear of the block it will rest on)
