@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -40,6 +41,17 @@ SAFETY_KEYS = ("invalid_target", "workspace", "ee_speed", "ee_angular_speed", "j
                "ee_speed_joint", "clearance")
 
 _EYE = [np.eye(k) for k in range(8)]
+
+# Kinematics clients of closed robots, kept for the next robot of the same cell in this process:
+# (the cell's key, client id, table body, {hand: twin body}). Loading the two twins' URDFs is
+# about 50 ms, a few per cent of a short session, and a study or benchmark runs many sessions in
+# one process. A kept client has only the table and the two twins (the block copies are removed),
+# and the twins are put back at the joints they load with, so a robot that takes one starts from
+# the same state as one that builds its own: the client is never stepped, and what the guard and
+# the IK ask of it depends only on the bodies' poses and joints.
+_KIN_POOL: list[tuple[tuple, int, int, dict[str, int]]] = []
+_KIN_POOL_MAX = 2
+_KIN_POOL_LOCK = threading.Lock()
 _ZERO3 = [0.0, 0.0, 0.0]
 _ZEROS9 = [0.0] * 9
 # The links' boxes of the clearance guard from the Panda's own kinematics are grown by this much
@@ -105,6 +117,8 @@ class PybulletRobot(Robot):
         self._p: Any = None
         self._cid: int | None = None
         self._kin_cid: int | None = None
+        self._kin_key_now: tuple = ()
+        self._kin_table = -1
         self._arms: dict[str, _Arm] = {}
         self._blocks: dict[str, int] = {}
         self._block_names: dict[int, str] = {}
@@ -137,7 +151,17 @@ class PybulletRobot(Robot):
         if cid < 0:
             raise RuntimeError("pybullet: could not start a DIRECT physics client")
         self._cid = cid
-        self._kin_cid = p.connect(p.DIRECT)  # kinematics-only twin for the EE speed guard; never stepped
+        # The kinematics-only twin for the guards and the IK (never stepped): a kept one of the
+        # same cell, or a new one below.
+        kin_key = self._kin_key(prm, p)
+        with _KIN_POOL_LOCK:
+            kept = next((e for e in _KIN_POOL if e[0] == kin_key), None)
+            if kept is not None:
+                _KIN_POOL.remove(kept)
+        if kept is not None and not p.isConnected(physicsClientId=kept[1]):
+            kept = None
+        self._kin_cid = kept[1] if kept is not None else p.connect(p.DIRECT)
+        self._kin_key_now = kin_key
         self._twin_q = {}
         self._clear_memo = {}
         self._ee_memo = {}
@@ -175,9 +199,12 @@ class PybulletRobot(Robot):
                                         **kw)
 
         # The kinematics twin gets the same table, for the arm-table clearance check.
-        kcol = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=self._kin_cid)
-        self._kin_table = p.createMultiBody(0.0, kcol, -1, [(x0 + x1) / 2, (y0 + y1) / 2, -half[2]],
-                                            physicsClientId=self._kin_cid)
+        if kept is not None:
+            self._kin_table = kept[2]
+        else:
+            kcol = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=self._kin_cid)
+            self._kin_table = p.createMultiBody(0.0, kcol, -1, [(x0 + x1) / 2, (y0 + y1) / 2, -half[2]],
+                                                physicsClientId=self._kin_cid)
         urdf = os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")
         base_q = quat_from_rpy(0.0, 0.0, math.radians(prm.base_yaw_deg))
         # Only render() draws the arms' visual meshes (the vision trackers draw their own copy);
@@ -189,9 +216,15 @@ class PybulletRobot(Robot):
         for hand, base in (("left", prm.left_base_m), ("right", prm.right_base_m)):
             body = p.loadURDF(urdf, list(base), list(base_q), useFixedBase=True, flags=arm_flags, **kw)
             arm = _Arm(body)
-            # The twin is never drawn: without its visual meshes it loads in a fifth of the time.
-            arm.twin = p.loadURDF(urdf, list(base), list(base_q), useFixedBase=True,
-                                  flags=p.URDF_IGNORE_VISUAL_SHAPES, physicsClientId=self._kin_cid)
+            if kept is not None:
+                arm.twin = kept[3][hand]
+                # back at the joints a freshly loaded twin has (zero)
+                for j in (*ARM_JOINTS, *FINGER_JOINTS):
+                    p.resetJointState(arm.twin, j, 0.0, 0.0, physicsClientId=self._kin_cid)
+            else:
+                # The twin is never drawn: without its visual meshes it loads in a fifth of the time.
+                arm.twin = p.loadURDF(urdf, list(base), list(base_q), useFixedBase=True,
+                                      flags=p.URDF_IGNORE_VISUAL_SHAPES, physicsClientId=self._kin_cid)
             self._n_links = p.getNumJoints(arm.twin, physicsClientId=self._kin_cid)
             # The IK works in the base link's inertial (COM) frame, which pybullet reports as the base pose.
             com_p, com_q = p.getBasePositionAndOrientation(body, **kw)
@@ -274,7 +307,37 @@ class PybulletRobot(Robot):
                                                            physicsClientId=self._kin_cid)
         return self.observe()
 
+    @staticmethod
+    def _kin_key(prm: PybulletParams, p: Any) -> tuple:
+        """What the kinematics client's bodies depend on: the table and the two arms' bases."""
+        import pybullet_data
+
+        return (os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf"),
+                tuple(prm.table_min_m), tuple(prm.table_max_m), float(prm.table_thickness_m),
+                tuple(prm.left_base_m), tuple(prm.right_base_m), float(prm.base_yaw_deg))
+
+    def _keep_kin(self) -> bool:
+        """Give the kinematics client to the pool for the next robot; False if it is not kept."""
+        p, kc = self._p, self._kin_cid
+        if kc is None or len(_KIN_POOL) >= _KIN_POOL_MAX or len(self._arms) != len(HANDS):
+            return False
+        try:
+            for kb in self._kin_blocks.values():
+                p.removeBody(kb, physicsClientId=kc)
+            twins = {h: a.twin for h, a in self._arms.items()}
+            if p.getNumBodies(physicsClientId=kc) != 1 + len(twins):
+                return False
+        except Exception:  # noqa: BLE001 - a client in a bad state is closed instead
+            return False
+        with _KIN_POOL_LOCK:
+            if len(_KIN_POOL) >= _KIN_POOL_MAX:
+                return False
+            _KIN_POOL.append((self._kin_key_now, kc, self._kin_table, twins))
+        return True
+
     def close(self) -> None:
+        if self._kin_cid is not None and self._keep_kin():
+            self._kin_cid = None
         for cid in (self._cid, self._kin_cid):
             if cid is not None:
                 with contextlib.suppress(Exception):  # already gone

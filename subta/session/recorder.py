@@ -141,7 +141,13 @@ class Recorder:
         tmp = self.log_dir / f".part-{self._part:05d}.tmp"
         # One part holds a second of ticks (20 rows at 20 Hz): compression, dictionaries and
         # column statistics cost most of the write at that size and save nothing.
-        pq.write_table(table, tmp, compression="none", use_dictionary=False, write_statistics=False)
+        # Written to memory first, then to the file in one write: pyarrow writing to the file
+        # itself makes a write call per column chunk (about a third of the part's cost at 100
+        # columns). The bytes are the same.
+        buf = pa.BufferOutputStream()
+        pq.write_table(table, buf, compression="none", use_dictionary=False, write_statistics=False)
+        with open(tmp, "wb") as fh:
+            fh.write(buf.getvalue())
         tmp.rename(self.log_dir / f"part-{self._part:05d}.parquet")  # atomic: readers never see half a part
         self._part += 1
         self._rows = []

@@ -162,6 +162,30 @@ def task_overlap(tasks: Iterable[Task]) -> dict[str, list[str]]:
     return out
 
 
+# Tasks already loaded in this process: resolved path -> (the file's bytes, the task). A study or
+# benchmark runs many sessions in one process, and each session builds its own library; parsing,
+# validating and solving a task file is about 45 ms, a few per cent of a short session. A file
+# whose bytes changed is loaded again. Tasks are never changed after loading.
+_LOADED: dict[str, tuple[bytes, Task]] = {}
+_LOADED_MAX = 64
+
+
+def _load_cached(path: Path) -> Task:
+    try:
+        key = str(path.resolve())
+        data = path.read_bytes()
+    except OSError:
+        return load_task(path)  # load_task reports the file that cannot be read
+    hit = _LOADED.get(key)
+    if hit is not None and hit[0] == data:
+        return hit[1]
+    task = load_task(path)
+    if len(_LOADED) >= _LOADED_MAX:
+        _LOADED.clear()
+    _LOADED[key] = (data, task)
+    return task
+
+
 class TaskLibrary:
     """Tasks by name, from the built-in folder, user folders and plugins."""
 
@@ -189,7 +213,7 @@ class TaskLibrary:
 
     def get(self, name: str) -> Task:
         if name not in self._cache:
-            self._cache[name] = load_task(self.path(name))
+            self._cache[name] = _load_cached(self.path(name))
         return self._cache[name]
 
     def all(self) -> list[Task]:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 
+from subta.errors import UserError
 from subta.tasks.library import TaskLibrary, load_task, task_overlap
 from subta.tasks.schema import FRONTS, NEIGHBOR_SIDES, ORIENTATIONS, PARENT_POSITIONS
 
@@ -97,3 +98,20 @@ def test_anchor_relative_pose_block(tmp_path):
                  "      - {id: b, pose: {xyz_m: [0.0, 0.0, 0.03], rpy_deg: [0, 0, 90]}}\n")
     g = load_task(f).goals[0].graph
     assert g.edges["a", "b"]["attr"] == (2, 2, 1, 0)
+
+
+def test_the_library_reuses_a_loaded_task_until_its_file_changes(tmp_path):
+    # Every session builds its own library; a task file is parsed once per process, and again
+    # only when its bytes change.
+    src = Path(TaskLibrary().path("arch")).read_text()
+    f = tmp_path / "gate.yaml"
+    f.write_text(src.replace("name: arch", "name: gate"))
+    first = TaskLibrary(dirs=[tmp_path]).get("gate")
+    assert TaskLibrary(dirs=[tmp_path]).get("gate") is first
+    f.write_text(src.replace("name: arch", "name: gate").replace("gap_m: 0.05", "gap_m: 0.06"))
+    changed = TaskLibrary(dirs=[tmp_path]).get("gate")
+    assert changed is not first
+    assert changed.goals[0].poses != first.goals[0].poses
+    f.write_text("schema_version: 1\nname: gate\ngoals: []\n")
+    with pytest.raises(UserError):
+        TaskLibrary(dirs=[tmp_path]).get("gate")  # a broken file is reported, not the old task

@@ -836,3 +836,70 @@ def test_table_contact_stiffness_reaches_bullet(task, stiffness):
             assert (damping, stiff) == (500.0, stiffness)
     finally:
         robot.close()
+
+
+def _wild_run(task, seed, guard, ticks=120):
+    """A robot driven by random targets near the table and the blocks (the clearance guards, the
+    wrist choice and the IK all ask the kinematics client); returns its kinematics client and
+    every observation, exactly."""
+    prm = PybulletParams(arm_block_clearance_m=guard)
+    robot = PybulletRobot(prm)
+    robot.connect(_ctx(task, seed=seed))
+    kin = robot._kin_cid
+    rng = np.random.default_rng(99)
+    lo, hi = np.array(prm.workspace_min_m), np.array(prm.workspace_max_m)
+    seen = []
+    try:
+        for _ in range(ticks):
+            targets = {}
+            for hand in ("left", "right"):
+                pos = rng.uniform(lo, hi)
+                pos[2] = rng.uniform(-0.05, 0.15)  # down at the table and the blocks
+                q = rng.normal(size=4)
+                targets[hand] = Pose(tuple(pos), tuple(q / np.linalg.norm(q)))
+            closed = {h: bool(rng.integers(2)) for h in ("left", "right")}
+            robot.command(RobotCommand(ee_target=targets, gripper_closed=closed))
+            robot.step(DT)
+            obs = robot.observe()
+            seen.append((obs.ee, obs.joints, obs.blocks, obs.grasped, dict(robot.safety_counts)))
+    finally:
+        robot.close()
+    return kin, seen
+
+
+@pytest.mark.parametrize("guard", [0.0, 0.03])
+def test_a_kept_kinematics_client_gives_the_robot_a_new_one_gives(task, guard, monkeypatch):
+    # A closed robot's kinematics client (the twins of both arms, the table, and with the block
+    # guard the blocks' copies) is kept for the next robot of the same cell in the process, which
+    # then loads no twin URDFs. The robot it gives must be the same, bit for bit, as one with a
+    # client of its own. (Another seed first, so a block copy left behind would show.)
+    import subta_sim.robot as mod
+
+    monkeypatch.setattr(mod, "_KIN_POOL", [])
+    kin_a, _ = _wild_run(task, 3, guard)
+    assert [e[1] for e in mod._KIN_POOL] == [kin_a]  # kept
+    kin_b, kept = _wild_run(task, 4, guard)
+    assert kin_b == kin_a  # the kept client was used
+    monkeypatch.setattr(mod, "_KIN_POOL", [])
+    kin_c, fresh = _wild_run(task, 4, guard)
+    assert kin_c != kin_a  # a client of its own
+    assert kept == fresh
+    counts = fresh[-1][4]
+    assert counts["clearance"] + counts["joint_limit"] > 0  # the guards had work to do
+
+
+def test_a_robot_of_another_cell_does_not_take_a_kept_client(task, monkeypatch):
+    import subta_sim.robot as mod
+
+    monkeypatch.setattr(mod, "_KIN_POOL", [])
+    a = PybulletRobot(PybulletParams())
+    a.connect(_ctx(task))
+    kin_a = a._kin_cid
+    a.close()
+    b = PybulletRobot(PybulletParams(left_base_m=(-0.45, 0.0, 0.0)))
+    b.connect(_ctx(task))
+    try:
+        assert b._kin_cid != kin_a
+        assert [e[1] for e in mod._KIN_POOL] == [kin_a]
+    finally:
+        b.close()
