@@ -6,7 +6,9 @@
 
 Pins itself to one CPU core, runs one full session per task and seed (until the
 operator is done or the timeout), and prints the median real-time factor per task
-beside the 10x target. Sessions write to a temporary folder. One untimed 1 s session of the first
+beside the 10x target. The sessions go seed by seed across the tasks (``--order
+interleaved``, the default since session 29), so a slow spell of the host does not hold all of
+one task's seeds; ``--order blocked`` runs each task's seeds back to back, as before. Sessions write to a temporary folder. One untimed 1 s session of the first
 task runs first (``--no-warm-up`` skips it), so that no timed session pays the process's one-time
 costs.
 
@@ -51,6 +53,10 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--code", type=Path, default=None, help=argparse.SUPPRESS)  # worker: the tree to import
     ap.add_argument("--core", type=int, default=None, help=argparse.SUPPRESS)  # worker: the core to pin to
     ap.add_argument("--json", type=Path, default=None, help="also write the per-session figures to this file")
+    ap.add_argument("--order", choices=("interleaved", "blocked"), default="interleaved",
+                    help="interleaved (default): every task's seed 0, then every task's seed 1, ...; blocked: all "
+                    "seeds of one task, then the next (before session 29). Interleaved, a slow spell of the host "
+                    "falls on one seed of several tasks, which each task's median filters")
     ap.add_argument("--no-warm-up", action="store_true",
                     help="time the process's first session too (by default one 1 s session of the first task runs "
                     "untimed first, so that no timed session pays the process's one-time costs)")
@@ -84,19 +90,28 @@ def _run(args: argparse.Namespace) -> dict[str, list[tuple[float, float]]]:
             # untimed, so every timed session is measured alike.
             rc = load_config(cfg, [*args.set, "timeout_s=1"], {"task": tasks[0], "seed": 0, "output": f"{tmp}/warm-up"})
             run_session(rc, get_manager())
-        for task in tasks:
-            rtfs, sims = [], []
-            for seed in range(args.seeds):
-                rc = load_config(cfg, args.set, {"task": task, "seed": seed, "output": f"{tmp}/{task}-{seed}"})
-                t0 = time.perf_counter()
-                res = run_session(rc, get_manager())
-                wall = time.perf_counter() - t0
-                rtfs.append(res.metrics["time_s"] / wall)
-                sims.append(res.metrics["time_s"])
-            all_rtf += rtfs
-            out[task] = list(zip(rtfs, sims, strict=True))
-            print(f"{task:14s} {statistics.median(rtfs):10.1f} {min(rtfs):6.1f} {max(rtfs):6.1f} "
-                  f"{statistics.median(sims):15.1f}", flush=True)
+        # interleaved: seed 0 of every task, then seed 1 of every task, ...; blocked: every seed of
+        # the first task, then of the next. The host has slow spells of some tens of seconds (the
+        # same arch sessions ran at 9.5x and 15.3x a few minutes apart, session 29); in blocked
+        # order one spell can hold all of a task's seeds, and the median cannot filter it.
+        if args.order == "interleaved":
+            order = [(task, seed) for seed in range(args.seeds) for task in tasks]
+        else:
+            order = [(task, seed) for task in tasks for seed in range(args.seeds)]
+        got: dict[str, list[tuple[float, float]]] = {task: [] for task in tasks}
+        for i, (task, seed) in enumerate(order):
+            rc = load_config(cfg, args.set, {"task": task, "seed": seed, "output": f"{tmp}/{task}-{seed}"})
+            t0 = time.perf_counter()
+            res = run_session(rc, get_manager())
+            wall = time.perf_counter() - t0
+            got[task].append((res.metrics["time_s"] / wall, res.metrics["time_s"]))
+            last_of_task = all(t != task for t, _s in order[i + 1:])
+            if last_of_task:
+                rtfs, sims = [r for r, _ in got[task]], [s for _, s in got[task]]
+                all_rtf += rtfs
+                out[task] = got[task]
+                print(f"{task:14s} {statistics.median(rtfs):10.1f} {min(rtfs):6.1f} {max(rtfs):6.1f} "
+                      f"{statistics.median(sims):15.1f}", flush=True)
     print(f"{'all':14s} {statistics.median(all_rtf):10.1f} {min(all_rtf):6.1f} {max(all_rtf):6.1f}", flush=True)
     return out
 
@@ -135,7 +150,8 @@ def _compare(args: argparse.Namespace) -> int:
             for kv in args.against_set:
                 extra["ref"] += ["--set", kv]
         trees = {"this": ROOT, "ref": ref_dir}
-        common = ["--seeds", str(args.seeds), "--mode", args.mode] + (["--no-warm-up"] if args.no_warm_up else [])
+        common = ["--seeds", str(args.seeds), "--mode", args.mode, "--order", args.order] + (
+            ["--no-warm-up"] if args.no_warm_up else [])
         if args.tasks:
             common += ["--tasks", args.tasks]
         for s in args.set:
