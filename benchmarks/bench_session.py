@@ -8,9 +8,15 @@ Pins itself to one CPU core, runs one full session per task and seed (until the
 operator is done or the timeout), and prints the median real-time factor per task
 beside the 10x target. The sessions go seed by seed across the tasks (``--order
 interleaved``, the default since session 29), so a slow spell of the host does not hold all of
-one task's seeds; ``--order blocked`` runs each task's seeds back to back, as before. Sessions write to a temporary folder. One untimed 1 s session of the first
-task runs first (``--no-warm-up`` skips it), so that no timed session pays the process's one-time
-costs.
+one task's seeds; ``--order blocked`` runs each task's seeds back to back, as before. Sessions
+write to a temporary folder. One untimed 1 s session of the first task runs first
+(``--no-warm-up`` skips it), so that no timed session pays the process's one-time costs.
+
+Before every session a *host probe* is timed (since session 29; ``--no-probe`` skips it): a fixed
+15 ms of work like a session's (a bare pybullet scene of one Panda, 240 steps, and a Python loop).
+The code is the same all run long, so a slower probe means a slower host. The table gives each
+task's median probe, and the end lists the sessions run after a probe over 1.25x the run's fastest
+(a slow spell) and the sessions under 10x that were not.
 
 ``--against REF`` also runs the same sessions on the code of git commit ``REF`` (``git
 archive`` of it in a temporary folder, imported through ``PYTHONPATH``), side by side in
@@ -37,6 +43,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+SLOW_PROBE = 1.25  # a probe this much slower than the run's fastest marks a slow spell of the host
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -53,6 +60,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--code", type=Path, default=None, help=argparse.SUPPRESS)  # worker: the tree to import
     ap.add_argument("--core", type=int, default=None, help=argparse.SUPPRESS)  # worker: the core to pin to
     ap.add_argument("--json", type=Path, default=None, help="also write the per-session figures to this file")
+    ap.add_argument("--no-probe", action="store_true",
+                    help="do not time the host probe (a bare pybullet scene and a Python loop, about 15 ms) before "
+                    "each session")
     ap.add_argument("--order", choices=("interleaved", "blocked"), default="interleaved",
                     help="interleaved (default): every task's seed 0, then every task's seed 1, ...; blocked: all "
                     "seeds of one task, then the next (before session 29). Interleaved, a slow spell of the host "
@@ -61,6 +71,43 @@ def _parser() -> argparse.ArgumentParser:
                     help="time the process's first session too (by default one 1 s session of the first task runs "
                     "untimed first, so that no timed session pays the process's one-time costs)")
     return ap
+
+
+class _HostProbe:
+    """A fixed piece of work like a session's, timed before every session: a bare pybullet scene
+    (the table and one Panda holding its home posture, 240 steps at 240 Hz) and a pure-Python
+    loop. The code never changes during a run, so when the probe takes longer, the host is slower
+    (this machine has slow spells of seconds to minutes), and the session timed after it ran in
+    one."""
+
+    def __init__(self) -> None:
+        import pybullet as p
+        import pybullet_data
+
+        self.p = p
+        self.cid = p.connect(p.DIRECT)
+        kw = {"physicsClientId": self.cid}
+        p.setGravity(0, 0, -9.81, **kw)
+        p.setTimeStep(1 / 240, **kw)
+        p.setPhysicsEngineParameter(numSolverIterations=20, deterministicOverlappingPairs=1, **kw)
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.8, 0.6, 0.025], **kw)
+        p.createMultiBody(0, col, -1, [0, 0.3, -0.025], **kw)
+        body = p.loadURDF(os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf"), [0.4, 0, 0],
+                          useFixedBase=True, flags=p.URDF_IGNORE_VISUAL_SHAPES, **kw)
+        for j, q in enumerate([0.0, -0.5, 0.0, -2.2, 0.0, 1.8, 0.785]):
+            p.resetJointState(body, j, q, **kw)
+            p.setJointMotorControl2(body, j, p.POSITION_CONTROL, targetPosition=q, force=87, **kw)
+        self.run()  # settle
+
+    def run(self) -> float:
+        """Milliseconds the probe took."""
+        t0 = time.perf_counter()
+        for _ in range(240):
+            self.p.stepSimulation(physicsClientId=self.cid)
+        acc = 0.0
+        for i in range(60000):
+            acc += (i % 7) * 0.5
+        return 1e3 * (time.perf_counter() - t0)
 
 
 def _run(args: argparse.Namespace) -> dict[str, list[tuple[float, float]]]:
@@ -80,7 +127,9 @@ def _run(args: argparse.Namespace) -> dict[str, list[tuple[float, float]]]:
     tasks = args.tasks.split(",") if args.tasks else [n for n in lib.names() if lib.get(n).n_blocks <= 5]
     cfg = code / "configs" / f"{args.mode}.yaml"
     print(f"one core, mode {args.mode}, {args.seeds} seeds per task, code {code}; target >= 10x real time", flush=True)
-    print(f"{'task':14s} {'median RTF':>10s} {'min':>6s} {'max':>6s} {'sim s (median)':>15s}", flush=True)
+    print(f"{'task':14s} {'median RTF':>10s} {'min':>6s} {'max':>6s} {'sim s (median)':>15s} {'probe ms (med)':>14s}",
+          flush=True)
+    probe = None if args.no_probe else _HostProbe()
     out: dict[str, list[tuple[float, float]]] = {}
     all_rtf = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -99,20 +148,35 @@ def _run(args: argparse.Namespace) -> dict[str, list[tuple[float, float]]]:
         else:
             order = [(task, seed) for task in tasks for seed in range(args.seeds)]
         got: dict[str, list[tuple[float, float]]] = {task: [] for task in tasks}
+        probes: list[tuple[str, int, float, float]] = []  # task, seed, probe ms, rtf
         for i, (task, seed) in enumerate(order):
             rc = load_config(cfg, args.set, {"task": task, "seed": seed, "output": f"{tmp}/{task}-{seed}"})
+            probe_ms = probe.run() if probe is not None else float("nan")
             t0 = time.perf_counter()
             res = run_session(rc, get_manager())
             wall = time.perf_counter() - t0
             got[task].append((res.metrics["time_s"] / wall, res.metrics["time_s"]))
+            probes.append((task, seed, probe_ms, got[task][-1][0]))
             last_of_task = all(t != task for t, _s in order[i + 1:])
             if last_of_task:
                 rtfs, sims = [r for r, _ in got[task]], [s for _, s in got[task]]
                 all_rtf += rtfs
                 out[task] = got[task]
+                pm = [pr for t, _s, pr, _r in probes if t == task]
                 print(f"{task:14s} {statistics.median(rtfs):10.1f} {min(rtfs):6.1f} {max(rtfs):6.1f} "
-                      f"{statistics.median(sims):15.1f}", flush=True)
+                      f"{statistics.median(sims):15.1f} {statistics.median(pm):14.1f}", flush=True)
     print(f"{'all':14s} {statistics.median(all_rtf):10.1f} {min(all_rtf):6.1f} {max(all_rtf):6.1f}", flush=True)
+    if probe is not None and probes:
+        best = min(pr for _t, _s, pr, _r in probes)
+        slow = [(t, sd, pr, r) for t, sd, pr, r in probes if pr > SLOW_PROBE * best]
+        print(f"host probe: {best:.1f} ms at the fastest; {len(slow)} of {len(probes)} sessions ran after a probe "
+              f"over {SLOW_PROBE:.2f}x that (a slow spell of the host)"
+              + (":" if slow else ""), flush=True)
+        for t, sd, pr, r in slow:
+            print(f"  {t} seed {sd}: probe {pr:.1f} ms ({pr / best:.2f}x), {r:.1f}x real time", flush=True)
+        under = [(t, sd, pr, r) for t, sd, pr, r in probes if r < 10.0 and pr <= SLOW_PROBE * best]
+        print(f"sessions under 10x after a probe at normal speed: {len(under)}"
+              + "".join(f"\n  {t} seed {sd}: probe {pr:.1f} ms, {r:.1f}x" for t, sd, pr, r in under), flush=True)
     return out
 
 
