@@ -174,6 +174,9 @@ def _run(args: argparse.Namespace) -> dict[str, list[tuple[float, float]]]:
               + (":" if slow else ""), flush=True)
         for t, sd, pr, r in slow:
             print(f"  {t} seed {sd}: probe {pr:.1f} ms ({pr / best:.2f}x), {r:.1f}x real time", flush=True)
+        normal = {t: [r for tt, _sd, pr, r in probes if tt == t and pr <= SLOW_PROBE * best] for t in out}
+        print("median RTF over the sessions at the host's normal speed: " + ", ".join(
+            f"{t} {statistics.median(v):.1f}" if v else f"{t} -" for t, v in normal.items()), flush=True)
         under = [(t, sd, pr, r) for t, sd, pr, r in probes if r < 10.0 and pr <= SLOW_PROBE * best]
         print(f"sessions under 10x after a probe at normal speed: {len(under)}"
               + "".join(f"\n  {t} seed {sd}: probe {pr:.1f} ms, {r:.1f}x" for t, sd, pr, r in under), flush=True)
