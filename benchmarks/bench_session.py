@@ -12,8 +12,9 @@ one task's seeds; ``--order blocked`` runs each task's seeds back to back, as be
 write to a temporary folder. One untimed 1 s session of the first task runs first
 (``--no-warm-up`` skips it), so that no timed session pays the process's one-time costs.
 
-Before every session a *host probe* is timed (since session 29; ``--no-probe`` skips it): a fixed
-15 ms of work like a session's (a bare pybullet scene of one Panda, 240 steps, and a Python loop).
+Before every session a *host probe* is timed (since session 29; ``--no-probe`` skips it): the fastest
+of three runs of a fixed 15 ms of work like a session's (a bare pybullet scene of one Panda, 240
+steps, and a Python loop).
 The code is the same all run long, so a slower probe means a slower host. The table gives each
 task's median probe, and the end lists the sessions run after a probe over 1.25x the run's fastest
 (a slow spell) and the sessions under 10x that were not.
@@ -31,6 +32,7 @@ checkout on both sides, the reference side with those config overrides.
 from __future__ import annotations
 
 import argparse
+import gc
 import io
 import json
 import os
@@ -61,7 +63,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--core", type=int, default=None, help=argparse.SUPPRESS)  # worker: the core to pin to
     ap.add_argument("--json", type=Path, default=None, help="also write the per-session figures to this file")
     ap.add_argument("--no-probe", action="store_true",
-                    help="do not time the host probe (a bare pybullet scene and a Python loop, about 15 ms) before "
+                    help="do not time the host probe (a bare pybullet scene and a Python loop, about 15 ms, three times) before "
                     "each session")
     ap.add_argument("--order", choices=("interleaved", "blocked"), default="interleaved",
                     help="interleaved (default): every task's seed 0, then every task's seed 1, ...; blocked: all "
@@ -100,14 +102,21 @@ class _HostProbe:
         self.run()  # settle
 
     def run(self) -> float:
-        """Milliseconds the probe took."""
-        t0 = time.perf_counter()
-        for _ in range(240):
-            self.p.stepSimulation(physicsClientId=self.cid)
-        acc = 0.0
-        for i in range(60000):
-            acc += (i % 7) * 0.5
-        return 1e3 * (time.perf_counter() - t0)
+        """Milliseconds the probe took (with the garbage collector off, so that a collection of the
+        process's objects, which the sessions leave behind, is not timed as the host's speed)."""
+        gc_was_on = gc.isenabled()
+        gc.disable()
+        try:
+            t0 = time.perf_counter()
+            for _ in range(240):
+                self.p.stepSimulation(physicsClientId=self.cid)
+            acc = 0.0
+            for i in range(60000):
+                acc += (i % 7) * 0.5
+            return 1e3 * (time.perf_counter() - t0)
+        finally:
+            if gc_was_on:
+                gc.enable()
 
 
 def _run(args: argparse.Namespace) -> dict[str, list[tuple[float, float]]]:
@@ -151,7 +160,8 @@ def _run(args: argparse.Namespace) -> dict[str, list[tuple[float, float]]]:
         probes: list[tuple[str, int, float, float]] = []  # task, seed, probe ms, rtf
         for i, (task, seed) in enumerate(order):
             rc = load_config(cfg, args.set, {"task": task, "seed": seed, "output": f"{tmp}/{task}-{seed}"})
-            probe_ms = probe.run() if probe is not None else float("nan")
+            # the fastest of three: one hiccup is not a spell
+            probe_ms = min(probe.run() for _ in range(3)) if probe is not None else float("nan")
             t0 = time.perf_counter()
             res = run_session(rc, get_manager())
             wall = time.perf_counter() - t0
