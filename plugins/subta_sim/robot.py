@@ -153,7 +153,7 @@ class PybulletRobot(Robot):
         self._cid = cid
         # The kinematics-only twin for the guards and the IK (never stepped): a kept one of the
         # same cell, or a new one below.
-        kin_key = self._kin_key(prm, p)
+        kin_key = (os.getpid(), *self._kin_key(prm, p))  # a forked child never takes its parent's client
         with _KIN_POOL_LOCK:
             kept = next((e for e in _KIN_POOL if e[0] == kin_key), None)
             if kept is not None:
