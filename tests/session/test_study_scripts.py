@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -445,3 +447,25 @@ def test_bench_planner_session_times_the_planning_calls_of_a_short_session_and_n
     assert r.returncode == 2 and "--enum-visits must be at least 0" in r.stderr
     r = _run("bench_planner_session.py", "--tasks", "no-such-task")
     assert r.returncode == 2 and "unknown task 'no-such-task'" in r.stderr
+
+
+@pytest.mark.parametrize("order", ["interleaved", "blocked"])
+def test_bench_session_alone_times_every_session_and_the_host_probe(tmp_path, order):
+    """Alone (no reference), in either order: every task and seed once, each task's row with its
+    median probe, and the probe's summary; ``--no-probe`` leaves the probe out."""
+    import json
+
+    out = tmp_path / "rtf.json"
+    r = _run("bench_session.py", "--tasks", "snake,arch", "--seeds", "2", "--set", "timeout_s=0.5",
+             "--order", order, "--json", str(out))
+    assert r.returncode == 0, r.stderr[-2000:]
+    got = json.loads(out.read_text())
+    assert sorted(got) == ["arch", "snake"]
+    assert all(len(rows) == 2 and all(rtf > 0 and sim == 0.5 for rtf, sim in rows) for rows in got.values())
+    rows = {line.split()[0]: line.split() for line in r.stdout.splitlines() if line.startswith(("snake ", "arch "))}
+    assert float(rows["snake"][-1]) > 0 and float(rows["arch"][-1]) > 0  # the median probe, ms
+    assert "host probe:" in r.stdout and "sessions under 10x after a probe at normal speed" in r.stdout
+    r = _run("bench_session.py", "--tasks", "snake", "--seeds", "1", "--set", "timeout_s=0.5", "--no-probe")
+    assert r.returncode == 0 and "host probe:" not in r.stdout
+    r = _run("bench_session.py", "--order", "sideways")
+    assert r.returncode == 2 and "--order" in r.stderr
