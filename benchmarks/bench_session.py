@@ -13,7 +13,7 @@ write to a temporary folder. One untimed 1 s session of the first task runs firs
 (``--no-warm-up`` skips it), so that no timed session pays the process's one-time costs.
 
 Before every session a *host probe* is timed (since session 29; ``--no-probe`` skips it): the fastest
-of three runs of a fixed 15 ms of work like a session's (a bare pybullet scene of one Panda, 240
+of three runs of a fixed 13 ms of work like a session's (a bare pybullet scene of one Panda, 240
 steps, and a Python loop).
 The code is the same all run long, so a slower probe means a slower host. The table gives each
 task's median probe, and the end lists the sessions run after a probe over 1.25x the run's fastest
@@ -63,7 +63,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--core", type=int, default=None, help=argparse.SUPPRESS)  # worker: the core to pin to
     ap.add_argument("--json", type=Path, default=None, help="also write the per-session figures to this file")
     ap.add_argument("--no-probe", action="store_true",
-                    help="do not time the host probe (a bare pybullet scene and a Python loop, about 15 ms, three times) before "
+                    help="do not time the host probe (a bare pybullet scene and a Python loop, about 13 ms, three times) before "
                     "each session")
     ap.add_argument("--order", choices=("interleaved", "blocked"), default="interleaved",
                     help="interleaved (default): every task's seed 0, then every task's seed 1, ...; blocked: all "
@@ -96,6 +96,7 @@ class _HostProbe:
         p.createMultiBody(0, col, -1, [0, 0.3, -0.025], **kw)
         body = p.loadURDF(os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf"), [0.4, 0, 0],
                           useFixedBase=True, flags=p.URDF_IGNORE_VISUAL_SHAPES, **kw)
+        # benchmarks/bench_scene.py's posture; the figures in docs/benchmarks.md (session 29) are with it
         for j, q in enumerate([0.0, -0.5, 0.0, -2.2, 0.0, 1.8, 0.785]):
             p.resetJointState(body, j, q, **kw)
             p.setJointMotorControl2(body, j, p.POSITION_CONTROL, targetPosition=q, force=87, **kw)
@@ -156,6 +157,7 @@ def _run(args: argparse.Namespace) -> dict[str, list[tuple[float, float]]]:
             order = [(task, seed) for seed in range(args.seeds) for task in tasks]
         else:
             order = [(task, seed) for task in tasks for seed in range(args.seeds)]
+        last = {task: i for i, (task, _seed) in enumerate(order)}  # a task's row prints after its last session
         got: dict[str, list[tuple[float, float]]] = {task: [] for task in tasks}
         probes: list[tuple[str, int, float, float]] = []  # task, seed, probe ms, rtf
         for i, (task, seed) in enumerate(order):
@@ -167,14 +169,13 @@ def _run(args: argparse.Namespace) -> dict[str, list[tuple[float, float]]]:
             wall = time.perf_counter() - t0
             got[task].append((res.metrics["time_s"] / wall, res.metrics["time_s"]))
             probes.append((task, seed, probe_ms, got[task][-1][0]))
-            last_of_task = all(t != task for t, _s in order[i + 1:])
-            if last_of_task:
+            if i == last[task]:
                 rtfs, sims = [r for r, _ in got[task]], [s for _, s in got[task]]
                 all_rtf += rtfs
                 out[task] = got[task]
-                pm = [pr for t, _s, pr, _r in probes if t == task]
+                pm = f"{statistics.median(pr for t, _s, pr, _r in probes if t == task):14.1f}" if probe else f"{'-':>14s}"
                 print(f"{task:14s} {statistics.median(rtfs):10.1f} {min(rtfs):6.1f} {max(rtfs):6.1f} "
-                      f"{statistics.median(sims):15.1f} {statistics.median(pm):14.1f}", flush=True)
+                      f"{statistics.median(sims):15.1f} {pm}", flush=True)
     print(f"{'all':14s} {statistics.median(all_rtf):10.1f} {min(all_rtf):6.1f} {max(all_rtf):6.1f}", flush=True)
     if probe is not None and probes:
         best = min(pr for _t, _s, pr, _r in probes)
@@ -227,7 +228,8 @@ def _compare(args: argparse.Namespace) -> int:
             for kv in args.against_set:
                 extra["ref"] += ["--set", kv]
         trees = {"this": ROOT, "ref": ref_dir}
-        common = ["--seeds", str(args.seeds), "--mode", args.mode, "--order", args.order] + (
+        # the workers' own tables are not shown, so they time no probe
+        common = ["--seeds", str(args.seeds), "--mode", args.mode, "--order", args.order, "--no-probe"] + (
             ["--no-warm-up"] if args.no_warm_up else [])
         if args.tasks:
             common += ["--tasks", args.tasks]

@@ -153,7 +153,11 @@ class PybulletRobot(Robot):
         self._cid = cid
         # The kinematics-only twin for the guards and the IK (never stepped): a kept one of the
         # same cell, or a new one below.
-        kin_key = (os.getpid(), *self._kin_key(prm, p))  # a forked child never takes its parent's client
+        urdf = os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")
+        # What the kept client's bodies depend on; with the process, so a forked child never takes
+        # its parent's client.
+        kin_key = (os.getpid(), urdf, tuple(prm.table_min_m), tuple(prm.table_max_m), float(prm.table_thickness_m),
+                   tuple(prm.left_base_m), tuple(prm.right_base_m), float(prm.base_yaw_deg))
         with _KIN_POOL_LOCK:
             kept = next((e for e in _KIN_POOL if e[0] == kin_key), None)
             if kept is not None:
@@ -205,7 +209,6 @@ class PybulletRobot(Robot):
             kcol = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=self._kin_cid)
             self._kin_table = p.createMultiBody(0.0, kcol, -1, [(x0 + x1) / 2, (y0 + y1) / 2, -half[2]],
                                                 physicsClientId=self._kin_cid)
-        urdf = os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")
         base_q = quat_from_rpy(0.0, 0.0, math.radians(prm.base_yaw_deg))
         # Only render() draws the arms' visual meshes (the vision trackers draw their own copy);
         # without them pybullet draws the collision meshes.
@@ -306,15 +309,6 @@ class PybulletRobot(Robot):
                 self._kin_blocks[name] = p.createMultiBody(0.0, kbcol, -1, list(pose.position), list(pose.quaternion),
                                                            physicsClientId=self._kin_cid)
         return self.observe()
-
-    @staticmethod
-    def _kin_key(prm: PybulletParams, p: Any) -> tuple:
-        """What the kinematics client's bodies depend on: the table and the two arms' bases."""
-        import pybullet_data
-
-        return (os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf"),
-                tuple(prm.table_min_m), tuple(prm.table_max_m), float(prm.table_thickness_m),
-                tuple(prm.left_base_m), tuple(prm.right_base_m), float(prm.base_yaw_deg))
 
     def _keep_kin(self) -> bool:
         """Give the kinematics client to the pool for the next robot; False if it is not kept."""

@@ -174,12 +174,14 @@ def _load_cached(path: Path) -> Task:
     try:
         key = str(path.resolve())
         data = path.read_bytes()
-    except OSError:
-        return load_task(path)  # load_task reports the file that cannot be read
+        # as Path.read_text reads it (UTF-8, universal newlines), so the file is read once
+        text = data.decode("utf-8").replace("\r\n", "\n").replace("\r", "\n")
+    except (OSError, UnicodeDecodeError):
+        return load_task(path)  # load_task reports the file that cannot be read, as before
     hit = _LOADED.get(key)
     if hit is not None and hit[0] == data:
         return hit[1]
-    task = load_task(path)
+    task = load_task(path, text)
     if len(_LOADED) >= _LOADED_MAX:
         _LOADED.clear()
     _LOADED[key] = (data, task)

@@ -112,6 +112,10 @@ def test_the_library_reuses_a_loaded_task_until_its_file_changes(tmp_path):
     changed = TaskLibrary(dirs=[tmp_path]).get("gate")
     assert changed is not first
     assert changed.goals[0].poses != first.goals[0].poses
+    crlf = tmp_path / "crlf" / "gate.yaml"  # read as a text file is: universal newlines
+    crlf.parent.mkdir()
+    crlf.write_bytes(f.read_bytes().replace(b"\n", b"\r\n"))
+    assert TaskLibrary(dirs=[crlf.parent]).get("gate").goals[0].poses == changed.goals[0].poses
     f.write_text("schema_version: 1\nname: gate\ngoals: []\n")
     with pytest.raises(UserError):
         TaskLibrary(dirs=[tmp_path]).get("gate")  # a broken file is reported, not the old task

@@ -39,6 +39,12 @@ def robot(task):
     r.close()
 
 
+def _at_random_orientation(rng, pos) -> Pose:
+    """``pos`` at a uniformly random orientation (the next four normals of ``rng``)."""
+    q = rng.normal(size=4)
+    return Pose(tuple(pos), tuple(q / np.linalg.norm(q)))
+
+
 def _hold(robot, targets, closed, seconds):
     obs = None
     for _ in range(int(round(seconds * RATE_HZ))):
@@ -139,8 +145,7 @@ def test_safety_limits_hold_under_wild_targets(task, ik_solver):
                     pos = prev.ee[hand].p + rng.normal(0.0, 2.0, 3)
                 else:  # somewhere in or near the workspace
                     pos = rng.uniform(lo_ws - 0.2, hi_ws + 0.2)
-                q = rng.normal(size=4)
-                targets[hand] = Pose(tuple(pos), tuple(q / np.linalg.norm(q)))
+                targets[hand] = _at_random_orientation(rng, pos)
             closed = {h: bool(rng.integers(2)) for h in ("left", "right")}
             robot.command(RobotCommand(ee_target=targets, gripper_closed=closed))
             robot.step(DT)
@@ -855,8 +860,7 @@ def _wild_run(task, seed, guard, ticks=120):
             for hand in ("left", "right"):
                 pos = rng.uniform(lo, hi)
                 pos[2] = rng.uniform(-0.05, 0.15)  # down at the table and the blocks
-                q = rng.normal(size=4)
-                targets[hand] = Pose(tuple(pos), tuple(q / np.linalg.norm(q)))
+                targets[hand] = _at_random_orientation(rng, pos)
             closed = {h: bool(rng.integers(2)) for h in ("left", "right")}
             robot.command(RobotCommand(ee_target=targets, gripper_closed=closed))
             robot.step(DT)
