@@ -37,6 +37,7 @@ _SYMS = (
 )
 _NEUTRAL_EE = np.diag([1.0, -1.0, -1.0])  # top-down gripper, fingers closing along world y
 _UP = np.array([0.0, 0.0, 1.0])
+_RISE_MIN_M = 0.01  # a transport starting less than this below its height goes straight across
 # What the person knows of the gripper's hand when choosing a grasp: its body is about this far
 # behind the fingertip centre (along the approach) and this thick either side of the fingers'
 # plane (EE x); a grasp that would put it into the table is not chosen.
@@ -96,6 +97,10 @@ class SyntheticParams(BaseModel):
     lift_height_m: float = Field(0.10, gt=0, description="How far a grasped block is lifted before transport, m.")
     travel_clearance_m: float = Field(
         0.04, ge=0, description="Clearance of a carried block over blocks near the target during transport, m.")
+    travel_rise_first: bool = Field(
+        False, description="A carried block that starts its transport lower than that clearance over the blocks "
+        "near the target is first raised straight up to it, then carried across (false: one straight line, "
+        "which can sweep the block through the side of the structure).")
     withdraw_back_m: float = Field(0.05, ge=0, description="Retreat along the approach axis after release, m.")
     withdraw_up_m: float = Field(0.06, ge=0, description="Rise after release, m.")
     grasp_depth_m: float = Field(
@@ -388,6 +393,8 @@ class _Hand:
     retries: int = 0
     phase_t0: float = 0.0
     hesitate_at: float | None = None
+    hesitate_frac: float | None = None  # where in the cross move of a risen transport the pause comes
+    transport_then: tuple[np.ndarray, np.ndarray] | None = None  # the cross move after the rise
     tremor_f: np.ndarray | None = None
     tremor_ph: np.ndarray | None = None
     tremor_a: np.ndarray | None = None
@@ -962,8 +969,15 @@ class SyntheticOperator(Operator):
         hs.phase = "transport"
         hs.label = step.label
         above = np.array([place.p[0], place.p[1], z_tr])
+        hs.hesitate_at = hs.hesitate_frac = hs.transport_then = None
+        if self.params.travel_rise_first and hs.p[2] < z_tr - _RISE_MIN_M:
+            # Up first, where the hand is, then across at the transport height.
+            hs.transport_then = (above, np.asarray(place.q, float))
+            self._move(hs, t, np.array([hs.p[0], hs.p[1], z_tr]), hs.q)
+            if self._rng_move.random() < self.subject.hesitation_p:
+                hs.hesitate_frac = float(self._rng_move.uniform(0.25, 0.75))
+            return
         self._move(hs, t, above, place.q)
-        hs.hesitate_at = None
         if self._rng_move.random() < self.subject.hesitation_p:
             hs.hesitate_at = hs.seg.t0 + hs.seg.dur * float(self._rng_move.uniform(0.25, 0.75))
 
@@ -1380,6 +1394,13 @@ class SyntheticOperator(Operator):
                 hs.phase = "pause"
                 hs.wait_until = t + dur
                 self._event(t, "hesitate", hand=hs.name, goal=step.goal_id, duration_s=round(dur, 3))
+            elif moving_done and hs.transport_then is not None:
+                above, q_place = hs.transport_then
+                hs.transport_then = None
+                self._move(hs, t, above, q_place)
+                if hs.hesitate_frac is not None:
+                    hs.hesitate_at = hs.seg.t0 + hs.seg.dur * hs.hesitate_frac
+                    hs.hesitate_frac = None
             elif moving_done:
                 hs.phase = "approach"
                 pre = hs.place_ee.p + _UP * p.preplace_height_m

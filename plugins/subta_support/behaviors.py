@@ -75,6 +75,10 @@ class SnapParams(BaseModel):
     target_snap_over_m: float = Field(
         0.03, ge=0, description="M3: a target snap first carries the block this far above the target (or keeps it "
         "higher) until it is over it, then lowers it straight down (0: straight line).")
+    target_snap_over_clear_m: float = Field(
+        0.0, ge=0, description="M3 (opt-in, off): ... and, on its way over, carries the block's bottom at least this "
+        "far above the top of every block within 20 cm of the target (a neck carried over the tail beside its "
+        "place: docs/support.md), but never more than 10 cm above the target (0: only target_snap_over_m), m.")
     target_servo_gain: float = Field(
         0.0, ge=0, le=1, description="M3 (opt-in, session 9): while a target snap holds the block down (the EE within "
         "snap_done_m of its hold pose), each tick the hold pose moves by this share of the tracked block's horizontal "
@@ -183,6 +187,12 @@ class SnapParams(BaseModel):
     release_fade_s: float = Field(0.5, ge=0, description="... and the offset is gone this long after it began to "
                                   "fade (a half turn of the gripper about its approach axis is kept, not turned "
                                   "back: the gripper is symmetric), s.")
+    release_back_m: float = Field(
+        0.0, ge=0, description="Opt-in, off: once the fingers have opened on a block, the EE first backs out "
+        "along its approach axis this far, over release_back_s, before it rises to the hand's height (a side "
+        "grasp at the overhanging end of a block has a finger under it, and rising at once lifts the block "
+        "with it: docs/support.md). 0: it rises at once, m.")
+    release_back_s: float = Field(0.3, gt=0, description="... how long that back-out takes (minimum jerk), s.")
     lift_m: float = Field(0.05, gt=0, description="Safe lift height of Unsnap Surface.")
     contact_press_m: float = Field(0.002, ge=0, description="Snap to Surface aims this far into the plane to keep contact.")
     block_press_m: float | None = Field(
@@ -248,7 +258,10 @@ class HandState:
     withdraw_t: float = 0.0
     withdraw_fade_t: float | None = None
     withdraw_roll_t: float | None = None  # when the rotation part began to fade (release_roll_clear_m)
+    back_from: Pose | None = None  # where the EE let go, while it backs out (release_back_m)
+    back_t: float = 0.0
     snap_to_target: bool = False  # the current Snap to Surface drives to the planner's target (M3)
+    snap_over_top: float | None = None  # the highest top near that target (target_snap_over_clear_m)
     snap_node: str | None = None  # the goal node (slot) of that target
     snap_block_target: Pose | None = None  # where the current Snap to Surface puts the block
     snap_alts: list = field(default_factory=list)  # its symmetric equivalents, offered to the robot
@@ -548,6 +561,11 @@ class SnapBehaviors:
             off = float(np.linalg.norm(ee_now.p[:2] - hold.p[:2]))
             if off > p.target_snap_xy_tol_m:
                 z = max(float(hold.p[2]) + p.target_snap_over_m, float(ee_now.p[2]))
+                if hs.snap_over_top is not None and hs.grasp_offset is not None:
+                    block = hold.compose(hs.grasp_offset)
+                    bottom = float(block.p[2]) - float((np.abs(block.rotation) @ (self.size / 2))[2])
+                    hang = float(hold.p[2]) - bottom
+                    z = max(z, min(hs.snap_over_top + p.target_snap_over_clear_m + hang, float(hold.p[2]) + 0.10))
                 return Pose((hold.p[0], hold.p[1], z), hold.quaternion)
         return hold
 
@@ -608,7 +626,7 @@ class SnapBehaviors:
                     # offset: the new grasp keeps it (no jump), else the EE is the hand.
                     hs.reindex = user.inverse().compose(_through_offset(user, *self._withdraw_faded(hs, t))) \
                         if hs.withdraw_offset is not None else None
-                    hs.withdraw_offset = None
+                    hs.withdraw_offset = hs.back_from = None
                     hs.no_resnap = False
                     self._go(hs, hand, "align_with_surface", "block grasped by hand (no Snap to Object)", t)
             if hs.state == "free":
@@ -722,7 +740,7 @@ class SnapBehaviors:
                     hs.hold_pose = hs.grasp_pose
                     hs.snap_hand_z = float(user.p[2])
                     hs.reindex = user.inverse().compose(hs.grasp_pose) if p.reindex_on_grasp else None
-                    hs.withdraw_offset = None
+                    hs.withdraw_offset = hs.back_from = None
                     self._go(hs, hand, "align_with_surface", "block grasped on its plane", t)
                 elif t - hs.since_s > p.grasp_timeout_s:
                     self._go(hs, hand, "free", "fingers closed on nothing", t)
@@ -791,6 +809,13 @@ class SnapBehaviors:
                         hs.hold_pose = self._ee_for_block(hs, target_block)
                         hs.snap_block_target = target_block
                         hs.snap_to_target = "highlight_target" in feedback
+                        hs.snap_over_top = None
+                        if hs.snap_to_target and p.target_snap_over_clear_m > 0:
+                            half = np.asarray(self.size, dtype=float) / 2
+                            tops = [float(tb.pose.p[2] + (np.abs(tb.pose.rotation) @ half)[2])
+                                    for name, tb in world.blocks.items() if name != hs.block
+                                    and float(np.linalg.norm(tb.pose.p[:2] - np.asarray(target_block.p[:2]))) < 0.20]
+                            hs.snap_over_top = max(tops) if tops else None
                         hs.snap_hand_z = float(user.p[2])
                         hs.feedback.update(feedback)
                         hs.stall_best_m = None
@@ -873,6 +898,8 @@ class SnapBehaviors:
                     hs.withdraw_offset = Pose(tuple(float(v) for v in d), q_rel)
                     hs.withdraw_z, hs.withdraw_t, hs.withdraw_fade_t = float(ee_now.p[2]), t, None
                     hs.withdraw_roll_t = None
+                    hs.back_from = held_at if (opened and not grip and p.release_back_m > 0) else None
+                    hs.back_t = t
                 if grip:
                     self._go(hs, hand, "free", "grip pressed again", t)
                     hs.block = None
@@ -884,6 +911,21 @@ class SnapBehaviors:
             if hs.withdraw_offset is not None and hs.state in ("free", "approach_object"):
                 # The fingers withdraw from the block just let go through the kept offset; once
                 # they are clear above it, the offset fades out (a pure half turn stays).
+                if hs.back_from is not None:
+                    # Back out along the approach axis first (Release Object: EE locked, then the
+                    # fingers leave the way they came), then take up the offset from there.
+                    f = min(1.0, (t - hs.back_t) / p.release_back_s)
+                    r_b = hs.back_from.rotation
+                    at = np.asarray(hs.back_from.p, dtype=float) - r_b[:, 2] * (
+                        p.release_back_m * (10 * f ** 3 - 15 * f ** 4 + 6 * f ** 5))
+                    ee_out[hand] = _pose(at, r_b)
+                    if f < 1.0:
+                        world.behaviors[hand] = hs.public()
+                        continue
+                    hs.back_from = None
+                    d = at - np.asarray(user.p, dtype=float)
+                    d[2] = max(0.0, float(d[2]))
+                    hs.withdraw_offset = Pose(tuple(float(v) for v in d), user.inverse().compose(ee_out[hand]).quaternion)
                 rise = float(ee_now.p[2]) - hs.withdraw_z
                 late = t - hs.withdraw_t >= p.release_hold_max_s
                 if hs.withdraw_fade_t is None and (rise >= p.release_hold_offset_m or late):

@@ -781,3 +781,58 @@ def test_sym_angle_is_the_smallest_angle_over_the_box_symmetries_bit_for_bit():
     assert _sym_angle(np.eye(3), r) == pytest.approx(0.0, abs=1e-7)
     assert math.degrees(_sym_angle(np.eye(3), Pose((0, 0, 0), tuple(quat_from_rpy(0, 0, 0.3))).rotation)) \
         == pytest.approx(math.degrees(0.3))
+
+
+def _boxes_overlap(a: Pose, b: Pose, shrink_m: float) -> bool:
+    """Whether two blocks' boxes, each shrunk by ``shrink_m`` on every side, intersect
+    (separating-axis test over the 15 axes of two boxes)."""
+    ha, hb = HALF - shrink_m, HALF - shrink_m
+    ra, rb = a.rotation, b.rotation
+    d = b.p - a.p
+    axes = [ra[:, i] for i in range(3)] + [rb[:, i] for i in range(3)]
+    axes += [np.cross(ra[:, i], rb[:, j]) for i in range(3) for j in range(3)]
+    for ax in axes:
+        n = float(np.linalg.norm(ax))
+        if n < 1e-9:
+            continue
+        ax = ax / n
+        reach = float(np.abs(ra.T @ ax) @ ha + np.abs(rb.T @ ax) @ hb)
+        if abs(float(d @ ax)) > reach:
+            return False
+    return True
+
+
+@pytest.mark.parametrize("rise", [True, False])
+def test_a_carried_block_is_raised_before_it_crosses_to_the_structure(rise):
+    """horse M3 seed 0 (the main job), 31.5-32 s: the tail was lifted 10 cm and carried on one
+    straight line up to above its place on the body. Its far end swept through the body's
+    upper edge and knocked the body off the legs. With `travel_rise_first` the person raises
+    the block to the transport height first, then carries it across: in a world without
+    collisions no carried block ever passes through another block (3 mm of give allowed). The
+    straight line does, which shows the check can fail."""
+    params = SyntheticParams(noise_scale=0.0, tremor_scale=0.0, travel_rise_first=rise)
+    ctx = _ctx("horse")
+    world = FakeWorld(ctx.task.n_blocks + 2)
+    op = SyntheticOperator(params)
+    op.reset(ctx, world.state())
+    through = 0
+    done = False
+    for _ in range(20 * 240):
+        out = op.act(world.state())
+        world.step(out, ctx.retarget)
+        for h in HANDS:
+            held = world.grasped[h]
+            if held is None:
+                continue
+            through += sum(_boxes_overlap(world.blocks[held], bp, 0.003)
+                           for name, bp in world.blocks.items() if name != held)
+        if out.done:
+            done = True
+            break
+    assert done
+    errs = _errors(op, world, "horse")
+    assert max(e for e, _ in errs.values()) < 0.005
+    if rise:
+        assert through == 0
+    else:
+        assert through > 0
