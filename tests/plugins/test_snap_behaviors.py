@@ -930,3 +930,24 @@ def test_release_back_backs_the_open_fingers_out_along_the_approach_before_they_
     assert all(b2 < a for a, b2 in zip(xs, xs[1:], strict=False)), "back along -x, every tick"
     assert abs(float(path[5][0]) - 0.18) < 1e-9 and abs(float(path[5][2]) - hand.p[2]) < 1e-9, \
         "then straight up from 3 cm back"
+
+
+@pytest.mark.parametrize("clear_m", [0.0, 0.01])
+def test_target_snap_over_clear_carries_the_block_over_the_blocks_beside_its_target(clear_m):
+    """horse M3 seeds 7 and 19 of session 28's study: the target snap of the neck carried it over
+    the body 3 cm above its place, which is the height of the tail's top beside it, and swept the
+    tail off. With target_snap_over_clear_m the block's bottom passes that far above the highest
+    block within 20 cm of the target."""
+    target = [0.25, 0.55, 0.015, *quat_from_rpy(0, 0, math.radians(95))]
+    rig, b, hand = _m3_carrying(target, ee_z=0.05, target_snap_over_clear_m=clear_m)
+    rig.extra["b2"] = Pose((0.25, 0.65, 0.045))  # a lying block 10 cm beside the target: top 6 cm up
+    out, st = rig.tick(hand, grip=True)
+    assert st["state"] == "snap_to_surface"
+    over = out.ee_target["right"]
+    assert np.allclose(over.p[:2], b.hold_pose.p[:2], atol=1e-9)
+    bottom = float(over.compose(b.grasp_offset).p[2]) - 0.015  # the carried block lies: 1.5 cm half height
+    if clear_m == 0.0:
+        assert abs(over.p[2] - (b.hold_pose.p[2] + 0.03)) < 1e-9  # target_snap_over_m above its hold only
+        assert bottom < 0.06
+    else:
+        assert abs(bottom - (0.06 + clear_m)) < 1e-9
