@@ -193,6 +193,10 @@ class SnapParams(BaseModel):
         "grasp at the overhanging end of a block has a finger under it, and rising at once lifts the block "
         "with it: docs/support.md). 0: it rises at once, m.")
     release_back_s: float = Field(0.3, gt=0, description="... how long that back-out takes (minimum jerk), s.")
+    release_back_min_tilt_deg: float = Field(
+        30.0, ge=0, le=180, description="... only for a grasp whose approach axis is more than this far from "
+        "straight down (a side grasp; from above, backing out is the rise itself, and a slower one left the opening "
+        "fingers longer against the blocks beside it), deg.")
     lift_m: float = Field(0.05, gt=0, description="Safe lift height of Unsnap Surface.")
     contact_press_m: float = Field(0.002, ge=0, description="Snap to Surface aims this far into the plane to keep contact.")
     block_press_m: float | None = Field(
@@ -898,7 +902,9 @@ class SnapBehaviors:
                     hs.withdraw_offset = Pose(tuple(float(v) for v in d), q_rel)
                     hs.withdraw_z, hs.withdraw_t, hs.withdraw_fade_t = float(ee_now.p[2]), t, None
                     hs.withdraw_roll_t = None
-                    hs.back_from = held_at if (opened and not grip and p.release_back_m > 0) else None
+                    # Only a side grasp backs out: from above, backing out is rising, at once as before.
+                    side = float(held_at.rotation[2, 2]) > -math.cos(math.radians(p.release_back_min_tilt_deg))
+                    hs.back_from = held_at if (opened and not grip and p.release_back_m > 0 and side) else None
                     hs.back_t = t
                 if grip:
                     self._go(hs, hand, "free", "grip pressed again", t)

@@ -901,17 +901,18 @@ def test_offset_average_ticks_averages_the_held_block_in_the_gripper_from_latenc
     assert results["unstamped"][0] > 5.0, results
 
 
-@pytest.mark.parametrize("back_m", [0.0, 0.03])
-def test_release_back_backs_the_open_fingers_out_along_the_approach_before_they_rise(back_m):
+@pytest.mark.parametrize(("back_m", "grasp"), [(0.0, "side"), (0.03, "side"), (0.03, "top")])
+def test_release_back_backs_the_open_fingers_out_along_the_approach_before_they_rise(back_m, grasp):
     """horse M3 seeds 11, 12 and 17 of session 28: the tail was set on the body with a side grasp
     at its overhanging end, a finger under it. Once the fingers had opened, the EE rose at once
     to the hand, 5 cm above, and the finger lifted the tail's end: it turned 7-9 deg. With
-    release_back_m the EE first backs out along its approach axis at the height it let go."""
+    release_back_m the EE first backs out along its approach axis at the height it let go; a
+    grasp from above rises at once as before."""
     side = tuple(quat_from_matrix(np.array([[0.0, 0, 1], [0, 1, 0], [-1, 0, 0]])))  # approach along +x
     rig = Rig(release_back_m=back_m)
     b = rig.b.hands["right"]
     hand = Pose((0.2, 0.5, 0.10), DOWN)
-    b.state, b.block, b.hold_pose = "release_object", "b0", Pose((0.21, 0.5, 0.05), side)
+    b.state, b.block, b.hold_pose = "release_object", "b0", Pose((0.21, 0.5, 0.05), side if grasp == "side" else DOWN)
     rig.ee["right"] = b.hold_pose
     out, st = rig.tick(hand)  # the fingers are open, nothing held: free
     assert st["state"] == "free"
@@ -920,8 +921,8 @@ def test_release_back_backs_the_open_fingers_out_along_the_approach_before_they_
         out, _ = rig.tick(hand)
         path.append(np.array(out.ee_target["right"].p))
         rig.ee["right"] = out.ee_target["right"]
-    if back_m == 0.0:
-        assert abs(path[0][2] - hand.p[2]) < 1e-9  # straight up to the hand at once
+    if back_m == 0.0 or grasp == "top":
+        assert abs(path[0][2] - hand.p[2]) < 1e-9 and abs(path[0][0] - 0.21) < 1e-9  # straight up at once
         return
     backing = path[:5]  # release_back_s = 0.3 s: six ticks, the first of them the tick it opened
     assert all(abs(p[2] - 0.05) < 1e-9 for p in backing), "no rise while backing out"
