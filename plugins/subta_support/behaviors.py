@@ -196,7 +196,7 @@ class SnapParams(BaseModel):
     release_back_min_tilt_deg: float = Field(
         30.0, ge=0, le=180, description="... only for a grasp whose approach axis is more than this far from "
         "straight down (a side grasp; from above, backing out is the rise itself, and a slower one left the opening "
-        "fingers longer against the blocks beside it), deg.")
+        "fingers longer against the blocks beside it; 0: every grasp backs out, as in session 30's first pilot), deg.")
     lift_m: float = Field(0.05, gt=0, description="Safe lift height of Unsnap Surface.")
     contact_press_m: float = Field(0.002, ge=0, description="Snap to Surface aims this far into the plane to keep contact.")
     block_press_m: float | None = Field(
@@ -903,7 +903,7 @@ class SnapBehaviors:
                     hs.withdraw_z, hs.withdraw_t, hs.withdraw_fade_t = float(ee_now.p[2]), t, None
                     hs.withdraw_roll_t = None
                     # Only a side grasp backs out: from above, backing out is rising, at once as before.
-                    side = float(held_at.rotation[2, 2]) > -math.cos(math.radians(p.release_back_min_tilt_deg))
+                    side = float(held_at.rotation[2, 2]) >= -math.cos(math.radians(p.release_back_min_tilt_deg))
                     hs.back_from = held_at if (opened and not grip and p.release_back_m > 0 and side) else None
                     hs.back_t = t
                 if grip:
