@@ -469,3 +469,45 @@ def test_bench_session_alone_times_every_session_and_the_host_probe(tmp_path, or
     assert r.returncode == 0 and "host probe:" not in r.stdout
     r = _run("bench_session.py", "--order", "sideways")
     assert r.returncode == 2 and "--order" in r.stderr
+
+
+def test_scan_first_knocks_finds_a_hand_made_knock_and_what_the_nearest_hand_did(tmp_path):
+    import json
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    r = _run("scan_first_knocks.py", str(tmp_path / "nowhere"))
+    assert r.returncode == 2 and "nowhere: no such study folder" in r.stderr
+    sess = _session_folder(tmp_path, "horse", "m3")
+    (sess / "metrics.json").write_text(json.dumps({"success": False, "per_block": [
+        {"block": "b0", "goal_node": "body"}]}))
+    events = [{"tick": 0, "t_s": 0.0, "type": "operator", "event": "grasp", "hand": "right", "block": "b0",
+               "goal": "leg_front"},
+              {"tick": 2, "t_s": 0.1, "type": "release", "hand": "right", "block": "b0"}]
+    (sess / "events.jsonl").write_text("".join(json.dumps(e) + "\n" for e in events))
+    # b0 turns 5 deg on tick 8 (too soon after its release: not counted), then 4 deg on tick 20
+    # and 10 deg on tick 25. On tick 20 the left hand, carrying b1, is 10 cm from it; the right,
+    # empty, 40 cm.
+    yaw = {8: 5, 20: 9, 25: 19}
+    n, cols = 30, _tick_columns(30)
+    deg = 0.0
+    for i in range(n):
+        deg = yaw.get(i, deg)
+        _put_yawed_block(cols, "b0", 0.075, deg)
+        for h, x, beh, held in (("left", 0.1, "approach_surface", "b1"), ("right", -0.4, "free", "")):
+            cols[f"{h}.behavior"].append(beh)
+            cols[f"{h}.grasped"].append(held)
+            for k, v in zip(("ee.x", "ee.y", "ee.z"), (x, 0.5, 0.075), strict=True):
+                cols[f"{h}.{k}"].append(v)
+    pq.write_table(pa.table(cols), sess / "log" / "part-00000.parquet")
+    r = _run("scan_first_knocks.py", str(tmp_path / "study"), "--failed")
+    assert r.returncode == 0, r.stderr
+    assert "tick 20 (1.00 s), b0 (leg_front) turned 4.0 deg: carrying a block" in r.stdout
+    row = _table_row(r.stdout, "M3")  # sessions | snap | carrying | going | let go | free | none
+    assert row[1:] == ["1", "0", "1", "0", "0", "0", "0"]
+    r = _run("scan_first_knocks.py", str(tmp_path / "study"), "--min-deg", "5")
+    assert "tick 25 (1.25 s)" in r.stdout and "turned 10.0 deg" in r.stdout
+    (sess / "events.jsonl").write_text("{broken\n")
+    r = _run("scan_first_knocks.py", str(tmp_path / "study"))
+    assert r.returncode == 2 and "events.jsonl:1: not an event" in r.stderr
