@@ -43,6 +43,18 @@ def study_sessions(dirs: list[Path]) -> Iterator[tuple[Path, dict]]:
             yield sess, cfg
 
 
+def read_metrics(sess: Path) -> dict | None:
+    """The session's ``metrics.json``; None if it has none (a session still running or cut
+    short); a file that is not JSON raises BadRecord naming it."""
+    mfile = sess / "metrics.json"
+    try:
+        return json.loads(mfile.read_text(encoding="utf-8"))
+    except OSError:
+        return None
+    except json.JSONDecodeError as err:
+        raise BadRecord(f"{mfile}:{err.lineno}: not a metrics file ({err.msg})") from None
+
+
 def read_events(sess: Path) -> list[dict]:
     """The session's ``events.jsonl``; a line that is not JSON raises BadRecord naming it."""
     out = []

@@ -31,7 +31,16 @@ import statistics
 import sys
 from pathlib import Path
 
-from _recordings import POSE_FIELDS, BadRecord, block_pose, missing_folder, read_events, read_log_rows, study_sessions
+from _recordings import (
+    POSE_FIELDS,
+    BadRecord,
+    block_pose,
+    missing_folder,
+    read_events,
+    read_log_rows,
+    read_metrics,
+    study_sessions,
+)
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -56,13 +65,9 @@ def _kind(row: dict) -> str:
 
 def _scan_session(sess: Path) -> tuple[collections.Counter, collections.Counter, float] | None:
     """(turn per kind, small turns per kind, net turn) of the session's anchor; None without one."""
-    mfile = sess / "metrics.json"
-    try:
-        metrics = json.loads(mfile.read_text(encoding="utf-8"))
-    except OSError:
+    metrics = read_metrics(sess)
+    if metrics is None:
         return None
-    except json.JSONDecodeError as err:
-        raise BadRecord(f"{mfile}:{err.lineno}: not a metrics file ({err.msg})") from None
     anchor = next((b.get("block") for b in metrics.get("per_block") or [] if b.get("anchor")), None)
     if anchor is None:
         return None

@@ -29,12 +29,20 @@ from __future__ import annotations
 
 import argparse
 import collections
-import json
 import math
 import sys
 from pathlib import Path
 
-from _recordings import POSE_FIELDS, BadRecord, block_pose, missing_folder, read_events, read_log_rows, study_sessions
+from _recordings import (
+    POSE_FIELDS,
+    BadRecord,
+    block_pose,
+    missing_folder,
+    read_events,
+    read_log_rows,
+    read_metrics,
+    study_sessions,
+)
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -58,15 +66,8 @@ def _kind(row: dict, hand: str, let_go_t: float | None) -> str:
     return KINDS[4]
 
 
-def _first_knock(sess: Path, min_deg: float) -> dict | None:
+def _first_knock(sess: Path, metrics: dict, min_deg: float) -> dict | None:
     """The session's first knock (a dict for the report), or None without one."""
-    mfile = sess / "metrics.json"
-    try:
-        metrics = json.loads(mfile.read_text(encoding="utf-8"))
-    except OSError:
-        return None
-    except json.JSONDecodeError as err:
-        raise BadRecord(f"{mfile}:{err.lineno}: not a metrics file ({err.msg})") from None
     goal_of = {b.get("block"): b.get("goal_node") for b in metrics.get("per_block") or []}
     events = read_events(sess)
     first_release: dict[str, float] = {}
@@ -106,7 +107,7 @@ def _first_knock(sess: Path, min_deg: float) -> dict | None:
                               f", EE {dist[h] * 100:.1f} cm" for h in HANDS)
             goal = next((g for k, mb, g in reversed(meant) if mb == b and k <= int(row["tick"])), goal_of.get(b))
             return {"tick": int(row["tick"]), "t_s": t, "block": b, "goal": goal, "turn": turn,
-                    "kind": _kind(row, near, let_go), "hands": hands, "success": bool(metrics.get("success"))}
+                    "kind": _kind(row, near, let_go), "hands": hands}
         prev = row
     return None
 
@@ -126,20 +127,16 @@ def main(argv: list[str] | None = None) -> int:
         if args.task and cfg.get("task") != args.task:
             continue
         try:
-            got = _first_knock(sess, args.min_deg)
+            metrics = read_metrics(sess)
+            if metrics is None:
+                continue
+            success = bool(metrics.get("success"))
+            if args.failed and success:
+                continue  # its tick log is not read
+            got = _first_knock(sess, metrics, args.min_deg)
         except BadRecord as err:
             print(f"scan_first_knocks: {err}", file=sys.stderr)
             return 2
-        success = None
-        if got is None:
-            try:
-                success = bool(json.loads((sess / "metrics.json").read_text(encoding="utf-8")).get("success"))
-            except (OSError, json.JSONDecodeError):
-                continue
-        else:
-            success = got["success"]
-        if args.failed and success:
-            continue
         mode = str(cfg.get("mode")).upper()
         sessions[mode] += 1
         if got is None:

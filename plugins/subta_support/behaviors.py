@@ -305,6 +305,15 @@ def _through_offset(user: Pose, d: np.ndarray, q: np.ndarray) -> Pose:
     return Pose(tuple(float(v) for v in np.asarray(user.p, dtype=float) + d), r.quaternion)
 
 
+def _withdraw_offset(user: Pose, held_at: Pose) -> Pose:
+    """The offset the EE keeps from the hand after a release (release_hold_offset_m): where it is
+    held, relative to the hand, sideways and above; below the hand it is dropped, so the EE rises
+    straight up to the hand's height."""
+    d = np.asarray(held_at.p, dtype=float) - np.asarray(user.p, dtype=float)
+    d[2] = max(0.0, float(d[2]))
+    return Pose(tuple(float(v) for v in d), user.inverse().compose(held_at).quaternion)
+
+
 def _pose(p: np.ndarray, r: np.ndarray) -> Pose:
     return Pose(tuple(float(v) for v in p), tuple(float(v) for v in quat_from_matrix(r)))  # type: ignore[arg-type]
 
@@ -566,9 +575,7 @@ class SnapBehaviors:
             if off > p.target_snap_xy_tol_m:
                 z = max(float(hold.p[2]) + p.target_snap_over_m, float(ee_now.p[2]))
                 if hs.snap_over_top is not None and hs.grasp_offset is not None:
-                    block = hold.compose(hs.grasp_offset)
-                    bottom = float(block.p[2]) - float((np.abs(block.rotation) @ (self.size / 2))[2])
-                    hang = float(hold.p[2]) - bottom
+                    hang = float(hold.p[2]) - BlockGeometry(hold.compose(hs.grasp_offset), tuple(self.size)).bottom
                     z = max(z, min(hs.snap_over_top + p.target_snap_over_clear_m + hang, float(hold.p[2]) + 0.10))
                 return Pose((hold.p[0], hold.p[1], z), hold.quaternion)
         return hold
@@ -815,8 +822,7 @@ class SnapBehaviors:
                         hs.snap_to_target = "highlight_target" in feedback
                         hs.snap_over_top = None
                         if hs.snap_to_target and p.target_snap_over_clear_m > 0:
-                            half = np.asarray(self.size, dtype=float) / 2
-                            tops = [float(tb.pose.p[2] + (np.abs(tb.pose.rotation) @ half)[2])
+                            tops = [float(BlockGeometry(tb.pose, tuple(self.size)).top)
                                     for name, tb in world.blocks.items() if name != hs.block
                                     and float(np.linalg.norm(tb.pose.p[:2] - np.asarray(target_block.p[:2]))) < 0.20]
                             hs.snap_over_top = max(tops) if tops else None
@@ -896,15 +902,13 @@ class SnapBehaviors:
                     # the hand it is not kept: the EE rises straight up to the hand's height at once
                     # (so the person, who waits for a gripper that trails the hand, is not held up).
                     held_at = ee_out[hand]
-                    d = np.asarray(held_at.p, dtype=float) - np.asarray(user.p, dtype=float)
-                    d[2] = max(0.0, float(d[2]))
-                    q_rel = user.inverse().compose(held_at).quaternion
-                    hs.withdraw_offset = Pose(tuple(float(v) for v in d), q_rel)
+                    hs.withdraw_offset = _withdraw_offset(user, held_at)
                     hs.withdraw_z, hs.withdraw_t, hs.withdraw_fade_t = float(ee_now.p[2]), t, None
                     hs.withdraw_roll_t = None
                     # Only a side grasp backs out: from above, backing out is rising, at once as before.
-                    side = float(held_at.rotation[2, 2]) >= -math.cos(math.radians(p.release_back_min_tilt_deg))
-                    hs.back_from = held_at if (opened and not grip and p.release_back_m > 0 and side) else None
+                    hs.back_from = held_at if (
+                        opened and not grip and p.release_back_m > 0 and float(held_at.rotation[2, 2])
+                        >= -math.cos(math.radians(p.release_back_min_tilt_deg))) else None
                     hs.back_t = t
                 if grip:
                     self._go(hs, hand, "free", "grip pressed again", t)
@@ -922,16 +926,15 @@ class SnapBehaviors:
                     # fingers leave the way they came), then take up the offset from there.
                     f = min(1.0, (t - hs.back_t) / p.release_back_s)
                     r_b = hs.back_from.rotation
-                    at = np.asarray(hs.back_from.p, dtype=float) - r_b[:, 2] * (
-                        p.release_back_m * (10 * f ** 3 - 15 * f ** 4 + 6 * f ** 5))
-                    ee_out[hand] = _pose(at, r_b)
+                    # Minimum jerk, written out: the operator's min_jerk (another plugin) rounds
+                    # differently, and session 30's pilots ran with this form.
+                    back = r_b[:, 2] * (p.release_back_m * (10 * f ** 3 - 15 * f ** 4 + 6 * f ** 5))
+                    ee_out[hand] = _pose(np.asarray(hs.back_from.p, dtype=float) - back, r_b)
                     if f < 1.0:
                         world.behaviors[hand] = hs.public()
                         continue
                     hs.back_from = None
-                    d = at - np.asarray(user.p, dtype=float)
-                    d[2] = max(0.0, float(d[2]))
-                    hs.withdraw_offset = Pose(tuple(float(v) for v in d), user.inverse().compose(ee_out[hand]).quaternion)
+                    hs.withdraw_offset = _withdraw_offset(user, ee_out[hand])
                 rise = float(ee_now.p[2]) - hs.withdraw_z
                 late = t - hs.withdraw_t >= p.release_hold_max_s
                 if hs.withdraw_fade_t is None and (rise >= p.release_hold_offset_m or late):
