@@ -296,6 +296,8 @@ class PybulletRobot(Robot):
                                     useMaximalCoordinates=rigid, **kw)
             p.changeDynamics(bid, -1, lateralFriction=float(prof.friction), spinningFriction=0.001,
                              rollingFriction=0.0, **kw)
+            if prm.friction_anchor:
+                p.changeDynamics(bid, -1, frictionAnchor=1, **kw)
             if prm.block_sleeping:
                 p.changeDynamics(bid, -1, activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING, **kw)
             self._blocks[name] = bid
