@@ -907,3 +907,32 @@ def test_a_robot_of_another_cell_does_not_take_a_kept_client(task, monkeypatch):
         assert [e[1] for e in mod._KIN_POOL] == [kin_a]
     finally:
         b.close()
+
+
+@pytest.mark.parametrize("anchor", [False, True])
+def test_friction_anchor_keeps_a_resting_horse_from_creeping(anchor):
+    """The horse built at its goal poses (two standing legs, the body across them, neck and tail on
+    top), with the arms at home and nothing touching it: without Bullet's friction anchor the
+    structure creeps round (about 1 deg in 6 s, the body most); with ``friction_anchor`` it stays."""
+    horse = TaskLibrary().get("horse")
+    robot = PybulletRobot(PybulletParams(friction_anchor=anchor))
+    robot.connect(SessionContext(task=horse, mode="m1", seed=0, rate_hz=RATE_HZ, retarget=None))
+    try:
+        kw = {"physicsClientId": robot.physics_client}
+        ids = list(robot.block_body_ids.values())
+        spot = np.array([0.0, 0.58, 0.0005])
+        for bid, pose in zip(ids, horse.goals[0].poses.values()):
+            robot._p.resetBasePositionAndOrientation(bid, list(np.asarray(pose.position) + spot),
+                                                     list(pose.quaternion), **kw)
+        home = robot.observe().ee
+        _hold(robot, home, {"left": False, "right": False}, 0.5)  # settle onto each other
+        before = robot.observe().blocks
+        obs = _hold(robot, home, {"left": False, "right": False}, 6.0)
+        turned = [quat_angle_deg(before[n].quaternion, obs.blocks[n].quaternion) for n in before]
+        moved = [float(np.linalg.norm(np.subtract(before[n].position, obs.blocks[n].position))) for n in before]
+    finally:
+        robot.close()
+    if anchor:
+        assert max(turned) < 0.05 and max(moved) < 1e-4
+    else:
+        assert max(turned) > 0.3  # the creep the anchor is there to stop
