@@ -921,7 +921,7 @@ def test_friction_anchor_keeps_a_resting_horse_from_creeping(anchor):
         kw = {"physicsClientId": robot.physics_client}
         ids = list(robot.block_body_ids.values())
         spot = np.array([0.0, 0.58, 0.0005])
-        for bid, pose in zip(ids, horse.goals[0].poses.values()):
+        for bid, pose in zip(ids, horse.goals[0].poses.values(), strict=True):
             robot._p.resetBasePositionAndOrientation(bid, list(np.asarray(pose.position) + spot),
                                                      list(pose.quaternion), **kw)
         home = robot.observe().ee

@@ -511,3 +511,21 @@ def test_scan_first_knocks_finds_a_hand_made_knock_and_what_the_nearest_hand_did
     (sess / "events.jsonl").write_text("{broken\n")
     r = _run("scan_first_knocks.py", str(tmp_path / "study"))
     assert r.returncode == 2 and "events.jsonl:1: not an event" in r.stderr
+
+
+def test_scan_creep_shows_the_resting_horse_creep_without_the_anchor_and_names_bad_input():
+    pytest.importorskip("pybullet")
+    r = _run("scan_creep.py", "--tasks", "horse", "--seconds", "3")
+    assert r.returncode == 0, r.stderr
+    rows = [line.split("|") for line in r.stdout.splitlines() if line.startswith("| horse |")]
+    assert [row[2].strip() for row in rows] == ["default", "tail-side-lie"]
+    for row in rows:
+        off_turn_max = float(row[4].split("/")[0])
+        on_turn_max, on_move_max = float(row[6].split("/")[0]), float(row[7].split("/")[0])
+        assert off_turn_max > 0.2 and on_turn_max < 0.01 and on_move_max < 0.01
+    r = _run("scan_creep.py", "--tasks", "no-such-task")
+    assert r.returncode == 2 and "unknown task 'no-such-task'" in r.stderr
+    r = _run("scan_creep.py", "--tasks", "horse", "--set", "behaviors.delta1_m=0.1")
+    assert r.returncode == 2 and "only robot.KEY=VALUE" in r.stderr
+    r = _run("scan_creep.py", "--tasks", "horse", "--set", "robot.no_such_key=1")
+    assert r.returncode == 2 and "no_such_key" in r.stderr
