@@ -39,10 +39,10 @@ class PybulletParams(BaseModel):
         "its default): penetration is corrected by a separate position step instead of by extra velocity. "
         "Multibody contacts never use it, so it matters only with rigid_blocks.")
     friction_anchor: bool = Field(
-        False, description="Bullet's friction anchor on every block (pybullet's changeDynamics frictionAnchor): a "
+        True, description="Bullet's friction anchor on every block (pybullet's changeDynamics frictionAnchor): a "
         "contact that persists keeps the point where it began, so static friction holds a resting block where it "
-        "is instead of letting it creep. Off: a horse built at its goal poses turns by about 1 deg in 6 s with "
-        "nothing touching it (docs/robot.md, Friction anchor).")
+        "is instead of letting it creep. Off (session 30's physics): a horse built at its goal poses turns by "
+        "about 1 deg in 6 s with nothing touching it (docs/robot.md, Friction anchor).")
     cone_friction: bool = Field(
         False, description="Bullet's friction cone for contacts (pybullet's enableConeFriction, its default); "
         "False: two friction directions per contact point instead, which costs less solver time and gives "
