@@ -212,6 +212,17 @@ class SnapParams(BaseModel):
         "straight down).")
     grasp_end_margin_m: float = Field(0.02, ge=0, description="Snap to Object keeps the grasp at least this far "
                                       "inside the block's ends (where along the block the operator aims is kept).")
+    grasp_clear_fingers: bool = Field(
+        False, description="Align with Object's collision avoidance in the grasp manifold (Table II): Snap to "
+        "Object slides a top-down grasp along the block's long axis, from where the operator aims by the least that "
+        "does it, so that neither finger comes down on another block where the block lies and, in M3, at the "
+        "planner's next target (either way round). Off: the grasp stays where the operator aims.")
+    grasp_finger_half_length_m: float = Field(
+        0.016, gt=0, description="With grasp_clear_fingers: half the finger's footprint along the block's long "
+        "axis, with a margin (the Panda finger is about 2.9 cm wide there).")
+    grasp_finger_thickness_m: float = Field(
+        0.015, gt=0, description="With grasp_clear_fingers: how far the finger's footprint reaches out from the "
+        "block face it closes on, with a margin.")
     use_intention: bool = Field(True, description="M3: gate behavior 1 by the intention estimate when there is one.")
     pick_threshold: float = Field(0.25, ge=0, le=1, description="M3: a hand intends to pick when the estimator's "
                                   "top action is pick-up or its pick-up probability is at least this.")
@@ -490,6 +501,68 @@ class SnapBehaviors:
                             max(top - self.params.grasp_depth_m, 0.008)])
         return _pose(pos, np.column_stack([np.cross(y, z), y, z]))
 
+    def _finger_overlap(self, world: WorldState, skip: str | None, at: Pose, shift: float) -> float:
+        """Footprint area (m^2) of the two fingers of a top-down grasp ``shift`` along the long
+        horizontal axis of a block at ``at`` that lies over other blocks reaching above the
+        fingertips (the fingers close across the block's other horizontal side)."""
+        p = self.params
+        size = tuple(self.size)
+        g = BlockGeometry(at, size)
+        u, v = g.u[:2], g.v[:2]
+        half_w = 0.5 * g.extent_along(g.v)
+        tips = g.top - p.grasp_depth_m
+        hl, ht = p.grasp_finger_half_length_m, 0.5 * p.grasp_finger_thickness_m
+        area = 0.0
+        for sgn in (-1.0, 1.0):
+            c = g.c[:2] + u * shift + v * sgn * (half_w + ht)
+            finger = np.array([c - hl * u - ht * v, c + hl * u - ht * v, c + hl * u + ht * v, c - hl * u + ht * v])
+            for name, tb in world.blocks.items():
+                if name == skip or float(np.linalg.norm(tb.pose.p[:2] - c)) > 0.2:
+                    continue
+                og = BlockGeometry(tb.pose, size)
+                if og.top <= tips or og.bottom >= g.top + 0.05:
+                    continue
+                area += _polygon_area(_clip_convex(finger, _footprint(og)))
+        return area
+
+    def _clear_fingers(self, world: WorldState, name: str, block: Pose, grasp: Pose, plan: dict | None) -> Pose:
+        """``grasp`` slid along the block's long axis so that its fingers come down on no other block
+        (``grasp_clear_fingers``): where the block lies, and at the plan's next target with the
+        block set down either way round. The nearest slide that clears both; else the one that
+        clears the most; the grasp unchanged where it is clear already or nothing clears more."""
+        if float(grasp.rotation[2, 2]) > -0.999:
+            return grasp  # a side or tilted grasp: not this
+        g = BlockGeometry(block, tuple(self.size))
+        target = None
+        if plan and plan.get("next_target_pose") and plan.get("anchor_block") is not None:
+            v = plan["next_target_pose"]
+            target = Pose(tuple(v[:3]), tuple(v[3:]))  # type: ignore[arg-type]
+
+        def overlap(s: float) -> float:
+            o = self._finger_overlap(world, name, block, s)
+            if target is not None:
+                o += self._finger_overlap(world, name, target, s) + self._finger_overlap(world, name, target, -s)
+            return o
+
+        s0 = float((np.asarray(grasp.p) - block.p)[:2] @ g.u[:2])
+        o0 = overlap(s0)
+        if o0 <= 0.0:
+            return grasp
+        reach = max(0.0, 0.5 * g.extent_along(g.u) - self.params.grasp_end_margin_m)
+        cands = sorted(np.linspace(-reach, reach, int(round(2 * reach / 0.0025)) + 1), key=lambda s: abs(s - s0))
+        best_s, best_o = s0, o0
+        for s in cands:
+            o = overlap(float(s))
+            if o < best_o - 1e-9:
+                best_s, best_o = float(s), o
+                if o <= 0.0:
+                    break
+        if best_s == s0:
+            return grasp
+        pos = np.asarray(grasp.p, dtype=float).copy()
+        pos[:2] += g.u[:2] * (best_s - s0)
+        return Pose(tuple(float(x) for x in pos), grasp.quaternion)
+
     def _intends_pick(self, world: WorldState, hand: str) -> bool:
         if self.mode != "m3" or not self.params.use_intention or not world.intention:
             return True  # M2 has no intention model: any open hand near a block may be helped
@@ -681,6 +754,10 @@ class SnapBehaviors:
                         self._go(hs, hand, "free", "hand moved away", t)
                         hs.block = None
                     elif d < p.delta1_m:
+                        if p.grasp_clear_fingers:
+                            # Where the operator aims decides the snap; the grasp it drives to is
+                            # slid clear of other blocks (Align with Object's grasp manifold).
+                            grasp = self._clear_fingers(world, hs.block, tb.pose, grasp, plan)
                         hs.grasp_pose = grasp
                         hs.hold_pose = grasp
                         hs.snap_hand_z = float(user.p[2])

@@ -952,3 +952,58 @@ def test_target_snap_over_clear_carries_the_block_over_the_blocks_beside_its_tar
         assert bottom < 0.06
     else:
         assert abs(bottom - (0.06 + clear_m)) < 1e-9
+
+
+def _grasp_with(mode="m2", plan=None, extra=None, **params):
+    """The grasp pose Snap to Object drives to when the hand aims 2 cm along b0 (lying at
+    (0, 0.5), its length along x)."""
+    rig = Rig(mode=mode, plan=plan, extra=extra, **params)
+    rig.tick(Pose((0.0, 0.5, 0.20), DOWN))
+    _, st = rig.tick(Pose((0.02, 0.51, 0.05), DOWN))
+    assert st["state"] == "snap_to_object"
+    return rig, rig.b.hands["right"].grasp_pose
+
+
+@pytest.mark.parametrize("clear", [False, True])
+def test_grasp_clear_fingers_slides_the_grasp_off_a_neighbour_where_the_block_lies(clear):
+    # A block standing on its end against b0's far long face, at b0's middle (x -2.5..2.5 cm):
+    # a finger closing there would come down on it.
+    up = quat_from_rpy(0, math.pi / 2, 0)
+    extra = {"b1": Pose((0.0, 0.5 + 0.025 + 0.025, 0.075), tuple(quat_multiply(quat_from_rpy(0, 0, math.pi / 2), up)))}
+    rig, grasp = _grasp_with(extra=extra, grasp_clear_fingers=clear)
+    s = float(grasp.p[0])
+    world = WorldState(tick=0, t_s=0.0, robot=None,
+                       blocks={n: TrackedBlock(p) for n, p in {"b0": rig.block, **extra}.items()})
+    if not clear:
+        assert s == pytest.approx(0.02)  # where the hand aims
+        assert rig.b._finger_overlap(world, "b0", rig.block, s) > 0  # a finger on b1
+    else:
+        assert rig.b._finger_overlap(world, "b0", rig.block, s) == 0
+        # the nearest slide (on a 2.5 mm grid) that keeps both fingers off b1: its face is 2.5 cm
+        # from b0's middle, the finger's half length 1.6 cm
+        assert 0.041 <= s <= 0.0435 and abs(grasp.p[1] - 0.5) < 1e-9
+        assert grasp.quaternion == pytest.approx(Rig().b._grasp_pose(rig.block, rig.ee["right"], None).quaternion)
+
+
+@pytest.mark.parametrize("clear", [False, True])
+def test_grasp_clear_fingers_in_m3_keeps_the_fingers_off_the_neighbour_at_the_target(clear):
+    # The next target: lying across the end of a set-down block b1 (as a tuning fork's crossbar
+    # meets its handle), the two touching at the target's middle.
+    target = [0.3, 0.6, 0.015, *quat_from_rpy(0, 0, 0.0)]
+    extra = {"b1": Pose((0.3, 0.6 + 0.025 + 0.075, 0.015), tuple(quat_from_rpy(0, 0, math.pi / 2)))}
+    plan = {"next_target_pose": target, "next_target_block": "b0", "anchor_block": "b1"}
+    rig, grasp = _grasp_with(mode="m3", plan=plan, extra=extra, grasp_clear_fingers=clear, use_intention=False)
+    s = float(grasp.p[0])
+    at = Pose(tuple(target[:3]), tuple(target[3:]))
+
+    def world():
+        return WorldState(tick=0, t_s=0.0, robot=None,
+                          blocks={n: TrackedBlock(p) for n, p in {"b0": rig.block, **extra}.items()})
+
+    b = rig.b
+    if not clear:
+        assert s == pytest.approx(0.02)
+        assert b._finger_overlap(world(), "b0", at, s) > 0  # a finger on b1 at the target
+    else:
+        assert 0.041 <= s <= 0.0435
+        assert b._finger_overlap(world(), "b0", at, s) == 0 and b._finger_overlap(world(), "b0", at, -s) == 0
