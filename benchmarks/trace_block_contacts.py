@@ -1,6 +1,6 @@
 """What touched one block, tick by tick, in a time window of a fresh session.
 
-    python benchmarks/trace_block_contacts.py --task horse --mode m3 --seed 0 --block b3 --from 43.5 --to 45.2
+    python benchmarks/trace_block_contacts.py --task horse --mode m3 --seed 0 --block b3 --from 43.5 --to 45.2 [--set K=V]
 
 Runs the session (output in a temporary folder, observers off) with the robot's physics
 step wrapped. On every control tick inside [--from, --to] s it prints: the height of each
@@ -35,6 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--block", required=True, help="block name, e.g. b3")
     ap.add_argument("--from", dest="t0", type=float, required=True, help="window start, simulated s")
     ap.add_argument("--to", dest="t1", type=float, required=True, help="window end, simulated s")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config override, as for subta run (repeatable)")
     args = ap.parse_args(argv)
     if args.t1 < args.t0:
         ap.error("--to must not be before --from")
@@ -68,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = ROOT / "configs" / f"{args.mode}.yaml"
     with tempfile.TemporaryDirectory() as tmp:
         try:
-            rc = load_config(cfg, ["observers=[]"], {"task": args.task, "seed": args.seed, "output": f"{tmp}/s"})
+            rc = load_config(cfg, ["observers=[]", *args.set], {"task": args.task, "seed": args.seed, "output": f"{tmp}/s"})
             res = run_session(rc, get_manager())
         except UserError as err:
             print(err, file=sys.stderr)
