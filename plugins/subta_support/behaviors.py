@@ -528,8 +528,8 @@ class SnapBehaviors:
     def _clear_fingers(self, world: WorldState, name: str, block: Pose, grasp: Pose, plan: dict | None) -> Pose:
         """``grasp`` slid along the block's long axis so that its fingers come down on no other block
         (``grasp_clear_fingers``): where the block lies, and at the plan's next target with the
-        block set down either way round. The nearest slide that clears both; else the one that
-        clears the most; the grasp unchanged where it is clear already or nothing clears more."""
+        block set down either way round. The nearest slide that clears them all; the grasp
+        unchanged where it is clear already or no slide clears it."""
         if float(grasp.rotation[2, 2]) > -0.999:
             return grasp  # a side or tilted grasp: not this
         g = BlockGeometry(block, tuple(self.size))
@@ -550,18 +550,16 @@ class SnapBehaviors:
             return grasp
         reach = max(0.0, 0.5 * g.extent_along(g.u) - self.params.grasp_end_margin_m)
         cands = sorted(np.linspace(-reach, reach, int(round(2 * reach / 0.0025)) + 1), key=lambda s: abs(s - s0))
-        best_s, best_o = s0, o0
+        # Only a slide that clears the fingers altogether: one that merely lessens the overlap (two
+        # blocks side by side along their long faces, a pyramid's base) still puts a finger on the
+        # neighbour, and off the middle (the first pilot, commit a379cc5, did that: pyramid 15
+        # against 19 successes).
         for s in cands:
-            o = overlap(float(s))
-            if o < best_o - 1e-9:
-                best_s, best_o = float(s), o
-                if o <= 0.0:
-                    break
-        if best_s == s0:
-            return grasp
-        pos = np.asarray(grasp.p, dtype=float).copy()
-        pos[:2] += g.u[:2] * (best_s - s0)
-        return Pose(tuple(float(x) for x in pos), grasp.quaternion)
+            if overlap(float(s)) <= 0.0:
+                pos = np.asarray(grasp.p, dtype=float).copy()
+                pos[:2] += g.u[:2] * (float(s) - s0)
+                return Pose(tuple(float(x) for x in pos), grasp.quaternion)
+        return grasp
 
     def _intends_pick(self, world: WorldState, hand: str) -> bool:
         if self.mode != "m3" or not self.params.use_intention or not world.intention:

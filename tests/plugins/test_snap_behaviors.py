@@ -1007,3 +1007,14 @@ def test_grasp_clear_fingers_in_m3_keeps_the_fingers_off_the_neighbour_at_the_ta
     else:
         assert 0.041 <= s <= 0.0435
         assert b._finger_overlap(world(), "b0", at, s) == 0 and b._finger_overlap(world(), "b0", at, -s) == 0
+
+
+def test_grasp_clear_fingers_leaves_the_grasp_where_no_slide_clears_it():
+    # A block lying against b0's whole far long face (a pyramid's base): a finger lands on it
+    # wherever along b0 the grasp is, so the grasp stays where the hand aims.
+    extra = {"b1": Pose((0.0, 0.55, 0.015))}
+    rig, grasp = _grasp_with(extra=extra, grasp_clear_fingers=True)
+    world = WorldState(tick=0, t_s=0.0, robot=None,
+                       blocks={n: TrackedBlock(p) for n, p in {"b0": rig.block, **extra}.items()})
+    assert float(grasp.p[0]) == pytest.approx(0.02)
+    assert all(rig.b._finger_overlap(world, "b0", rig.block, s) > 0 for s in np.linspace(-0.055, 0.055, 23))
