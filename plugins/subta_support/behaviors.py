@@ -329,12 +329,15 @@ def _pose(p: np.ndarray, r: np.ndarray) -> Pose:
     return Pose(tuple(float(v) for v in p), tuple(float(v) for v in quat_from_matrix(r)))  # type: ignore[arg-type]
 
 
-def _footprint(g: BlockGeometry) -> np.ndarray:
-    """The block's footprint on the table: the rectangle along its horizontal axes u and v,
-    counter-clockwise (4 x 2)."""
-    hu, hv = 0.5 * g.extent_along(g.u), 0.5 * g.extent_along(g.v)
-    c, u, v = g.c[:2], g.u[:2], g.v[:2]
+def _rectangle(c: np.ndarray, u: np.ndarray, v: np.ndarray, hu: float, hv: float) -> np.ndarray:
+    """The rectangle of half sizes ``hu`` along ``u`` and ``hv`` along ``v`` (v = u turned +90 deg)
+    around ``c``, counter-clockwise (4 x 2)."""
     return np.array([c - hu * u - hv * v, c + hu * u - hv * v, c + hu * u + hv * v, c - hu * u + hv * v])
+
+
+def _footprint(g: BlockGeometry) -> np.ndarray:
+    """The block's footprint on the table: the rectangle along its horizontal axes u and v."""
+    return _rectangle(g.c[:2], g.u[:2], g.v[:2], 0.5 * g.extent_along(g.u), 0.5 * g.extent_along(g.v))
 
 
 def _polygon_area(pts: np.ndarray) -> float:
@@ -501,13 +504,13 @@ class SnapBehaviors:
                             max(top - self.params.grasp_depth_m, 0.008)])
         return _pose(pos, np.column_stack([np.cross(y, z), y, z]))
 
-    def _finger_overlap(self, world: WorldState, skip: str | None, at: Pose, shift: float) -> float:
+    def _finger_overlap(self, others: list[tuple[np.ndarray, float, float, np.ndarray]], at: Pose,
+                        shift: float) -> float:
         """Footprint area (m^2) of the two fingers of a top-down grasp ``shift`` along the long
-        horizontal axis of a block at ``at`` that lies over other blocks reaching above the
-        fingertips (the fingers close across the block's other horizontal side)."""
+        horizontal axis of a block at ``at`` that lies over ``others`` (``_obstacles``) reaching above
+        the fingertips (the fingers close across the block's other horizontal side)."""
         p = self.params
-        size = tuple(self.size)
-        g = BlockGeometry(at, size)
+        g = BlockGeometry(at, tuple(self.size))
         u, v = g.u[:2], g.v[:2]
         half_w = 0.5 * g.extent_along(g.v)
         tips = g.top - p.grasp_depth_m
@@ -515,15 +518,21 @@ class SnapBehaviors:
         area = 0.0
         for sgn in (-1.0, 1.0):
             c = g.c[:2] + u * shift + v * sgn * (half_w + ht)
-            finger = np.array([c - hl * u - ht * v, c + hl * u - ht * v, c + hl * u + ht * v, c - hl * u + ht * v])
-            for name, tb in world.blocks.items():
-                if name == skip or float(np.linalg.norm(tb.pose.p[:2] - c)) > 0.2:
+            finger = _rectangle(c, u, v, hl, ht)
+            for oc, top, bottom, foot in others:
+                if float(np.linalg.norm(oc - c)) > 0.2 or top <= tips or bottom >= g.top + 0.05:
                     continue
-                og = BlockGeometry(tb.pose, size)
-                if og.top <= tips or og.bottom >= g.top + 0.05:
-                    continue
-                area += _polygon_area(_clip_convex(finger, _footprint(og)))
+                area += _polygon_area(_clip_convex(finger, foot))
         return area
+
+    def _obstacles(self, world: WorldState, skip: str | None) -> list[tuple[np.ndarray, float, float, np.ndarray]]:
+        """Every block but ``skip``: its centre (x, y), top, bottom and footprint, for ``_finger_overlap``."""
+        out = []
+        for name, tb in world.blocks.items():
+            if name != skip:
+                og = BlockGeometry(tb.pose, tuple(self.size))
+                out.append((np.asarray(tb.pose.p[:2], dtype=float), float(og.top), float(og.bottom), _footprint(og)))
+        return out
 
     def _clear_fingers(self, world: WorldState, name: str, block: Pose, grasp: Pose, plan: dict | None) -> Pose:
         """``grasp`` slid along the block's long axis so that its fingers come down on no other block
@@ -538,10 +547,12 @@ class SnapBehaviors:
             v = plan["next_target_pose"]
             target = Pose(tuple(v[:3]), tuple(v[3:]))  # type: ignore[arg-type]
 
+        others = self._obstacles(world, name)
+
         def overlap(s: float) -> float:
-            o = self._finger_overlap(world, name, block, s)
+            o = self._finger_overlap(others, block, s)
             if target is not None:
-                o += self._finger_overlap(world, name, target, s) + self._finger_overlap(world, name, target, -s)
+                o += self._finger_overlap(others, target, s) + self._finger_overlap(others, target, -s)
             return o
 
         s0 = float((np.asarray(grasp.p) - block.p)[:2] @ g.u[:2])

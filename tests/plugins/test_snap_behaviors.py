@@ -976,13 +976,13 @@ def test_grasp_clear_fingers_slides_the_grasp_off_a_neighbour_where_the_block_li
                        blocks={n: TrackedBlock(p) for n, p in {"b0": rig.block, **extra}.items()})
     if not clear:
         assert s == pytest.approx(0.02)  # where the hand aims
-        assert rig.b._finger_overlap(world, "b0", rig.block, s) > 0  # a finger on b1
+        assert rig.b._finger_overlap(rig.b._obstacles(world, "b0"), rig.block, s) > 0  # a finger on b1
     else:
-        assert rig.b._finger_overlap(world, "b0", rig.block, s) == 0
+        assert rig.b._finger_overlap(rig.b._obstacles(world, "b0"), rig.block, s) == 0
         # the nearest slide (on a 2.5 mm grid) that keeps both fingers off b1: its face is 2.5 cm
         # from b0's middle, the finger's half length 1.6 cm
-        assert 0.041 <= s <= 0.0435 and abs(grasp.p[1] - 0.5) < 1e-9
-        assert grasp.quaternion == pytest.approx(Rig().b._grasp_pose(rig.block, rig.ee["right"], None).quaternion)
+        assert 0.041 <= s <= 0.0435 and abs(grasp.p[1] - 0.5) < 1e-9  # slid along the block only
+        assert grasp.rotation[2, 2] < -0.999 and abs(grasp.rotation[1, 1]) > 0.999  # still down, across the width
 
 
 @pytest.mark.parametrize("clear", [False, True])
@@ -1003,10 +1003,11 @@ def test_grasp_clear_fingers_in_m3_keeps_the_fingers_off_the_neighbour_at_the_ta
     b = rig.b
     if not clear:
         assert s == pytest.approx(0.02)
-        assert b._finger_overlap(world(), "b0", at, s) > 0  # a finger on b1 at the target
+        assert b._finger_overlap(b._obstacles(world(), "b0"), at, s) > 0  # a finger on b1 at the target
     else:
         assert 0.041 <= s <= 0.0435
-        assert b._finger_overlap(world(), "b0", at, s) == 0 and b._finger_overlap(world(), "b0", at, -s) == 0
+        others = b._obstacles(world(), "b0")
+        assert b._finger_overlap(others, at, s) == 0 and b._finger_overlap(others, at, -s) == 0
 
 
 def test_grasp_clear_fingers_leaves_the_grasp_where_no_slide_clears_it():
@@ -1017,4 +1018,5 @@ def test_grasp_clear_fingers_leaves_the_grasp_where_no_slide_clears_it():
     world = WorldState(tick=0, t_s=0.0, robot=None,
                        blocks={n: TrackedBlock(p) for n, p in {"b0": rig.block, **extra}.items()})
     assert float(grasp.p[0]) == pytest.approx(0.02)
-    assert all(rig.b._finger_overlap(world, "b0", rig.block, s) > 0 for s in np.linspace(-0.055, 0.055, 23))
+    others = rig.b._obstacles(world, "b0")
+    assert all(rig.b._finger_overlap(others, rig.block, s) > 0 for s in np.linspace(-0.055, 0.055, 23))

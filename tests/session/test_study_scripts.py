@@ -529,3 +529,10 @@ def test_scan_creep_shows_the_resting_horse_creep_without_the_anchor_and_names_b
     assert r.returncode == 2 and "only robot.KEY=VALUE" in r.stderr
     r = _run("scan_creep.py", "--tasks", "horse", "--set", "robot.no_such_key=1")
     assert r.returncode == 2 and "no_such_key" in r.stderr
+
+
+def test_trace_block_contacts_names_a_bad_config_override():
+    pytest.importorskip("pybullet")
+    r = _run("trace_block_contacts.py", "--task", "arch", "--block", "b0", "--from", "0", "--to", "0",
+             "--set", "no_such_key=1")
+    assert r.returncode == 2 and "no_such_key" in r.stderr and "unknown field" in r.stderr
