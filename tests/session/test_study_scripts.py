@@ -536,3 +536,34 @@ def test_trace_block_contacts_names_a_bad_config_override():
     r = _run("trace_block_contacts.py", "--task", "arch", "--block", "b0", "--from", "0", "--to", "0",
              "--set", "no_such_key=1")
     assert r.returncode == 2 and "no_such_key" in r.stderr and "unknown field" in r.stderr
+
+
+def test_probe_ged_layer_dp_bound_holds_on_small_graphs_and_names_bad_input():
+    """The probe's programme is a bound: for any prices >= 0 its distance is at most brute force's."""
+    import random
+
+    import numpy as np
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    sys.path.insert(0, str(ROOT / "tests" / "kernel"))
+    from probe_ged_layer_dp import LayerProgramme
+    from test_ged import COSTS, _random_graph, brute_force
+
+    below = 0
+    for seed in range(40):
+        rng = random.Random(seed)
+        g1 = _random_graph(rng, rng.randint(1, 4), 0.5, "c")
+        g2 = _random_graph(rng, rng.randint(1, 4), 0.4, "g")
+        costs = COSTS[seed % len(COSTS)]
+        exact = brute_force(g1, g2, costs)
+        prog = LayerProgramme(g1, g2, costs)
+        for mu in (np.zeros(prog.n), np.array([rng.uniform(0, 3) for _ in range(prog.n)])):
+            value, picks = prog.run(mu)
+            assert prog.const - value <= exact + 1e-9, (seed, mu)
+            assert len(picks) == prog.m and all(0 <= p <= prog.n for p in picks)
+        below += prog.const - prog.lagrange(30, prog.const - exact) < exact - 1e-9
+    assert below < 40  # the steps reach the answer on some of these small graphs
+    r = _run("probe_ged_layer_dp.py", "--states", "25")
+    assert r.returncode == 2 and "--states must be between 0 and 19" in r.stderr
+    r = _run("probe_ged_layer_dp.py", "--tasks", "no-such-task")
+    assert r.returncode == 2 and "unknown task 'no-such-task'" in r.stderr
