@@ -213,7 +213,7 @@ class SnapParams(BaseModel):
     grasp_end_margin_m: float = Field(0.02, ge=0, description="Snap to Object keeps the grasp at least this far "
                                       "inside the block's ends (where along the block the operator aims is kept).")
     grasp_clear_fingers: bool = Field(
-        False, description="Align with Object's collision avoidance in the grasp manifold (Table II): Snap to "
+        True, description="Align with Object's collision avoidance in the grasp manifold (Table II): Snap to "
         "Object slides a top-down grasp along the block's long axis, from where the operator aims by the least that "
         "does it, so that neither finger comes down on another block where the block lies and, in M3, at the "
         "planner's next target (either way round). Off: the grasp stays where the operator aims.")
