@@ -30,9 +30,30 @@ class StudySpec:
     tasks_dirs: tuple[str, ...] = ()
 
 
+_SUPPORT = ("intention", "planner", "behaviors")  # the components a mode may run without
+
+
+def _unused_sets(sets: tuple[str, ...], mode: str) -> tuple[str, ...]:
+    """The ``--set`` expressions for a support component that ``mode`` does not run (M1 runs no
+    behaviors, M2 no planner or intention): a study leaves them out of that mode's sessions, so
+    ``--modes m1,m2,m3 --set behaviors.X=...`` compares the three modes with M1 as it is."""
+    from subta.config.loader import MODE_USES
+
+    uses = MODE_USES.get(mode)
+    if uses is None:
+        return ()
+    out = []
+    for expr in sets:
+        head = expr.split("=", 1)[0].strip().split(".", 1)[0]
+        if "=" in expr and head in _SUPPORT and head not in uses:
+            out.append(expr)
+    return tuple(out)
+
+
 def _resolve(config: str | None, sets: tuple[str, ...], task: str, mode: str, seed: int, out: Path,
              tasks_dirs: tuple[str, ...]):
-    """The resolved config of one session of a study (as ``subta run`` would resolve it)."""
+    """The resolved config of one session of a study (as ``subta run`` would resolve it, without
+    the ``--set`` expressions for support the mode does not run: ``_unused_sets``)."""
     from subta.config.loader import load_config
 
     mode_cfg = Path(__file__).resolve().parents[1] / "configs" / f"{mode}.yaml"
@@ -40,7 +61,8 @@ def _resolve(config: str | None, sets: tuple[str, ...], task: str, mode: str, se
     overrides = {"task": task, "mode": mode, "seed": seed, "output": str(out)}
     if tasks_dirs:
         overrides["tasks_dirs"] = list(tasks_dirs)
-    return load_config(base, list(sets), overrides)
+    skip = _unused_sets(sets, mode)
+    return load_config(base, [e for e in sets if e not in skip], overrides)
 
 
 def _one(args: tuple) -> dict:
@@ -133,6 +155,12 @@ def run_study(spec: StudySpec, jobs: int = 1, progress: bool = True, resume: boo
     from subta.errors import UserError
 
     spec.output.mkdir(parents=True, exist_ok=True)
+    if progress:
+        for m in spec.modes:
+            skip = _unused_sets(spec.sets, m)
+            if skip:
+                sys.stderr.write(f"  {m} runs without {', '.join(sorted({e.split('.', 1)[0] for e in skip}))}: "
+                                 f"{' '.join('--set ' + e for e in skip)} left out of its sessions\n")
     todo = [(spec.config, spec.sets, t, m, s, spec.output / f"{t}-{m}-seed{s}", spec.tasks_dirs)
             for m in spec.modes for t in spec.tasks for s in spec.seeds]
     path = spec.output / "results.jsonl"

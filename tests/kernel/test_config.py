@@ -100,3 +100,37 @@ def test_set_type_replaces_the_component_section():
     rc = load_config(None, ["tracker.dropout=0.2", "tracker.type=frozen-example"], {"task": "arch"})
     # the old tracker's params (pos_noise_m, latency_ticks from m1.yaml) are gone; later --set values stay
     assert rc.config.tracker.type == "frozen-example" and rc.config.tracker.params() == {"dropout": 0.2}
+
+
+def test_a_set_that_makes_a_section_without_a_type_is_named_with_a_hint(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("task: arch\nmode: m1\nseed: 0\n")
+    with pytest.raises(UserError) as exc:
+        load_config(f, ["behaviors.grasp_clear_fingers=true"])
+    msg = str(exc.value)
+    # the --set is to blame, not the file's first lines
+    assert "--set behaviors.grasp_clear_fingers=true: field 'behaviors.type': required field is missing" in msg
+    assert "--set behaviors.type=" in msg and "mode m1 does not run behaviors" in msg
+
+
+def test_a_study_leaves_support_sets_out_of_modes_that_do_not_run_that_support(tmp_path, capsys):
+    from subta.study import StudySpec, _resolve, _unused_sets, run_study
+
+    sets = ("behaviors.grasp_clear_fingers=false", "planner.large_task_max_expansions=7", "robot.friction_anchor=false")
+    assert _unused_sets(sets, "m1") == sets[:2]
+    assert _unused_sets(sets, "m2") == sets[1:2]
+    assert _unused_sets(sets, "m3") == ()
+    out = tmp_path / "s"
+    m1 = _resolve(None, sets, "arch", "m1", 0, out, ()).config
+    assert m1.behaviors is None and m1.robot.params()["friction_anchor"] is False  # the robot's set still applies
+    m2 = _resolve(None, sets, "arch", "m2", 0, out, ()).config
+    assert m2.behaviors.params()["grasp_clear_fingers"] is False and m2.planner is None
+    m3 = _resolve(None, sets, "arch", "m3", 0, out, ()).config
+    assert m3.planner.params()["large_task_max_expansions"] == 7
+    # the study says so once per mode, before any session runs (a bad task stops it right after)
+    with pytest.raises(UserError):
+        run_study(StudySpec(("no-such-task",), ("m1", "m2"), (0,), None, sets, out), progress=True)
+    err = capsys.readouterr().err
+    assert ("m1 runs without behaviors, planner: --set behaviors.grasp_clear_fingers=false "
+            "--set planner.large_task_max_expansions=7 left out of its sessions") in err
+    assert "m2 runs without planner: --set planner.large_task_max_expansions=7" in err
