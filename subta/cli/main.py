@@ -458,7 +458,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--first-seed", type=int, default=0)
     r.add_argument("--jobs", type=int, default=1, help="parallel processes")
     r.add_argument("--output", default="runs/study", metavar="DIR")
-    r.add_argument("--set", action="append", metavar="KEY=VALUE")
+    r.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a config key in every session; one for support a mode does not run (behaviors "
+                   "in m1, planner and intention in m1 and m2) is left out of that mode's sessions")
     r.add_argument("--resume", action="store_true",
                    help="finish an earlier run of the same study in --output: keep its finished sessions, run the rest")
     r.add_argument("--summarise", metavar="DIR", nargs="+",
