@@ -53,6 +53,16 @@ def print_aligned(rows: list[tuple[str, ...]]) -> None:
         if k == 0:
             print("  ".join("-" * w for w in widths))
 
+def drawn_states(task, reps: int, seed: int):
+    """(case type, number, current graph) of every state this benchmark draws for ``task``, in its
+    order: the same draws, so a probe that keeps only some of them sees this benchmark's states."""
+    rng = random.Random(seed)
+    goal = task.goals[0]
+    for kind in CASE_TYPES:
+        for rep in range(reps):
+            yield kind, rep, scene_graph(make_case(kind, goal.poses, rng), task.size_m, GOAL_GRAPH_PARAMS)
+
+
 def pair_lower_bound(g1, prepared, costs) -> float | str:
     """The distance the pair bound guarantees (docs/planner.md), for --per-case; '-' where the
     kernel does not use it (up to 7 connected blocks)."""

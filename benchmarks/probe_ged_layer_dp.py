@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import random
 import sys
 import time
 from pathlib import Path
@@ -42,12 +41,11 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "plugins"))
 
 from subta.scene.ged import GedCosts, edge_subst_cost, ged, node_subst_cost, prepare, warm_up  # noqa: E402
-from subta.scene.graph import scene_graph  # noqa: E402
-from subta.tasks.library import GOAL_GRAPH_PARAMS, TaskLibrary  # noqa: E402
-from subta_planning.states import CASE_TYPES, make_case  # noqa: E402
+from subta.tasks.library import TaskLibrary  # noqa: E402
+from subta_planning.states import CASE_TYPES  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from bench_ged import pair_lower_bound, print_aligned  # noqa: E402
+from bench_ged import drawn_states, pair_lower_bound, print_aligned  # noqa: E402
 
 _NEG = -1e9
 
@@ -178,26 +176,21 @@ def main() -> int:
         task = lib.get(name)
         goal = task.goals[0]
         p2 = prepare(goal.graph)
-        rng = random.Random(args.seed)
-        for kind in CASE_TYPES:
-            for rep in range(20):
-                g1 = scene_graph(make_case(kind, goal.poses, rng), task.size_m, GOAL_GRAPH_PARAMS)
-                if kind not in args.cases or rep not in args.states:
-                    continue  # drawn all the same, so the states stay bench_ged.py's
-                t0 = time.perf_counter()
-                res = ged(g1, p2, costs, cache=False, max_expansions=args.budget)
-                t_k = time.perf_counter() - t0
-                prog = LayerProgramme(g1, goal.graph, costs)
-                t0 = time.perf_counter()
-                v0, _ = prog.run(np.zeros(prog.n))
-                t_dp = time.perf_counter() - t0
-                best = prog.lagrange(args.iters, prog.const - res.distance)
-
-                rows.append((name, kind, str(rep), f"{res.distance:.1f}", "yes" if res.exact else "no",
-                             f"{1e3 * t_k:.0f}", str(pair_lower_bound(g1, p2, costs)), _dist(prog.const - v0, q),
-                             _dist(prog.const - best, q),
-                             f"{1e3 * t_dp:.1f}"))
-                print(" | ".join(rows[-1]), flush=True)
+        for kind, rep, g1 in drawn_states(task, 20, args.seed):
+            if kind not in args.cases or rep not in args.states:
+                continue
+            t0 = time.perf_counter()
+            res = ged(g1, p2, costs, cache=False, max_expansions=args.budget)
+            t_k = time.perf_counter() - t0
+            prog = LayerProgramme(g1, goal.graph, costs)
+            t0 = time.perf_counter()
+            v0, _ = prog.run(np.zeros(prog.n))
+            t_dp = time.perf_counter() - t0
+            best = prog.lagrange(args.iters, prog.const - res.distance)
+            rows.append((name, kind, str(rep), f"{res.distance:.1f}", "yes" if res.exact else "no",
+                         f"{1e3 * t_k:.0f}", str(pair_lower_bound(g1, p2, costs)), _dist(prog.const - v0, q),
+                         _dist(prog.const - best, q), f"{1e3 * t_dp:.1f}"))
+            print(" | ".join(rows[-1]), flush=True)
     print()
     print_aligned(rows)
     print(f"\nbounds are on the distance (higher is tighter); dp_after_steps after {args.iters} steps whose size "

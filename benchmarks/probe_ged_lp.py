@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import random
 import sys
 import time
 from collections import defaultdict
@@ -37,12 +36,10 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "plugins"))
 
 from subta.scene.ged import GedCosts, edge_subst_cost, ged, node_subst_cost, prepare, warm_up  # noqa: E402
-from subta.scene.graph import scene_graph  # noqa: E402
-from subta.tasks.library import GOAL_GRAPH_PARAMS, TaskLibrary  # noqa: E402
-from subta_planning.states import CASE_TYPES, make_case  # noqa: E402
+from subta.tasks.library import TaskLibrary  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from bench_ged import pair_lower_bound, print_aligned  # noqa: E402
+from bench_ged import drawn_states, pair_lower_bound, print_aligned  # noqa: E402
 
 
 def relaxation(g1, g2, c: GedCosts):
@@ -135,42 +132,39 @@ def main() -> int:
         task = lib.get(name)
         goal = task.goals[0]
         p2 = prepare(goal.graph)
-        rng = random.Random(args.seed)
-        for kind in CASE_TYPES:
-            for rep in range(args.reps):
-                g1 = scene_graph(make_case(kind, goal.poses, rng), task.size_m, GOAL_GRAPH_PARAMS)
-                if kind not in args.cases:
-                    continue  # drawn all the same, so the states stay bench_ged.py's
+        for kind, rep, g1 in drawn_states(task, args.reps, args.seed):
+            if kind not in args.cases:
+                continue
+            t0 = time.perf_counter()
+            res = ged(g1, p2, costs, cache=False, max_expansions=args.budget)
+            t_k = time.perf_counter() - t0
+            lb_pair = pair_lower_bound(g1, p2, costs)
+            const, obj, a_ub, b_ub = relaxation(g1, goal.graph, costs)
+            t0 = time.perf_counter()
+            lp = linprog(-obj, A_ub=a_ub, b_ub=b_ub, bounds=(0, 1), method="highs")
+            t_lp = time.perf_counter() - t0
+            lb_lp = math.ceil((const + lp.fun) / q - 1e-9) * q if lp.status == 0 else float("nan")
+            m_val, m_stat, t_m = "-", "-", "-"
+            if args.milp_s > 0 and (args.milp_all or not res.exact):
                 t0 = time.perf_counter()
-                res = ged(g1, p2, costs, cache=False, max_expansions=args.budget)
-                t_k = time.perf_counter() - t0
-                lb_pair = pair_lower_bound(g1, p2, costs)
-                const, obj, a_ub, b_ub = relaxation(g1, goal.graph, costs)
-                t0 = time.perf_counter()
-                lp = linprog(-obj, A_ub=a_ub, b_ub=b_ub, bounds=(0, 1), method="highs")
-                t_lp = time.perf_counter() - t0
-                lb_lp = math.ceil((const + lp.fun) / q - 1e-9) * q if lp.status == 0 else float("nan")
-                m_val, m_stat, t_m = "-", "-", "-"
-                if args.milp_s > 0 and (args.milp_all or not res.exact):
-                    t0 = time.perf_counter()
-                    m = milp(-obj, constraints=LinearConstraint(a_ub, -np.inf, b_ub), integrality=np.ones(len(obj)),
-                             bounds=Bounds(0, 1), options={"time_limit": args.milp_s})
-                    t_m = f"{time.perf_counter() - t0:.1f}"
-                    m_stat = {0: "optimal", 1: "time limit"}.get(m.status, str(m.status))
-                    m_val = f"{const + m.fun:.1f}" if m.x is not None else "none"
-                    summary["milp_run"] += 1
-                    summary["milp_optimal"] += m.status == 0
-                    if m.x is not None and const + m.fun < res.distance - 1e-9:
-                        summary["milp_better"] += 1
-                summary["states"] += 1
-                summary["proved"] += res.exact
-                summary["lp_below_pair"] += lb_lp < float(lb_pair) - 1e-9 if isinstance(lb_pair, float) else 0
-                summary["lp_closes"] += (not res.exact) and lb_lp >= res.distance - 1e-9
-                r = (name, kind, str(rep), f"{res.distance:.1f}", "yes" if res.exact else "no", f"{1e3 * t_k:.1f}",
-                     str(lb_pair), f"{lb_lp:.1f}", f"{1e3 * t_lp:.0f}", str(len(obj)), str(a_ub.shape[0]),
-                     m_val, m_stat, t_m)
-                out.append(r)
-                print(" | ".join(r), flush=True)
+                m = milp(-obj, constraints=LinearConstraint(a_ub, -np.inf, b_ub), integrality=np.ones(len(obj)),
+                         bounds=Bounds(0, 1), options={"time_limit": args.milp_s})
+                t_m = f"{time.perf_counter() - t0:.1f}"
+                m_stat = {0: "optimal", 1: "time limit"}.get(m.status, str(m.status))
+                m_val = f"{const + m.fun:.1f}" if m.x is not None else "none"
+                summary["milp_run"] += 1
+                summary["milp_optimal"] += m.status == 0
+                if m.x is not None and const + m.fun < res.distance - 1e-9:
+                    summary["milp_better"] += 1
+            summary["states"] += 1
+            summary["proved"] += res.exact
+            summary["lp_below_pair"] += lb_lp < float(lb_pair) - 1e-9 if isinstance(lb_pair, float) else 0
+            summary["lp_closes"] += (not res.exact) and lb_lp >= res.distance - 1e-9
+            r = (name, kind, str(rep), f"{res.distance:.1f}", "yes" if res.exact else "no", f"{1e3 * t_k:.1f}",
+                 str(lb_pair), f"{lb_lp:.1f}", f"{1e3 * t_lp:.0f}", str(len(obj)), str(a_ub.shape[0]),
+                 m_val, m_stat, t_m)
+            out.append(r)
+            print(" | ".join(r), flush=True)
     print()
     print_aligned(out)
     s = summary

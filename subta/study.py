@@ -42,12 +42,12 @@ def _unused_sets(sets: tuple[str, ...], mode: str) -> tuple[str, ...]:
     uses = MODE_USES.get(mode)
     if uses is None:
         return ()
-    out = []
-    for expr in sets:
-        head = expr.split("=", 1)[0].strip().split(".", 1)[0]
-        if "=" in expr and head in _SUPPORT and head not in uses:
-            out.append(expr)
-    return tuple(out)
+    return tuple(e for e in sets if "=" in e and _section(e) in _SUPPORT and _section(e) not in uses)
+
+
+def _section(expr: str) -> str:
+    """The config section a ``--set KEY=VALUE`` expression writes to."""
+    return expr.partition("=")[0].strip().partition(".")[0]
 
 
 def _resolve(config: str | None, sets: tuple[str, ...], task: str, mode: str, seed: int, out: Path,
@@ -159,7 +159,7 @@ def run_study(spec: StudySpec, jobs: int = 1, progress: bool = True, resume: boo
         for m in spec.modes:
             skip = _unused_sets(spec.sets, m)
             if skip:
-                sys.stderr.write(f"  {m} runs without {', '.join(sorted({e.split('.', 1)[0] for e in skip}))}: "
+                sys.stderr.write(f"  {m} runs without {', '.join(sorted({_section(e) for e in skip}))}: "
                                  f"{' '.join('--set ' + e for e in skip)} left out of its sessions\n")
     todo = [(spec.config, spec.sets, t, m, s, spec.output / f"{t}-{m}-seed{s}", spec.tasks_dirs)
             for m in spec.modes for t in spec.tasks for s in spec.seeds]

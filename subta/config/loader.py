@@ -112,7 +112,7 @@ def load_config(path: str | Path | None, sets: list[str] = (), overrides: dict |
             data[key] = value
             origins.where[(key,)] = ("command line", None)
     parsed = [(expr, *parse_set(expr)) for expr in sets]
-    made_by_set: set[tuple] = set()
+    made_by_set: set[str] = set()  # top-level sections that only a --set gave the config
     # Component type changes first: a new `type:` replaces the section (as with `extends:`),
     # so `--set tracker.type=aruco` does not inherit the old tracker's params; other
     # --set values then apply on top, in order.
@@ -124,7 +124,8 @@ def load_config(path: str | Path | None, sets: list[str] = (), overrides: dict |
                 node[k] = {}
                 # a section this --set makes: a field missing from it is the --set's to answer for
                 origins.where[tuple(keys[:i + 1])] = (f"--set {expr}", None)
-                made_by_set.add(tuple(keys[:i + 1]))
+                if i == 0:
+                    made_by_set.add(k)
             node = node[k]
         if keys[-1] == "type" and len(keys) >= 2 and node.get("type") not in (None, value):
             node.clear()
@@ -137,13 +138,12 @@ def load_config(path: str | Path | None, sets: list[str] = (), overrides: dict |
         for p in problems:
             path_t = tuple(int(s) if s.isdigit() else s for s in (p.field or "").split(".") if s)
             p.file, p.line = origins.locate(path_t)
-            made = path_t[:1] if path_t[:1] in made_by_set else None
-            if made and p.hint is None and path_t[1:] == ("type",):
-                mode = data.get("mode")
-                p.hint = (f"the config has no '{made[0]}' section, so the --set made one without a type; "
-                          f"give it one too (--set {made[0]}.type=...)"
-                          + (f", though mode {mode} does not run {made[0]}" if made[0] not in MODE_USES.get(mode, (made[0],))
-                             else ""))
+            if len(path_t) == 2 and path_t[1] == "type" and path_t[0] in made_by_set and p.hint is None:
+                section, mode = path_t[0], data.get("mode")
+                p.hint = (f"the config has no '{section}' section, so the --set made one without a type; "
+                          f"give it one too (--set {section}.type=...)")
+                if mode in MODE_USES and section not in MODE_USES[mode]:
+                    p.hint += f", though mode {mode} does not run {section}"
         raise UserError(problems) from None
     return ResolvedConfig(cfg, origins, data)
 
